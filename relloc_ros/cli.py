@@ -1,0 +1,153 @@
+"""The ``relloc`` command: offline studies and tools around the estimator.
+
+Subcommands
+    mc      Monte Carlo study on the paper's simulated scenarios, a table per filter.
+"""
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+import json
+import math
+import sys
+
+from relloc_ros.core.config import EstimatorConfig
+from relloc_ros.core.errors import RellocError
+from relloc_ros.sim import SCENARIO_NAMES, SimConfig, VelocitySchedule
+
+#: Filter configurations ``relloc mc --filter`` knows, by label.
+MC_FILTERS = {
+    'ekf': {'filter': 'ekf'},
+    'iekf': {'filter': 'iekf', 'range_bearing_form': 'converted'},
+    'iekf-direct': {'filter': 'iekf', 'range_bearing_form': 'direct'},
+}
+
+
+class _Progress:
+    """A one-line progress bar on stderr, drawn only when stderr is a terminal."""
+
+    def __init__(self, label: str, enabled: bool) -> None:
+        self._label = label
+        self._enabled = enabled
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self._enabled:
+            return
+        width = 30
+        filled = int(width * done / total)
+        sys.stderr.write(f'\r{self._label} [{"#" * filled}{"." * (width - filled)}] '
+                         f'{done}/{total}')
+        if done == total:
+            sys.stderr.write('\n')
+        sys.stderr.flush()
+
+
+def _mc_filters(names: Sequence[str], model: str) -> list[tuple[str, EstimatorConfig]]:
+    out = []
+    for name in names:
+        labels = list(MC_FILTERS) if name == 'all' else [name]
+        for label in labels:
+            if model == 'position' and label == 'iekf-direct':
+                continue  # identical to 'iekf' without range-bearing sightings
+            cfg = EstimatorConfig.from_mapping(
+                {**MC_FILTERS[label], 'measurement_model': model, 'process_noise_mode': 'fixed'})
+            out.append((label, cfg))
+    return out
+
+
+def _format_table(rows: list[dict[str, object]]) -> str:
+    head = ('filter', 'pos RMSE m', 'head RMSE deg', 'NEES mean', 'NEES band 95%',
+            'runs in 95%', 'gain spread', 'converged')
+    lines = []
+    for r in rows:
+        band = r['nees_band_95']
+        assert isinstance(band, list)
+        lines.append((str(r['label']), f'{r["position_rmse_m"]:.4f}',
+                      f'{r["heading_rmse_deg"]:.3f}', f'{r["nees_mean"]:.3f}',
+                      f'[{band[0]:.2f}, {band[1]:.2f}]', f'{r["runs_in_95"]:.2f}',
+                      f'{r["gain_spread"]:.2e}', f'{r["converged"]}/{r["runs"]}'))
+    widths = [max(len(h), *(len(x[k]) for x in lines)) for k, h in enumerate(head)]
+    fmt = '  '.join(f'{{:>{w}}}' for w in widths)
+    return '\n'.join([fmt.format(*head), fmt.format(*('-' * w for w in widths))]
+                     + [fmt.format(*x) for x in lines])
+
+
+def cmd_mc(args: argparse.Namespace) -> int:
+    """Run ``relloc mc``."""
+    from relloc_ros.eval.montecarlo import run_study
+    schedule = VelocitySchedule.by_name(args.scenario, args.duration)
+    sim_config = SimConfig(duration_s=args.duration, odom_rate_hz=args.odom_rate,
+                           sighting_rate_hz=args.sighting_rate)
+    filters = _mc_filters(args.filter, args.model)
+    progress = _Progress(f'mc {args.scenario} {args.model}', sys.stderr.isatty())
+    study = run_study(filters, schedule, sim_config, args.runs, args.init, args.seed,
+                      progress=progress)
+    rows = [s.as_dict() for s in study.summaries]
+    if args.json:
+        print(json.dumps({'scenario': args.scenario, 'model': args.model, 'runs': args.runs,
+                          'init': args.init, 'seed': args.seed, 'filters': rows}, indent=2))
+    else:
+        print(f'relloc mc: scenario {args.scenario}, model {args.model}, {args.runs} runs, '
+              f'init {args.init}, seed {args.seed}, {args.duration:g} s; errors over the '
+              f'second half')
+        print(_format_table(rows))
+    if args.plot:
+        from relloc_ros.eval.plots import plot_errors_and_gains
+        first = {label: traces[0] for label, traces in study.traces.items()}
+        plot_errors_and_gains(first, args.plot,
+                              f'{args.scenario}, {args.model}: run 0 (seed {args.seed})')
+        print(f'wrote {args.plot}', file=sys.stderr)
+    return 0
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f'must be >= 1, got {value}')
+    return value
+
+
+def _positive_float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value) or value <= 0.0:
+        raise argparse.ArgumentTypeError(f'must be a positive number, got {text}')
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Build the argument parser of ``relloc``."""
+    parser = argparse.ArgumentParser(prog='relloc', description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest='command', required=True)
+
+    mc = sub.add_parser('mc', help='Monte Carlo study on simulated scenarios')
+    mc.add_argument('--scenario', choices=SCENARIO_NAMES, default='permanent')
+    mc.add_argument('--model', choices=('position', 'range_bearing'), default='position')
+    mc.add_argument('--runs', type=_positive_int, default=100)
+    mc.add_argument('--init', choices=('random', 'truth', 'sighting'), default='random',
+                    help='random: truth plus a draw from initial_covariance (default)')
+    mc.add_argument('--filter', nargs='+', default=['all'], choices=['all', *MC_FILTERS])
+    mc.add_argument('--duration', type=_positive_float, default=30.0, help='seconds')
+    mc.add_argument('--odom-rate', type=_positive_float, default=100.0, help='Hz')
+    mc.add_argument('--sighting-rate', type=_positive_float, default=20.0, help='Hz')
+    mc.add_argument('--seed', type=int, default=0)
+    mc.add_argument('--json', action='store_true', help='print one JSON object')
+    mc.add_argument('--plot', metavar='FILE.png', help="the paper's Fig. 3 and 4 for run 0")
+    mc.set_defaults(func=cmd_mc)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``relloc``; returns the exit code."""
+    args = build_parser().parse_args(argv)
+    try:
+        code: int = args.func(args)
+    except RellocError as err:
+        print(f'relloc {args.command}: error: {err}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,231 @@
+"""The estimator's configuration: one validated, frozen object for node, tools and tests.
+
+Every field is checked once, here; the filters take the object as it is. Field names are the
+ROS parameter names of the contract (DESIGN.md section 4) plus the package's own additions.
+:func:`EstimatorConfig.from_mapping` builds the object from plain values (ROS parameters, a
+YAML params file, command-line options) and raises :class:`ConfigError` naming the field and,
+for choices, the allowed values.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+import dataclasses
+from enum import Enum
+import math
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from relloc_ros.core.errors import ConfigError
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class FilterKind(str, Enum):
+    """Which filter runs: the invariant EKF (paper section III) or the EKF (section II-B)."""
+
+    IEKF = 'iekf'
+    EKF = 'ekf'
+
+
+class MeasurementModel(str, Enum):
+    """The relative sensor: range-azimuth-elevation (eq. 10) or relative position (eq. 2)."""
+
+    RANGE_BEARING = 'range_bearing'
+    POSITION = 'position'
+
+
+class RangeBearingForm(str, Enum):
+    """How the IEKF applies a range-bearing sighting.
+
+    CONVERTED: the paper's form, the sighting turned into a position with noise J R J^T.
+    DIRECT: the raw range-bearing innovation with ``H = [dh/dp R(theta_hat), 0]``.
+    """
+
+    CONVERTED = 'converted'
+    DIRECT = 'direct'
+
+
+class ProcessNoiseMode(str, Enum):
+    """Where the process noise comes from.
+
+    FIXED: the density ``process_noise`` (target frame), discrete covariance Q dt.
+    ODOMETRY: from the twists' variances, ``G Q_u G^T dt``, G = df/du (see the filters).
+    AUTO: ODOMETRY while both robots' twists carry a variance, FIXED otherwise.
+    """
+
+    FIXED = 'fixed'
+    ODOMETRY = 'odometry'
+    AUTO = 'auto'
+
+
+#: Variance (rad^2) of a heading that is unknown: uniform on [-pi, pi).
+UNKNOWN_HEADING_VARIANCE = math.pi ** 2 / 3.0
+
+
+@dataclasses.dataclass(frozen=True)
+class EstimatorConfig:
+    """Validated estimator settings.
+
+    Attributes:
+        filter: 'iekf' or 'ekf'.
+        measurement_model: 'range_bearing' or 'position'.
+        frequency: rate of the node's predict/update/publish timer (Hz).
+        process_noise: (4,) continuous-time noise density of (w_vx, w_vy, w_vz, w_w), the
+            noise on the target's body twist (target frame, the paper's invariant noise);
+            discrete covariance is this times dt. Units m^2/s, rad^2/s.
+        measurement_noise: (3,) variances of range (m^2), azimuth and elevation (rad^2).
+        position_noise: (3,) variances of the relative position sensor (m^2), local frame.
+        initial_state: (4,) x, y, z (m), theta (rad), used unless init_from_first_sighting.
+        initial_covariance: (4,) variances of initial_state.
+        local_frame: frame_id of the published estimate.
+        range_bearing_form: 'converted' or 'direct' (IEKF only; the EKF linearizes h).
+        process_noise_mode: 'fixed', 'odometry' or 'auto'.
+        local_twist_variance: (4,) variances of the local robot's twist (vx, vy, vz, wz) per
+            odometry sample, used in odometry mode when a sample carries none.
+        target_twist_variance: (4,) the same for the target robot.
+        process_noise_floor: (4,) density added to the odometry-derived noise (target frame),
+            for what the twists' variances do not cover (slip, timing).
+        init_from_first_sighting: start the filter at the first sighting (position from it,
+            heading unknown) instead of at initial_state.
+        init_heading_variance: heading variance (rad^2) when starting from a sighting.
+        gate_threshold: reject a sighting whose normalized innovation squared exceeds this
+            (a chi-square quantile for 3 degrees of freedom); 0 disables the gate.
+        sensor_timeout: seconds without a stream before the node warns.
+    """
+
+    filter: FilterKind = FilterKind.IEKF  # noqa: A003 (the contract's parameter name)
+    measurement_model: MeasurementModel = MeasurementModel.RANGE_BEARING
+    frequency: float = 50.0
+    process_noise: tuple[float, ...] = (5e-3, 1e-5, 1e-5, 2e-2)
+    measurement_noise: tuple[float, ...] = (0.01, 0.0025, 0.0025)
+    position_noise: tuple[float, ...] = (0.05, 0.05, 0.05)
+    initial_state: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0)
+    initial_covariance: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
+    local_frame: str = 'base_link'
+    range_bearing_form: RangeBearingForm = RangeBearingForm.CONVERTED
+    process_noise_mode: ProcessNoiseMode = ProcessNoiseMode.AUTO
+    local_twist_variance: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    target_twist_variance: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    process_noise_floor: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    init_from_first_sighting: bool = True
+    init_heading_variance: float = UNKNOWN_HEADING_VARIANCE
+    gate_threshold: float = 0.0
+    sensor_timeout: float = 1.0
+
+    def __post_init__(self) -> None:
+        """Coerce and validate every field; raise ConfigError naming the first bad one."""
+        coerce = object.__setattr__
+        coerce(self, 'filter', _choice('filter', self.filter, FilterKind))
+        coerce(self, 'measurement_model',
+               _choice('measurement_model', self.measurement_model, MeasurementModel))
+        coerce(self, 'range_bearing_form',
+               _choice('range_bearing_form', self.range_bearing_form, RangeBearingForm))
+        coerce(self, 'process_noise_mode',
+               _choice('process_noise_mode', self.process_noise_mode, ProcessNoiseMode))
+        coerce(self, 'frequency', _number('frequency', self.frequency, positive=True))
+        for name, length, non_negative, positive in _VECTORS:
+            coerce(self, name, _vector(name, getattr(self, name), length, non_negative, positive))
+        coerce(self, 'init_heading_variance',
+               _number('init_heading_variance', self.init_heading_variance, positive=True))
+        coerce(self, 'gate_threshold',
+               _number('gate_threshold', self.gate_threshold, non_negative=True))
+        coerce(self, 'sensor_timeout', _number('sensor_timeout', self.sensor_timeout,
+                                               positive=True))
+        if not isinstance(self.local_frame, str) or not self.local_frame.strip():
+            raise ConfigError('local_frame: must be a non-empty string')
+        if not isinstance(self.init_from_first_sighting, bool):
+            raise ConfigError('init_from_first_sighting: must be true or false, got '
+                              f'{self.init_from_first_sighting!r}')
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        """Names of all fields, in declaration order."""
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any]) -> EstimatorConfig:
+        """Build a config from plain values; unspecified fields keep their defaults.
+
+        Raises:
+            ConfigError: for an unknown key (listing the known ones) or a bad value.
+        """
+        known = cls.field_names()
+        unknown = sorted(set(values) - set(known))
+        if unknown:
+            raise ConfigError(f'unknown parameter(s) {", ".join(unknown)}; known: '
+                              f'{", ".join(known)}')
+        return cls(**dict(values))
+
+    def replace(self, **changes: Any) -> EstimatorConfig:
+        """Return a validated copy with some fields changed."""
+        return dataclasses.replace(self, **changes)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain values (strings, floats, lists), as a params file or ROS parameters hold them."""
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, Enum):
+                v = v.value
+            out[f.name] = list(v) if isinstance(v, tuple) else v
+        return out
+
+    # Arrays the filters use, built on demand (the config itself holds immutable tuples).
+
+    def position_noise_matrix(self) -> FloatArray:
+        """(3, 3) covariance of the relative position sensor (m^2), local frame."""
+        return np.diag(self.position_noise)
+
+    def range_bearing_noise_matrix(self) -> FloatArray:
+        """(3, 3) covariance of (range, azimuth, elevation)."""
+        return np.diag(self.measurement_noise)
+
+
+# (name, length, non-negative, strictly positive)
+_VECTORS: tuple[tuple[str, int, bool, bool], ...] = (
+    ('process_noise', 4, True, False),
+    ('measurement_noise', 3, True, True),
+    ('position_noise', 3, True, True),
+    ('initial_state', 4, False, False),
+    ('initial_covariance', 4, True, True),
+    ('local_twist_variance', 4, True, False),
+    ('target_twist_variance', 4, True, False),
+    ('process_noise_floor', 4, True, False),
+)
+
+_E = Any
+
+
+def _choice(name: str, value: object, enum: type[_E]) -> _E:
+    try:
+        return enum(value.value if isinstance(value, Enum) else value)
+    except ValueError as err:
+        allowed = ', '.join(repr(m.value) for m in enum)
+        raise ConfigError(f'{name}: {value!r} is not one of {allowed}') from err
+
+
+def _number(name: str, value: object, positive: bool = False,
+            non_negative: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ConfigError(f'{name}: expected a number, got {value!r}')
+    v = float(value)
+    if not math.isfinite(v):
+        raise ConfigError(f'{name}: must be finite, got {v}')
+    if positive and v <= 0.0:
+        raise ConfigError(f'{name}: must be > 0, got {v}')
+    if non_negative and v < 0.0:
+        raise ConfigError(f'{name}: must be >= 0, got {v}')
+    return v
+
+
+def _vector(name: str, value: object, length: int, non_negative: bool,
+            positive: bool) -> tuple[float, ...]:
+    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
+        raise ConfigError(f'{name}: expected a list of {length} numbers, got {value!r}')
+    if len(value) != length:
+        raise ConfigError(f'{name}: expected {length} values, got {len(value)}')
+    out = tuple(_number(f'{name}[{k}]', v, positive=positive, non_negative=non_negative)
+                for k, v in enumerate(value))
+    return out

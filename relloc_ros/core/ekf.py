@@ -1,0 +1,90 @@
+"""Extended Kalman filter for 2.5D relative localization (De Silva et al. 2014, section II-B).
+
+State and error
+    x = [x, y, z, theta]: target position in the local frame (m), relative heading (rad).
+    Error: linear, true minus estimate, in the local frame:
+    ``e = [p - p_hat, wrap(theta - theta_hat)]``; P is its covariance, already local.
+
+Prediction over dt with the twists u = [v_l, w_l, v_i, w_i] held (models.propagate is exact)::
+
+    (1) F  = d propagate / dx at x_hat = [[R(-psi_l), R(-psi_l) S(e3) R(theta_hat) d_i], [0, 1]]
+             (I + A dt to first order, A = [[-w_l S(e3), S(e3) R(theta_hat) v_i], [0, 0]]:
+             A depends on theta_hat, so the gains never settle)
+    (2) x_hat <- propagate(x_hat, u, dt)
+    (3) Qd = M Q M^T dt, M = diag(R(theta_hat), 1), the fixed density Q in the target's
+             frame; or from the twists' noise: Qd = G Q_u G^T dt + M Q_floor M^T dt with
+             G = df/du (models.J_f_u) and Q_u the twists' noise density
+    (4) P  <- F P F^T + Qd
+
+Updates (kalman.RelativeFilter.update does the algebra)
+    position (eq. 2):        nu = y - p_hat,           H = [I3, 0],         N = R
+    range-bearing (eq. 10):  nu = z - h(p_hat) (angles wrapped), H = [dh/dp, 0], N = R
+    correction:              x_hat <- x_hat + K nu, heading wrapped
+"""
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from relloc_ros.core import models
+from relloc_ros.core.config import MeasurementModel
+from relloc_ros.core.geometry import wrap_angle
+from relloc_ros.core.kalman import heading_frame, RelativeFilter, wrap_bearings
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class EKF(RelativeFilter):
+    """The paper's EKF (section II-B); see the module docstring for the equations."""
+
+    @property
+    def covariance(self) -> FloatArray:
+        """(4, 4) covariance in the local frame (the EKF's own error coordinates)."""
+        return self._p.copy()
+
+    def reset(self, x: FloatArray, covariance_local: FloatArray) -> None:
+        """Restart at x (4,) with covariance (4, 4) in the local frame."""
+        self._x = np.array(x, dtype=np.float64)
+        self._x[models.ITHETA] = wrap_angle(float(self._x[models.ITHETA]))
+        self._set_covariance(np.array(covariance_local, dtype=np.float64))
+        self._gain = np.zeros((4, 3))
+
+    @staticmethod
+    def system_matrix(x: FloatArray, u: FloatArray) -> FloatArray:
+        """Return A = df/dx at (x, u); it depends on the heading estimate."""
+        return models.J_f_x(x, u)
+
+    def predict(self, dt: float, u: FloatArray, u_density: FloatArray | None = None) -> None:
+        """Propagate over dt (s) with the twists u (8,) held; see the module docstring."""
+        if dt <= 0.0:
+            return
+        x = self._x
+        m = heading_frame(float(x[models.ITHETA]))
+        # (1) F at the estimate before the step
+        f = models.J_propagate_x(x, u, dt)
+        # (3) process noise, linearized at the same point
+        if self._use_odometry_noise(u_density):
+            assert u_density is not None
+            g = models.J_f_u(x, u)
+            qd = (g * u_density) @ g.T * dt + m @ self._q_floor @ m.T * dt
+        else:
+            qd = m @ self._q @ m.T * dt
+        # (2) x_hat <- propagate(x_hat, u, dt)
+        self._x = models.propagate(x, u, dt)
+        # (4) P <- F P F^T + Qd
+        self._set_covariance(f @ self._p @ f.T + qd)
+
+    def linearize(self, model: MeasurementModel, z: FloatArray,
+                  noise: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        p_hat = self._x[:3]
+        h = np.zeros((3, 4))
+        if model is MeasurementModel.POSITION:
+            h[:, :3] = np.eye(3)
+            return z - p_hat, h, noise
+        h[:, :3] = models.J_rb_p(p_hat)
+        return wrap_bearings(z - models.range_bearing(p_hat)), h, noise
+
+    def _correct(self, d: FloatArray) -> None:
+        x = self._x + d
+        x[models.ITHETA] = wrap_angle(float(x[models.ITHETA]))
+        self._x = x

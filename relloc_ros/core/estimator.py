@@ -1,0 +1,277 @@
+"""The time-ordered estimator: odometry and sightings at their stamps, through one filter.
+
+This is the code path of every consumer: the ROS node calls :meth:`RelativeEstimator.advance`
+once per timer tick, the offline tools call it as they walk a bag or a simulation.
+
+Time line
+    Each robot's odometry sample stamped t_k holds its twist over [t_k, next sample): the
+    filter predicts over every interval between consecutive events (odometry samples of
+    either robot, sightings, the requested time) with the twists held at that moment, so no
+    sample is skipped and no twist is held beyond its successor. A sighting is applied at its
+    own stamp: predict to it, then update. Events are processed in stamp order; an event
+    stamped before the filter's time is late: a late twist takes effect from the filter's
+    time, a late sighting is dropped and counted (``stale_sighting``).
+
+Odometry noise
+    A twist sample's variance (from the message, else the config's ``*_twist_variance``) is
+    turned into a density ``Q_u = variance * period`` with the robot's mean odometry period
+    (a running mean of its stamp spacing), so that the noise of one sample held over its period
+    integrates to ``G var G^T period^2`` whatever the sub-steps.
+
+Start
+    With ``init_from_first_sighting`` the filter starts at the first sighting: position from
+    it (covariance R, or J R J^T for range-bearing), heading ``initial_state[3]`` with
+    variance ``init_heading_variance``. Otherwise it starts at ``initial_state`` at the stamp of
+    the first event.
+"""
+from __future__ import annotations
+
+from collections import Counter
+import dataclasses
+from enum import IntEnum
+import heapq
+from typing import cast
+
+import numpy as np
+import numpy.typing as npt
+
+from relloc_ros.core import models
+from relloc_ros.core.config import EstimatorConfig, FilterKind, MeasurementModel
+from relloc_ros.core.ekf import EKF
+from relloc_ros.core.errors import MeasurementError
+from relloc_ros.core.iekf import IEKF
+from relloc_ros.core.kalman import RelativeFilter, UpdateResult
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Odometry period (s) assumed for a robot until two of its samples have been seen.
+DEFAULT_ODOM_PERIOD = 0.02
+#: Weight of the newest spacing in the running mean of a robot's odometry period.
+PERIOD_SMOOTHING = 0.05
+
+
+class Robot(IntEnum):
+    """Whose odometry a sample is."""
+
+    LOCAL = 0
+    TARGET = 1
+
+
+class SightingStatus(IntEnum):
+    """What became of a sighting."""
+
+    ACCEPTED = 0
+    INITIALIZED = 1
+    GATED = 2
+    STALE = 3
+    INVALID = 4
+
+
+@dataclasses.dataclass(frozen=True)
+class SightingOutcome:
+    """The fate of one sighting; ``result`` is None unless an update was computed."""
+
+    stamp_ns: int
+    status: SightingStatus
+    result: UpdateResult | None
+
+
+@dataclasses.dataclass(frozen=True)
+class Estimate:
+    """The estimate at a time: state (4,) and covariance (4, 4), both in the local frame."""
+
+    stamp_ns: int
+    state: FloatArray
+    covariance: FloatArray
+
+
+def make_filter(config: EstimatorConfig) -> RelativeFilter:
+    """Build the filter the config names ('iekf' or 'ekf')."""
+    return IEKF(config) if config.filter is FilterKind.IEKF else EKF(config)
+
+
+_ODOM = 0
+_SIGHTING = 1
+_OdomPayload = tuple[Robot, FloatArray, FloatArray | None]
+_SightingPayload = tuple[MeasurementModel, FloatArray]
+
+
+class RelativeEstimator:
+    """One filter fed by time-stamped odometry of both robots and sightings (module docs)."""
+
+    def __init__(self, config: EstimatorConfig) -> None:
+        """Create the estimator; it waits for data (see the module docstring)."""
+        self._config = config
+        self._filter = make_filter(config)
+        self._fallback_variance = (np.array(config.local_twist_variance),
+                                   np.array(config.target_twist_variance))
+        self.counters: Counter[str] = Counter()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything: filter, held twists, buffered events, the time (not counters)."""
+        self._filter = make_filter(self._config)
+        self._started = False
+        self._time_ns: int | None = None
+        self._u = np.zeros(8)
+        self._var = np.zeros(8)
+        self._density = np.zeros(8)
+        self._has_var = [False, False]
+        self._period = [DEFAULT_ODOM_PERIOD, DEFAULT_ODOM_PERIOD]
+        self._seen_period = [False, False]
+        self._last_odom_ns: list[int | None] = [None, None]
+        self._events: list[tuple[int, int, int, object]] = []
+        self._seq = 0
+
+    @property
+    def config(self) -> EstimatorConfig:
+        """Return the configuration."""
+        return self._config
+
+    @property
+    def kalman(self) -> RelativeFilter:
+        """Give the filter: read its gain and covariances; do not drive it directly."""
+        return self._filter
+
+    @property
+    def started(self) -> bool:
+        """Whether the filter has been initialized (an estimate exists)."""
+        return self._started
+
+    @property
+    def time_ns(self) -> int | None:
+        """Stamp of the current estimate, None before the start."""
+        return self._time_ns
+
+    @property
+    def pending(self) -> int:
+        """Return the number of buffered events not yet processed."""
+        return len(self._events)
+
+    def estimate(self) -> Estimate | None:
+        """Return the current estimate, None before the start."""
+        if not self._started or self._time_ns is None:
+            return None
+        return Estimate(self._time_ns, self._filter.state, self._filter.covariance)
+
+    def add_odometry(self, robot: Robot, stamp_ns: int, twist: FloatArray,
+                     variance: FloatArray | None = None) -> None:
+        """Buffer one odometry sample.
+
+        Args:
+            robot: whose twist it is.
+            stamp_ns: stamp (ns) from which the twist holds.
+            twist: (4,) [vx, vy, vz, wz] in the robot's body frame (m/s, rad/s).
+            variance: (4,) variances of the twist, or None (the config's fallback is used).
+        """
+        self._push(stamp_ns, _ODOM, (robot, twist, variance))
+
+    def add_sighting(self, stamp_ns: int, z: FloatArray,
+                     model: MeasurementModel | None = None) -> None:
+        """Buffer one sighting: a position (m) or [range, azimuth, elevation] (m, rad)."""
+        self._push(stamp_ns, _SIGHTING, (model or self._config.measurement_model, z))
+
+    def advance(self, t_ns: int) -> list[SightingOutcome]:
+        """Process every buffered event stamped at or before t_ns, then predict to t_ns.
+
+        Returns:
+            The outcome of each sighting processed, in stamp order.
+        """
+        outcomes: list[SightingOutcome] = []
+        events = self._events
+        while events and events[0][0] <= t_ns:
+            stamp, _, kind, payload = heapq.heappop(events)
+            if kind == _ODOM:
+                robot, twist, variance = cast(_OdomPayload, payload)
+                self._predict_to(stamp)
+                self._set_twist(robot, stamp, twist, variance)
+            else:
+                model, z = cast(_SightingPayload, payload)
+                outcomes.append(self._sighting(stamp, model, z))
+        self._predict_to(t_ns)
+        return outcomes
+
+    def _push(self, stamp_ns: int, kind: int, payload: object) -> None:
+        heapq.heappush(self._events, (int(stamp_ns), self._seq, kind, payload))
+        self._seq += 1
+
+    def _predict_to(self, stamp_ns: int) -> None:
+        if self._time_ns is None:
+            if self._started:
+                self._time_ns = stamp_ns
+            return
+        if stamp_ns <= self._time_ns:
+            return
+        self._filter.predict((stamp_ns - self._time_ns) * 1e-9, self._u, self._density)
+        self._time_ns = stamp_ns
+
+    def _set_twist(self, robot: Robot, stamp_ns: int, twist: FloatArray,
+                   variance: FloatArray | None) -> None:
+        if not self._started and not self._config.init_from_first_sighting:
+            self._started = True
+            self._time_ns = stamp_ns
+        if self._time_ns is not None and stamp_ns < self._time_ns:
+            self.counters['late_odometry'] += 1
+        k = int(robot)
+        last = self._last_odom_ns[k]
+        if last is not None and stamp_ns > last:
+            spacing = (stamp_ns - last) * 1e-9
+            if self._seen_period[k]:
+                self._period[k] += PERIOD_SMOOTHING * (spacing - self._period[k])
+            else:
+                self._period[k] = spacing
+                self._seen_period[k] = True
+        self._last_odom_ns[k] = stamp_ns if last is None else max(last, stamp_ns)
+        block = slice(4 * k, 4 * k + 4)
+        self._u[block] = twist
+        var = variance if variance is not None and np.any(variance > 0.0) \
+            else self._fallback_variance[k]
+        self._var[block] = var
+        self._density[block] = var * self._period[k]
+
+    def _sighting(self, stamp_ns: int, model: MeasurementModel,
+                  z: FloatArray) -> SightingOutcome:
+        z = np.asarray(z, dtype=np.float64)
+        if z.shape != (3,) or not np.all(np.isfinite(z)):
+            self.counters['invalid_sighting'] += 1
+            return SightingOutcome(stamp_ns, SightingStatus.INVALID, None)
+        if not self._started and not self._config.init_from_first_sighting:
+            self._started = True
+            self._time_ns = stamp_ns
+        if not self._started:
+            return self._initialize(stamp_ns, model, z)
+        assert self._time_ns is not None
+        if stamp_ns < self._time_ns:
+            self.counters['stale_sighting'] += 1
+            return SightingOutcome(stamp_ns, SightingStatus.STALE, None)
+        self._predict_to(stamp_ns)
+        try:
+            result = self._filter.update(model, z)
+        except MeasurementError:
+            self.counters['invalid_sighting'] += 1
+            return SightingOutcome(stamp_ns, SightingStatus.INVALID, None)
+        if not result.accepted:
+            self.counters['gated_sighting'] += 1
+            return SightingOutcome(stamp_ns, SightingStatus.GATED, result)
+        self.counters['accepted_sighting'] += 1
+        return SightingOutcome(stamp_ns, SightingStatus.ACCEPTED, result)
+
+    def _initialize(self, stamp_ns: int, model: MeasurementModel,
+                    z: FloatArray) -> SightingOutcome:
+        cfg = self._config
+        if model is MeasurementModel.POSITION:
+            p, r = z, cfg.position_noise_matrix()
+        else:
+            if z[models.IRANGE] <= 0.0:
+                self.counters['invalid_sighting'] += 1
+                return SightingOutcome(stamp_ns, SightingStatus.INVALID, None)
+            p, r = models.converted_position(z, cfg.range_bearing_noise_matrix())
+        x0 = np.array([p[0], p[1], p[2], cfg.initial_state[models.ITHETA]])
+        p0 = np.zeros((4, 4))
+        p0[:3, :3] = r
+        p0[models.ITHETA, models.ITHETA] = cfg.init_heading_variance
+        self._filter.reset(x0, p0)
+        self._started = True
+        self._time_ns = stamp_ns
+        self.counters['initialized'] += 1
+        return SightingOutcome(stamp_ns, SightingStatus.INITIALIZED, None)

@@ -1,0 +1,200 @@
+"""What the EKF and the IEKF share: the update step, its result, and the filter interface.
+
+Both filters keep a state estimate ``x_hat`` (4,) = [x, y, z, theta] and a covariance ``P``
+(4, 4) of their own error coordinates (linear error for the EKF, invariant error for the IEKF;
+each module says which). A subclass supplies the linearization of each measurement in its
+error coordinates, ``(nu, H, N)`` with ``nu ~ H xi + noise``, ``noise ~ N(0, N)``, and how a
+correction ``d = K nu`` moves the estimate. The update is then the same for both::
+
+    (1) S   = H P H^T + N                        innovation covariance
+    (2) NIS = nu^T S^-1 nu                       gate: reject when NIS > threshold
+    (3) K   = P H^T S^-1                         gain
+    (4) d   = K nu                               correction, applied by the subclass
+    (5) P   = (I - K H) P (I - K H)^T + K N K^T  Joseph form, then symmetrized
+"""
+from __future__ import annotations
+
+import abc
+import dataclasses
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from relloc_ros.core import models
+from relloc_ros.core.config import EstimatorConfig, MeasurementModel, ProcessNoiseMode
+from relloc_ros.core.errors import MeasurementError
+from relloc_ros.core.geometry import rot_z, wrap_angle
+
+FloatArray = npt.NDArray[np.float64]
+
+_I4 = np.eye(4)
+
+
+@dataclasses.dataclass(frozen=True)
+class UpdateResult:
+    """What one measurement update did.
+
+    Attributes:
+        accepted: False when the gate rejected the measurement (the estimate is unchanged).
+        innovation: (m,) the innovation in the filter's measurement coordinates.
+        innovation_covariance: (m, m) S.
+        nis: normalized innovation squared, ``nu^T S^-1 nu`` (chi-square, m dof, if
+            consistent).
+        gain: (4, m) Kalman gain in the filter's error coordinates (zeros when rejected).
+    """
+
+    accepted: bool
+    innovation: FloatArray
+    innovation_covariance: FloatArray
+    nis: float
+    gain: FloatArray
+
+
+class RelativeFilter(abc.ABC):
+    """Common interface of the EKF and the IEKF; construct with a validated config."""
+
+    def __init__(self, config: EstimatorConfig) -> None:
+        """Create the filter at ``config.initial_state`` with ``config.initial_covariance``."""
+        self._config = config
+        self._q = np.diag(config.process_noise)
+        self._q_floor = np.diag(config.process_noise_floor)
+        self._r_position = config.position_noise_matrix()
+        self._r_range_bearing = config.range_bearing_noise_matrix()
+        self._gate = config.gate_threshold
+        self._mode = config.process_noise_mode
+        self._x = np.array(config.initial_state, dtype=np.float64)
+        self._x[models.ITHETA] = wrap_angle(float(self._x[models.ITHETA]))
+        self._p = np.zeros((4, 4))
+        self._gain = np.zeros((4, 3))
+        self.reset(self._x, np.diag(config.initial_covariance))
+
+    @property
+    def config(self) -> EstimatorConfig:
+        """Return the configuration the filter was built with."""
+        return self._config
+
+    @property
+    def state(self) -> FloatArray:
+        """(4,) estimate [x, y, z, theta] in the local frame (a copy)."""
+        return self._x.copy()
+
+    @property
+    def error_covariance(self) -> FloatArray:
+        """(4, 4) covariance in the filter's own error coordinates (a copy)."""
+        return self._p.copy()
+
+    @property
+    def gain(self) -> FloatArray:
+        """(4, m) the gain of the last accepted update, in the filter's error coordinates."""
+        return self._gain.copy()
+
+    @property
+    @abc.abstractmethod
+    def covariance(self) -> FloatArray:
+        """(4, 4) covariance of ``[p - p_hat, wrap(theta - theta_hat)]`` in the local frame."""
+
+    @abc.abstractmethod
+    def reset(self, x: FloatArray, covariance_local: FloatArray) -> None:
+        """Restart at state x (4,) with covariance (4, 4) given in the local frame."""
+
+    @staticmethod
+    @abc.abstractmethod
+    def system_matrix(x: FloatArray, u: FloatArray) -> FloatArray:
+        """(4, 4) continuous-time A of the linearized error dynamics at (x, u)."""
+
+    @abc.abstractmethod
+    def predict(self, dt: float, u: FloatArray, u_density: FloatArray | None = None) -> None:
+        """Propagate over dt seconds with the twists u (8,) held constant.
+
+        Args:
+            dt: duration (s), >= 0.
+            u: (8,) [v_l, w_l, v_i, w_i] (m/s, rad/s), each robot's body frame.
+            u_density: (8,) noise density of u (variance of a twist sample times the sample
+                period, (m/s)^2 s and (rad/s)^2 s), or None when the twists carry none.
+        """
+
+    @abc.abstractmethod
+    def linearize(self, model: MeasurementModel, z: FloatArray,
+                  noise: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Linearize a measurement at the current estimate, in the filter's error coordinates.
+
+        Args:
+            model: the sensor.
+            z: (3,) the measurement.
+            noise: (3, 3) its covariance.
+
+        Returns:
+            (nu, H, N): innovation (3,), Jacobian (3, 4) of the innovation with respect to
+            the error, and the innovation's noise covariance (3, 3).
+        """
+
+    @abc.abstractmethod
+    def _correct(self, d: FloatArray) -> None:
+        """Move the estimate by the correction d (4,) given in error coordinates."""
+
+    def update(self, model: MeasurementModel, z: FloatArray,
+               noise: FloatArray | None = None) -> UpdateResult:
+        """Fuse one sighting.
+
+        Args:
+            model: which sensor produced z.
+            z: (3,) relative position (m, local frame) or [range (m), azimuth, elevation (rad)].
+            noise: (3, 3) covariance of z; None takes position_noise or measurement_noise of
+                the config.
+
+        Raises:
+            MeasurementError: z is not a finite 3-vector, or the model is undefined there.
+        """
+        z = np.asarray(z, dtype=np.float64)
+        if z.shape != (3,) or not np.all(np.isfinite(z)):
+            raise MeasurementError(f'a sighting must be 3 finite numbers, got {z!r}')
+        if noise is None:
+            noise = (self._r_position if model is MeasurementModel.POSITION
+                     else self._r_range_bearing)
+        nu, h, n = self.linearize(model, z, noise)
+        # (1) S = H P H^T + N
+        ph_t = self._p @ h.T
+        s = h @ ph_t + n
+        # (2) NIS = nu^T S^-1 nu, gate
+        s_inv_nu = np.linalg.solve(s, nu)
+        nis = float(nu @ s_inv_nu)
+        if not math.isfinite(nis):
+            raise MeasurementError('innovation covariance is singular')
+        if self._gate > 0.0 and nis > self._gate:
+            return UpdateResult(False, nu, s, nis, np.zeros((4, nu.shape[0])))
+        # (3) K = P H^T S^-1  (S symmetric: K^T = S^-1 H P)
+        k = np.asarray(np.linalg.solve(s, ph_t.T).T, dtype=np.float64)
+        # (4) d = K nu, applied on the estimate by the subclass
+        self._correct(k @ nu)
+        # (5) Joseph form, then symmetrize
+        i_kh = _I4 - k @ h
+        p = i_kh @ self._p @ i_kh.T + k @ n @ k.T
+        self._set_covariance(p)
+        self._gain = k
+        return UpdateResult(True, nu, s, nis, k)
+
+    def _use_odometry_noise(self, u_density: FloatArray | None) -> bool:
+        """Whether this step's process noise comes from the twists' variances."""
+        if self._mode is ProcessNoiseMode.FIXED or u_density is None:
+            return False
+        if self._mode is ProcessNoiseMode.ODOMETRY:
+            return True
+        return bool(np.any(u_density[0:4] > 0.0) and np.any(u_density[4:8] > 0.0))
+
+    def _set_covariance(self, p: FloatArray) -> None:
+        self._p = 0.5 * (p + p.T)
+
+
+def heading_frame(theta: float) -> FloatArray:
+    """``T = diag(R(theta), 1)``: maps an error in the target's frame into the local frame."""
+    t = np.eye(4)
+    t[:3, :3] = rot_z(theta)
+    return t
+
+
+def wrap_bearings(nu: FloatArray) -> FloatArray:
+    """Wrap the azimuth and elevation parts of a range-bearing innovation in place; return it."""
+    nu[models.IAZIMUTH] = wrap_angle(float(nu[models.IAZIMUTH]))
+    nu[models.IELEVATION] = wrap_angle(float(nu[models.IELEVATION]))
+    return nu

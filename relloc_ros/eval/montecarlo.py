@@ -1,0 +1,247 @@
+"""Run the estimator over simulated data and summarize Monte Carlo studies.
+
+A run feeds a :class:`~relloc_ros.sim.SimResult` through :class:`RelativeEstimator` (the node's
+code path) and samples the estimate at every ground-truth stamp (the local robot's odometry
+stamps and the sighting stamps, after the sighting's update). A study repeats that over seeded
+runs for several filter configurations on the same simulated data.
+
+Summary columns (per filter, over the runs)
+    position / heading RMSE: over all runs and samples of the second half of the run.
+    NEES: of the local-frame error [p - p_hat, wrap(theta - theta_hat)] (dof 4) against the
+        published covariance; ``nees_mean`` averages runs and second-half samples; the band is
+        the two-sided 95% chi-square band of the mean over the runs.
+    runs in 95%: the fraction of runs whose NEES at the final sample lies below the 95%
+        chi-square quantile (independent across runs: about 0.95 for a consistent filter).
+    gain spread: median over runs of the largest (max - min) of a gain entry over the last 5 s.
+    converged: runs whose position RMSE over the last 5 s is below CONVERGED_POSITION_M and
+        heading RMSE below CONVERGED_HEADING_RAD.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+import dataclasses
+import math
+
+import numpy as np
+import numpy.typing as npt
+from relloc_ros.core.config import EstimatorConfig, MeasurementModel
+from relloc_ros.core.estimator import RelativeEstimator, Robot, SightingStatus
+from relloc_ros.eval import metrics
+from relloc_ros.sim import SimConfig, SimResult, simulate, VelocitySchedule
+from scipy.stats import chi2
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+#: Position RMSE (m) over the last 5 s below which a run counts as converged.
+CONVERGED_POSITION_M = 0.5
+#: Heading RMSE (rad) over the last 5 s below which a run counts as converged.
+CONVERGED_HEADING_RAD = 0.2
+#: Length (s) of the final window for gain spread and convergence.
+FINAL_WINDOW_S = 5.0
+INIT_MODES = ('random', 'truth', 'sighting')
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class RunTrace:
+    """One filter over one simulated run.
+
+    Attributes:
+        stamps_ns: (N,) sample stamps (the ground-truth stamps once the filter has started).
+        estimate: (N, 4) estimates, local frame.
+        covariance: (N, 4, 4) local-frame covariances.
+        truth: (N, 4) true relative poses.
+        gain_stamps_ns: (G,) stamps of the accepted updates.
+        gains: (G, 4, 3) gains in the filter's own error coordinates.
+        nis: (G,) normalized innovation squared of the accepted updates.
+        rejected: number of sightings not applied (gated, stale, invalid).
+    """
+
+    stamps_ns: IntArray
+    estimate: FloatArray
+    covariance: FloatArray
+    truth: FloatArray
+    gain_stamps_ns: IntArray
+    gains: FloatArray
+    nis: FloatArray
+    rejected: int
+
+    @property
+    def errors(self) -> FloatArray:
+        """(N, 4) true minus estimate, heading wrapped."""
+        return metrics.state_errors(self.truth, self.estimate)
+
+    @property
+    def nees(self) -> FloatArray:
+        """(N,) NEES of the full state (dof 4)."""
+        return metrics.nees(self.errors, self.covariance)
+
+
+def feed(estimator: RelativeEstimator, sim: SimResult, model: MeasurementModel) -> None:
+    """Buffer every odometry sample and sighting of a simulated run into the estimator."""
+    for robot, odom in ((Robot.LOCAL, sim.local_odom), (Robot.TARGET, sim.target_odom)):
+        var = odom.variance if np.any(odom.variance > 0.0) else None
+        for stamp, twist in zip(odom.stamps_ns.tolist(), odom.twist):
+            estimator.add_odometry(robot, stamp, twist, var)
+    values = sim.position if model is MeasurementModel.POSITION else sim.range_bearing
+    for stamp, z in zip(sim.sighting_stamps_ns.tolist(), values):
+        estimator.add_sighting(stamp, z, model)
+
+
+def run_filter(sim: SimResult, config: EstimatorConfig) -> RunTrace:
+    """Run one filter configuration over a simulated run (see the module docstring)."""
+    est = RelativeEstimator(config)
+    feed(est, sim, config.measurement_model)
+    n = sim.truth_stamps_ns.size
+    stamps = np.empty(n, dtype=np.int64)
+    xs = np.empty((n, 4))
+    ps = np.empty((n, 4, 4))
+    rows = np.empty(n, dtype=np.intp)
+    g_stamps: list[int] = []
+    gains: list[FloatArray] = []
+    nis: list[float] = []
+    rejected = 0
+    k = 0
+    for j, t in enumerate(sim.truth_stamps_ns.tolist()):
+        for out in est.advance(t):
+            if out.status is SightingStatus.ACCEPTED and out.result is not None:
+                g_stamps.append(out.stamp_ns)
+                gains.append(out.result.gain)
+                nis.append(out.result.nis)
+            elif out.status is not SightingStatus.INITIALIZED:
+                rejected += 1
+        if est.started:
+            f = est.kalman
+            stamps[k] = t
+            xs[k] = f.state
+            ps[k] = f.covariance
+            rows[k] = j
+            k += 1
+    return RunTrace(stamps[:k], xs[:k], ps[:k], np.asarray(sim.truth[rows[:k]]),
+                    np.array(g_stamps, dtype=np.int64),
+                    np.array(gains).reshape(-1, 4, 3), np.array(nis), rejected)
+
+
+def initial_config(config: EstimatorConfig, sim: SimResult, init: str,
+                   rng: np.random.Generator) -> EstimatorConfig:
+    """Return the config for one run's start.
+
+    Args:
+        config: the filter configuration.
+        sim: the run (its true initial state).
+        init: 'random' (the estimate starts at the truth plus a draw from initial_covariance,
+            so the start is consistent), 'truth', or 'sighting' (start from the first sighting).
+        rng: draws the random start.
+    """
+    if init == 'sighting':
+        return config.replace(init_from_first_sighting=True)
+    x0 = np.array(sim.truth[0], dtype=np.float64)
+    if init == 'random':
+        x0 = x0 + rng.normal(0.0, np.sqrt(np.array(config.initial_covariance)))
+    elif init != 'truth':
+        raise ValueError(f'init: {init!r} is not one of {INIT_MODES}')
+    return config.replace(init_from_first_sighting=False, initial_state=tuple(x0.tolist()))
+
+
+@dataclasses.dataclass(frozen=True)
+class FilterSummary:
+    """Monte Carlo figures of one filter configuration (module docstring)."""
+
+    label: str
+    runs: int
+    position_rmse_m: float
+    heading_rmse_deg: float
+    nees_mean: float
+    nees_band_95: tuple[float, float]
+    runs_in_95: float
+    gain_spread: float
+    converged: int
+    rejected: int
+
+    def as_dict(self) -> dict[str, object]:
+        """Plain values for JSON."""
+        d = dataclasses.asdict(self)
+        d['nees_band_95'] = list(self.nees_band_95)
+        return d
+
+
+def summarize(label: str, traces: Sequence[RunTrace], duration_s: float,
+              start_ns: int = 0) -> FilterSummary:
+    """Summarize runs of one filter (module docstring)."""
+    half_ns = start_ns + int(duration_s * 0.5e9)
+    sq_p: list[FloatArray] = []
+    sq_h: list[FloatArray] = []
+    nees_half: list[FloatArray] = []
+    final_inside = 0
+    spreads: list[float] = []
+    converged = 0
+    q95 = float(chi2.ppf(0.95, 4))
+    for tr in traces:
+        err = tr.errors
+        nees = tr.nees
+        half = tr.stamps_ns >= half_ns
+        sq_p.append(np.sum(err[half, :3] ** 2, axis=1))
+        sq_h.append(err[half, 3] ** 2)
+        nees_half.append(nees[half])
+        final_inside += int(nees[-1] <= q95)
+        last = tr.stamps_ns >= tr.stamps_ns[-1] - int(FINAL_WINDOW_S * 1e9)
+        if (metrics.position_rmse(err[last]) < CONVERGED_POSITION_M
+                and metrics.heading_rmse(err[last]) < CONVERGED_HEADING_RAD):
+            converged += 1
+        if tr.gain_stamps_ns.size >= 2:
+            spreads.append(metrics.gain_spread(tr.gain_stamps_ns, tr.gains, FINAL_WINDOW_S))
+    n = len(traces)
+    return FilterSummary(
+        label=label, runs=n,
+        position_rmse_m=float(math.sqrt(np.mean(np.concatenate(sq_p)))),
+        heading_rmse_deg=float(math.degrees(math.sqrt(np.mean(np.concatenate(sq_h))))),
+        nees_mean=float(np.mean(np.concatenate(nees_half))),
+        nees_band_95=metrics.chi2_bounds(4, n, 0.95),
+        runs_in_95=final_inside / n,
+        gain_spread=float(np.median(spreads)) if spreads else math.nan,
+        converged=converged,
+        rejected=sum(t.rejected for t in traces))
+
+
+@dataclasses.dataclass(frozen=True)
+class StudyResult:
+    """A Monte Carlo study: a summary per filter, and every run's traces for plots."""
+
+    summaries: list[FilterSummary]
+    traces: dict[str, list[RunTrace]]
+    sims: list[SimResult]
+
+
+def run_study(filters: Sequence[tuple[str, EstimatorConfig]], schedule: VelocitySchedule,
+              sim_config: SimConfig, runs: int, init: str = 'random', seed: int = 0,
+              keep_sims: int = 1,
+              progress: Callable[[int, int], None] | None = None) -> StudyResult:
+    """Run every filter over the same seeded runs.
+
+    Args:
+        filters: (label, config) pairs; each config names its own measurement model.
+        schedule: the robots' commanded twists.
+        sim_config: the simulation settings.
+        runs: number of runs (>= 1).
+        init: start of each run, see :func:`initial_config`.
+        seed: run r uses ``np.random.default_rng([seed, r])`` for the simulation and
+            ``[seed, r, 1]`` for the random start (the same start for every filter).
+        keep_sims: how many simulated runs to keep in the result (for plots).
+        progress: called with (done, total) after each run.
+    """
+    if runs < 1:
+        raise ValueError('runs must be >= 1')
+    traces: dict[str, list[RunTrace]] = {label: [] for label, _ in filters}
+    sims: list[SimResult] = []
+    for r in range(runs):
+        sim = simulate(schedule, sim_config, np.random.default_rng([seed, r]))
+        if len(sims) < keep_sims:
+            sims.append(sim)
+        for label, cfg in filters:
+            start = initial_config(cfg, sim, init, np.random.default_rng([seed, r, 1]))
+            traces[label].append(run_filter(sim, start))
+        if progress is not None:
+            progress(r + 1, runs)
+    summaries = [summarize(label, traces[label], sim_config.duration_s, sim_config.start_ns)
+                 for label, _ in filters]
+    return StudyResult(summaries, traces, sims)

@@ -1,0 +1,105 @@
+"""The time-ordered estimator: every odometry sample integrated, sightings at their stamps."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from relloc_ros.core import models
+from relloc_ros.core.config import EstimatorConfig, MeasurementModel
+from relloc_ros.core.estimator import (DEFAULT_ODOM_PERIOD, RelativeEstimator, Robot,
+                                       SightingStatus)
+from relloc_ros.core.iekf import IEKF
+
+MS = 1_000_000
+
+
+def test_every_odometry_sample_is_integrated_in_stamp_order() -> None:
+    """Interleaved samples of both robots give the same result as a hand-driven filter."""
+    cfg = EstimatorConfig(init_from_first_sighting=False, initial_state=(2.0, 1.0, 0.0, 0.3),
+                          process_noise_mode='fixed')
+    est = RelativeEstimator(cfg)
+    local = [(0, [0.5, 0, 0, -0.5]), (10 * MS, [0.6, 0, 0, -0.4]), (20 * MS, [0.4, 0, 0, 0.1])]
+    target = [(5 * MS, [0.5, 0.1, 0, 0.5]), (15 * MS, [0.2, 0, 0.1, 0.9])]
+    # pushed out of order: the estimator sorts by stamp
+    for stamp, tw in reversed(local):
+        est.add_odometry(Robot.LOCAL, stamp, np.array(tw, dtype=float))
+    for stamp, tw in target:
+        est.add_odometry(Robot.TARGET, stamp, np.array(tw, dtype=float))
+    est.advance(30 * MS)
+
+    ref = IEKF(cfg)
+    u = np.zeros(8)
+    events = sorted([(s, 0, tw) for s, tw in local] + [(s, 1, tw) for s, tw in target],
+                    key=lambda e: e[0])
+    t = 0
+    for stamp, who, tw in events:
+        ref.predict((stamp - t) * 1e-9, u)
+        t = stamp
+        u[4 * who:4 * who + 4] = tw
+    ref.predict((30 * MS - t) * 1e-9, u)
+    np.testing.assert_allclose(est.kalman.state, ref.state, atol=1e-12)
+    np.testing.assert_allclose(est.kalman.covariance, ref.covariance, atol=1e-12)
+    assert est.time_ns == 30 * MS
+
+
+def test_sighting_is_applied_at_its_own_stamp() -> None:
+    cfg = EstimatorConfig(init_from_first_sighting=False, initial_state=(2.0, 0.0, 0.0, 0.0),
+                          measurement_model='position', process_noise_mode='fixed')
+    est = RelativeEstimator(cfg)
+    est.add_odometry(Robot.LOCAL, 0, np.array([1.0, 0.0, 0.0, 0.0]))
+    est.add_odometry(Robot.TARGET, 0, np.zeros(4))
+    est.add_sighting(50 * MS, np.array([1.95, 0.0, 0.0]))
+    outcomes = est.advance(100 * MS)
+    assert [o.status for o in outcomes] == [SightingStatus.ACCEPTED]
+
+    ref = IEKF(cfg)
+    u = np.array([1.0, 0, 0, 0, 0, 0, 0, 0])
+    ref.predict(0.05, u)
+    ref.update(MeasurementModel.POSITION, np.array([1.95, 0.0, 0.0]))
+    ref.predict(0.05, u)
+    np.testing.assert_allclose(est.kalman.state, ref.state, atol=1e-12)
+
+
+def test_initialization_from_first_range_bearing_sighting() -> None:
+    est = RelativeEstimator(EstimatorConfig())
+    est.add_odometry(Robot.LOCAL, 0, np.zeros(4))
+    assert est.estimate() is None and est.advance(10 * MS) == []
+    z = np.array([3.0, 0.5, 0.1])
+    est.add_sighting(20 * MS, z)
+    (out,) = est.advance(20 * MS)
+    assert out.status is SightingStatus.INITIALIZED
+    e = est.estimate()
+    assert e is not None and e.stamp_ns == 20 * MS
+    np.testing.assert_allclose(e.state[:3], models.rb_to_position(z))
+    assert e.covariance[3, 3] == pytest.approx(EstimatorConfig().init_heading_variance)
+    j = models.J_position_rb(z)
+    np.testing.assert_allclose(e.covariance[:3, :3],
+                               j @ EstimatorConfig().range_bearing_noise_matrix() @ j.T,
+                               atol=1e-12)
+
+
+def test_late_and_bad_sightings_are_counted_not_applied() -> None:
+    est = RelativeEstimator(EstimatorConfig(measurement_model='position'))
+    est.add_sighting(100 * MS, np.array([2.0, 0.0, 0.0]))
+    est.advance(200 * MS)
+    est.add_sighting(150 * MS, np.array([2.0, 0.1, 0.0]))   # older than the filter's time
+    est.add_sighting(250 * MS, np.array([np.nan, 0.0, 0.0]))
+    statuses = [o.status for o in est.advance(300 * MS)]
+    assert statuses == [SightingStatus.STALE, SightingStatus.INVALID]
+    assert est.counters['stale_sighting'] == 1 and est.counters['invalid_sighting'] == 1
+
+
+def test_odometry_density_uses_the_robots_period() -> None:
+    """Odometry noise of one sample held over its period integrates to G var G^T period^2."""
+    var = np.array([0.0, 0.0, 0.0, 0.04])
+    cfg = EstimatorConfig(init_from_first_sighting=False, initial_state=(10.0, 0.0, 0.0, 0.0),
+                          initial_covariance=(1e-12,) * 4, process_noise_mode='odometry')
+    est = RelativeEstimator(cfg)
+    period = 10 * MS
+    for k in range(101):
+        est.add_odometry(Robot.LOCAL, k * period, np.zeros(4), var)
+        est.add_odometry(Robot.TARGET, k * period, np.zeros(4), np.zeros(4))
+    est.advance(100 * period)
+    # heading variance: 100 samples, each var * period^2, but the first, held before the
+    # period is known, counts with DEFAULT_ODOM_PERIOD in place of one period
+    expected = 0.04 * 0.01 * (99 * 0.01 + DEFAULT_ODOM_PERIOD)
+    assert est.kalman.covariance[3, 3] == pytest.approx(expected, rel=1e-9)

@@ -1,0 +1,19 @@
+"""mypy --strict passes on the pure core (configuration in mypy.ini)."""
+
+from pathlib import Path
+import subprocess
+import sys
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ['relloc_ros/core', 'relloc_ros/sim', 'relloc_ros/eval']
+
+
+@pytest.mark.linter
+def test_mypy_strict():
+    result = subprocess.run(
+        [sys.executable, '-m', 'mypy', '--config-file', str(ROOT / 'mypy.ini'), '--strict',
+         *PACKAGES],
+        cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stdout + result.stderr
