@@ -24,6 +24,8 @@ setup(
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
+            'estimator_node = relloc_ros.ros.estimator_node:main',
+            'sim_node = relloc_ros.ros.sim_node:main',
             'relloc = relloc_ros.cli:main',
         ],
     },

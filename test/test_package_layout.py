@@ -12,7 +12,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 NAME = 'relloc_ros'
-EXECUTABLES = {'relloc'}  # DESIGN.md section 4; the nodes come with the ROS layer
+EXECUTABLES = {'estimator_node', 'sim_node', 'relloc'}  # DESIGN.md section 4
 
 
 @pytest.fixture(scope='module')

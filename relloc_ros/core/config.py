@@ -66,34 +66,7 @@ UNKNOWN_HEADING_VARIANCE = math.pi ** 2 / 3.0
 
 @dataclasses.dataclass(frozen=True)
 class EstimatorConfig:
-    """Validated estimator settings.
-
-    Attributes:
-        filter: 'iekf' or 'ekf'.
-        measurement_model: 'range_bearing' or 'position'.
-        frequency: rate of the node's predict/update/publish timer (Hz).
-        process_noise: (4,) continuous-time noise density of (w_vx, w_vy, w_vz, w_w), the
-            noise on the target's body twist (target frame, the paper's invariant noise);
-            discrete covariance is this times dt. Units m^2/s, rad^2/s.
-        measurement_noise: (3,) variances of range (m^2), azimuth and elevation (rad^2).
-        position_noise: (3,) variances of the relative position sensor (m^2), local frame.
-        initial_state: (4,) x, y, z (m), theta (rad), used unless init_from_first_sighting.
-        initial_covariance: (4,) variances of initial_state.
-        local_frame: frame_id of the published estimate.
-        range_bearing_form: 'converted' or 'direct' (IEKF only; the EKF linearizes h).
-        process_noise_mode: 'fixed', 'odometry' or 'auto'.
-        local_twist_variance: (4,) variances of the local robot's twist (vx, vy, vz, wz) per
-            odometry sample, used in odometry mode when a sample carries none.
-        target_twist_variance: (4,) the same for the target robot.
-        process_noise_floor: (4,) density added to the odometry-derived noise (target frame),
-            for what the twists' variances do not cover (slip, timing).
-        init_from_first_sighting: start the filter at the first sighting (position from it,
-            heading unknown) instead of at initial_state.
-        init_heading_variance: heading variance (rad^2) when starting from a sighting.
-        gate_threshold: reject a sighting whose normalized innovation squared exceeds this
-            (a chi-square quantile for 3 degrees of freedom); 0 disables the gate.
-        sensor_timeout: seconds without a stream before the node warns.
-    """
+    """Validated estimator settings; each field is described in :data:`FIELD_DOCS`."""
 
     filter: FilterKind = FilterKind.IEKF  # noqa: A003 (the contract's parameter name)
     measurement_model: MeasurementModel = MeasurementModel.RANGE_BEARING
@@ -113,6 +86,7 @@ class EstimatorConfig:
     init_heading_variance: float = UNKNOWN_HEADING_VARIANCE
     gate_threshold: float = 0.0
     sensor_timeout: float = 1.0
+    queue_limit: int = 10000
 
     def __post_init__(self) -> None:
         """Coerce and validate every field; raise ConfigError naming the first bad one."""
@@ -133,6 +107,12 @@ class EstimatorConfig:
                _number('gate_threshold', self.gate_threshold, non_negative=True))
         coerce(self, 'sensor_timeout', _number('sensor_timeout', self.sensor_timeout,
                                                positive=True))
+        if isinstance(self.queue_limit, bool) or not isinstance(self.queue_limit,
+                                                                (int, np.integer)):
+            raise ConfigError(f'queue_limit: expected an integer, got {self.queue_limit!r}')
+        if not 1 <= self.queue_limit <= 10_000_000:
+            raise ConfigError(f'queue_limit: must be in 1..10000000, got {self.queue_limit}')
+        coerce(self, 'queue_limit', int(self.queue_limit))
         if not isinstance(self.local_frame, str) or not self.local_frame.strip():
             raise ConfigError('local_frame: must be a non-empty string')
         if not isinstance(self.init_from_first_sighting, bool):
@@ -182,6 +162,80 @@ class EstimatorConfig:
         """(3, 3) covariance of (range, azimuth, elevation)."""
         return np.diag(self.measurement_noise)
 
+
+@dataclasses.dataclass(frozen=True)
+class FieldDoc:
+    """What a field means, for ROS parameter descriptors, config files and --help.
+
+    Attributes:
+        description: meaning, unit and frame.
+        bounds: (low, high) for a scalar, shown to users and enforced by ROS as a range;
+            None where there is none (strings, booleans, vectors).
+        constraints: the rule in words (allowed values, vector lengths).
+    """
+
+    description: str
+    bounds: tuple[float, float] | None = None
+    constraints: str = ''
+
+
+#: Meaning of every EstimatorConfig field, keyed by field (= ROS parameter) name.
+FIELD_DOCS: dict[str, FieldDoc] = {
+    'filter': FieldDoc('Filter: the invariant EKF (paper section III) or the EKF (II-B).',
+                       constraints="'iekf' or 'ekf'"),
+    'measurement_model': FieldDoc(
+        'Relative sensor: range/azimuth/elevation on topic range_bearing, or a relative '
+        'position on topic relative_position.', constraints="'range_bearing' or 'position'"),
+    'frequency': FieldDoc('Rate of the predict/update/publish timer (Hz), on the node clock.',
+                          (0.1, 1000.0), '0.1 to 1000'),
+    'process_noise': FieldDoc(
+        'Continuous-time noise density of (w_vx, w_vy, w_vz, w_w) on the target twist, target '
+        'frame (m^2/s, m^2/s, m^2/s, rad^2/s); discrete covariance is this times dt.',
+        constraints='4 values >= 0'),
+    'measurement_noise': FieldDoc('Variances of range (m^2), azimuth (rad^2), elevation (rad^2).',
+                                  constraints='3 values > 0'),
+    'position_noise': FieldDoc('Variances of the relative position sensor x, y, z (m^2).',
+                               constraints='3 values > 0'),
+    'initial_state': FieldDoc(
+        'Initial x, y, z (m) of the target in the local frame and relative heading theta '
+        '(rad); with init_from_first_sighting only theta is used.', constraints='4 values'),
+    'initial_covariance': FieldDoc('Variances of initial_state (m^2, m^2, m^2, rad^2).',
+                                   constraints='4 values > 0'),
+    'local_frame': FieldDoc('frame_id of the published estimate (the local robot body frame).',
+                            constraints='non-empty'),
+    'range_bearing_form': FieldDoc(
+        'IEKF range-bearing update: converted (the paper\'s, to a position with noise J R J^T) '
+        'or direct (raw innovation); the EKF always linearizes h directly.',
+        constraints="'converted' or 'direct'"),
+    'process_noise_mode': FieldDoc(
+        'Process noise source: fixed (process_noise), odometry (from the twists\' '
+        'variances, G Q_u G^T), auto (odometry when both odometries carry a variance).',
+        constraints="'fixed', 'odometry' or 'auto'"),
+    'local_twist_variance': FieldDoc(
+        'Variances of the local twist (vx, vy, vz, wz) per odometry sample ((m/s)^2, '
+        '(rad/s)^2), used when an Odometry message carries no twist covariance.',
+        constraints='4 values >= 0'),
+    'target_twist_variance': FieldDoc('As local_twist_variance, for the target robot.',
+                                      constraints='4 values >= 0'),
+    'process_noise_floor': FieldDoc(
+        'Density added to the odometry-derived process noise, target frame (units of '
+        'process_noise): slip and timing errors the twist variances do not cover.',
+        constraints='4 values >= 0'),
+    'init_from_first_sighting': FieldDoc(
+        'Start at the first sighting (position from it, heading initial_state[3] with '
+        'variance init_heading_variance) instead of at initial_state.'),
+    'init_heading_variance': FieldDoc(
+        'Heading variance (rad^2) when starting from a sighting; pi^2/3 is a uniform heading.',
+        (1e-9, 100.0), '> 0'),
+    'gate_threshold': FieldDoc(
+        'Reject a sighting whose normalized innovation squared exceeds this (chi-square, 3 '
+        'dof: 16.27 is the 99.9% quantile); 0 disables the gate.', (0.0, 1e9), '>= 0'),
+    'queue_limit': FieldDoc(
+        'Most inputs buffered between ticks; beyond it the oldest is dropped and counted.',
+        (1, 10_000_000), '1 to 10000000'),
+    'sensor_timeout': FieldDoc('Seconds without odometry or sightings before the node warns.',
+                               (0.001, 3600.0), '> 0'),
+}
 
 # (name, length, non-negative, strictly positive)
 _VECTORS: tuple[tuple[str, int, bool, bool], ...] = (

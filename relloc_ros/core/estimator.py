@@ -6,11 +6,14 @@ once per timer tick, the offline tools call it as they walk a bag or a simulatio
 Time line
     Each robot's odometry sample stamped t_k holds its twist over [t_k, next sample): the
     filter predicts over every interval between consecutive events (odometry samples of
-    either robot, sightings, the requested time) with the twists held at that moment, so no
-    sample is skipped and no twist is held beyond its successor. A sighting is applied at its
-    own stamp: predict to it, then update. Events are processed in stamp order; an event
-    stamped before the filter's time is late: a late twist takes effect from the filter's
-    time, a late sighting is dropped and counted (``stale_sighting``).
+    either robot, sightings) with the twists held at that moment, so no sample is skipped and
+    no twist is held beyond its successor. A sighting is applied at its own stamp: predict to
+    it, then update. Events are processed in stamp order and the filter's time is the stamp of
+    the last one; :meth:`RelativeEstimator.estimate_at` predicts a copy to any later time (the
+    node's tick) without moving the filter, so a sighting that arrives after a tick but is
+    stamped before it is still applied in order. An event stamped before the filter's time is
+    late: a late twist takes effect from the filter's time, a late sighting is dropped and
+    counted (``stale_sighting``).
 
 Odometry noise
     A twist sample's variance (from the message, else the config's ``*_twist_variance``) is
@@ -27,6 +30,7 @@ Start
 from __future__ import annotations
 
 from collections import Counter
+import copy
 import dataclasses
 from enum import IntEnum
 import heapq
@@ -149,10 +153,23 @@ class RelativeEstimator:
         return len(self._events)
 
     def estimate(self) -> Estimate | None:
-        """Return the current estimate, None before the start."""
+        """Return the estimate at the filter's time, None before the start."""
         if not self._started or self._time_ns is None:
             return None
         return Estimate(self._time_ns, self._filter.state, self._filter.covariance)
+
+    def estimate_at(self, t_ns: int) -> Estimate | None:
+        """Return the estimate predicted to t_ns with the held twists; the filter stays put.
+
+        A t_ns before the filter's time returns the estimate at the filter's time.
+        """
+        if not self._started or self._time_ns is None:
+            return None
+        if t_ns <= self._time_ns:
+            return self.estimate()
+        f = copy.copy(self._filter)
+        f.predict((t_ns - self._time_ns) * 1e-9, self._u, self._density)
+        return Estimate(t_ns, f.state, f.covariance)
 
     def add_odometry(self, robot: Robot, stamp_ns: int, twist: FloatArray,
                      variance: FloatArray | None = None) -> None:
@@ -172,7 +189,7 @@ class RelativeEstimator:
         self._push(stamp_ns, _SIGHTING, (model or self._config.measurement_model, z))
 
     def advance(self, t_ns: int) -> list[SightingOutcome]:
-        """Process every buffered event stamped at or before t_ns, then predict to t_ns.
+        """Process every buffered event stamped at or before t_ns, in stamp order.
 
         Returns:
             The outcome of each sighting processed, in stamp order.
@@ -188,12 +205,14 @@ class RelativeEstimator:
             else:
                 model, z = cast(_SightingPayload, payload)
                 outcomes.append(self._sighting(stamp, model, z))
-        self._predict_to(t_ns)
         return outcomes
 
     def _push(self, stamp_ns: int, kind: int, payload: object) -> None:
         heapq.heappush(self._events, (int(stamp_ns), self._seq, kind, payload))
         self._seq += 1
+        if len(self._events) > self._config.queue_limit:
+            heapq.heappop(self._events)
+            self.counters['queue_overflow'] += 1
 
     def _predict_to(self, stamp_ns: int) -> None:
         if self._time_ns is None:

@@ -52,7 +52,11 @@ class UpdateResult:
 
 
 class RelativeFilter(abc.ABC):
-    """Common interface of the EKF and the IEKF; construct with a validated config."""
+    """Common interface of the EKF and the IEKF; construct with a validated config.
+
+    Steps replace the state and covariance arrays rather than writing into them, so a shallow
+    ``copy.copy`` of a filter is an independent filter.
+    """
 
     def __init__(self, config: EstimatorConfig) -> None:
         """Create the filter at ``config.initial_state`` with ``config.initial_covariance``."""

@@ -110,11 +110,11 @@ def run_filter(sim: SimResult, config: EstimatorConfig) -> RunTrace:
                 nis.append(out.result.nis)
             elif out.status is not SightingStatus.INITIALIZED:
                 rejected += 1
-        if est.started:
-            f = est.kalman
+        e = est.estimate_at(t)
+        if e is not None:
             stamps[k] = t
-            xs[k] = f.state
-            ps[k] = f.covariance
+            xs[k] = e.state
+            ps[k] = e.covariance
             rows[k] = j
             k += 1
     return RunTrace(stamps[:k], xs[:k], ps[:k], np.asarray(sim.truth[rows[:k]]),

@@ -25,6 +25,9 @@ def test_every_odometry_sample_is_integrated_in_stamp_order() -> None:
     for stamp, tw in target:
         est.add_odometry(Robot.TARGET, stamp, np.array(tw, dtype=float))
     est.advance(30 * MS)
+    assert est.time_ns == 20 * MS
+    e = est.estimate_at(30 * MS)
+    assert e is not None and est.time_ns == 20 * MS
 
     ref = IEKF(cfg)
     u = np.zeros(8)
@@ -36,9 +39,8 @@ def test_every_odometry_sample_is_integrated_in_stamp_order() -> None:
         t = stamp
         u[4 * who:4 * who + 4] = tw
     ref.predict((30 * MS - t) * 1e-9, u)
-    np.testing.assert_allclose(est.kalman.state, ref.state, atol=1e-12)
-    np.testing.assert_allclose(est.kalman.covariance, ref.covariance, atol=1e-12)
-    assert est.time_ns == 30 * MS
+    np.testing.assert_allclose(e.state, ref.state, atol=1e-12)
+    np.testing.assert_allclose(e.covariance, ref.covariance, atol=1e-12)
 
 
 def test_sighting_is_applied_at_its_own_stamp() -> None:
@@ -56,7 +58,9 @@ def test_sighting_is_applied_at_its_own_stamp() -> None:
     ref.predict(0.05, u)
     ref.update(MeasurementModel.POSITION, np.array([1.95, 0.0, 0.0]))
     ref.predict(0.05, u)
-    np.testing.assert_allclose(est.kalman.state, ref.state, atol=1e-12)
+    e = est.estimate_at(100 * MS)
+    assert e is not None
+    np.testing.assert_allclose(e.state, ref.state, atol=1e-12)
 
 
 def test_initialization_from_first_range_bearing_sighting() -> None:
@@ -80,6 +84,7 @@ def test_initialization_from_first_range_bearing_sighting() -> None:
 def test_late_and_bad_sightings_are_counted_not_applied() -> None:
     est = RelativeEstimator(EstimatorConfig(measurement_model='position'))
     est.add_sighting(100 * MS, np.array([2.0, 0.0, 0.0]))
+    est.add_odometry(Robot.LOCAL, 200 * MS, np.zeros(4))
     est.advance(200 * MS)
     est.add_sighting(150 * MS, np.array([2.0, 0.1, 0.0]))   # older than the filter's time
     est.add_sighting(250 * MS, np.array([np.nan, 0.0, 0.0]))
@@ -99,6 +104,7 @@ def test_odometry_density_uses_the_robots_period() -> None:
         est.add_odometry(Robot.LOCAL, k * period, np.zeros(4), var)
         est.add_odometry(Robot.TARGET, k * period, np.zeros(4), np.zeros(4))
     est.advance(100 * period)
+    assert est.time_ns == 100 * period
     # heading variance: 100 samples, each var * period^2, but the first, held before the
     # period is known, counts with DEFAULT_ODOM_PERIOD in place of one period
     expected = 0.04 * 0.01 * (99 * 0.01 + DEFAULT_ODOM_PERIOD)

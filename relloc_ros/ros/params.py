@@ -1,0 +1,154 @@
+"""ROS parameters of the nodes: declared once with descriptors, read into the core's config.
+
+The estimator's parameters are the fields of :class:`EstimatorConfig`, with their meaning from
+``FIELD_DOCS``; the declared type follows the field's default (string, double, double array,
+bool, integer). :func:`estimator_config` declares them all on a node and returns the validated
+config, or raises :class:`ParameterError` with a message naming the parameter and what it
+accepts.
+"""
+from __future__ import annotations
+
+import dataclasses
+from enum import Enum
+from typing import Any
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType)
+from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
+                              ParameterException)
+from rclpy.node import Node
+from relloc_ros.core.config import EstimatorConfig, FIELD_DOCS, FieldDoc
+from relloc_ros.core.errors import ConfigError, RellocError
+
+_TYPE_NAMES = {
+    ParameterType.PARAMETER_STRING: 'string',
+    ParameterType.PARAMETER_DOUBLE: 'double',
+    ParameterType.PARAMETER_DOUBLE_ARRAY: 'double array',
+    ParameterType.PARAMETER_BOOL: 'bool',
+    ParameterType.PARAMETER_INTEGER: 'integer',
+    ParameterType.PARAMETER_INTEGER_ARRAY: 'integer array',
+}
+
+
+class ParameterError(RellocError):
+    """A node parameter has a wrong type or value; the message names it."""
+
+
+def ros_default(value: Any) -> tuple[Any, int]:
+    """Return (ROS value, ParameterType) for a config default."""
+    if isinstance(value, Enum):
+        return value.value, ParameterType.PARAMETER_STRING
+    if isinstance(value, bool):
+        return value, ParameterType.PARAMETER_BOOL
+    if isinstance(value, int):
+        return value, ParameterType.PARAMETER_INTEGER
+    if isinstance(value, float):
+        return value, ParameterType.PARAMETER_DOUBLE
+    if isinstance(value, str):
+        return value, ParameterType.PARAMETER_STRING
+    if isinstance(value, tuple) and all(isinstance(v, float) for v in value):
+        return list(value), ParameterType.PARAMETER_DOUBLE_ARRAY
+    if isinstance(value, tuple) and all(isinstance(v, int) for v in value):
+        return list(value), ParameterType.PARAMETER_INTEGER_ARRAY
+    raise TypeError(f'no ROS parameter type for {value!r}')
+
+
+def descriptor(name: str, doc: FieldDoc, ptype: int) -> ParameterDescriptor:
+    """Build the ParameterDescriptor of one parameter (description, constraints, range)."""
+    d = ParameterDescriptor(name=name, type=ptype, description=doc.description,
+                            additional_constraints=doc.constraints, read_only=True)
+    if doc.bounds is not None and ptype == ParameterType.PARAMETER_DOUBLE:
+        d.floating_point_range = [FloatingPointRange(from_value=float(doc.bounds[0]),
+                                                     to_value=float(doc.bounds[1]), step=0.0)]
+    if doc.bounds is not None and ptype == ParameterType.PARAMETER_INTEGER:
+        d.integer_range = [IntegerRange(from_value=int(doc.bounds[0]),
+                                        to_value=int(doc.bounds[1]), step=1)]
+    return d
+
+
+def declare(node: Node, name: str, default: Any, doc: FieldDoc) -> Any:
+    """Declare one parameter and return its value as plain Python.
+
+    Raises:
+        ParameterError: the override has the wrong type or is out of range.
+    """
+    value, ptype = ros_default(default)
+    try:
+        param = node.declare_parameter(name, value, descriptor(name, doc, ptype))
+    except InvalidParameterTypeException as err:
+        hint = ' (write 2.0, not 2)' if ptype in (ParameterType.PARAMETER_DOUBLE,
+                                                    ParameterType.PARAMETER_DOUBLE_ARRAY) else ''
+        raise ParameterError(f"parameter '{name}': expected a {_TYPE_NAMES[ptype]}{hint}; "
+                             f'{doc.constraints or doc.description}') from err
+    except (InvalidParameterValueException, ParameterException) as err:
+        raise ParameterError(f"parameter '{name}': {err}; allowed: "
+                             f'{doc.constraints or doc.description}') from err
+    out = param.value
+    if ptype in (ParameterType.PARAMETER_DOUBLE_ARRAY, ParameterType.PARAMETER_INTEGER_ARRAY):
+        out = list(out)
+    return out
+
+
+def estimator_config(node: Node) -> EstimatorConfig:
+    """Declare every estimator parameter on the node and return the validated config.
+
+    Raises:
+        ParameterError: naming the parameter, for a bad type, range or value.
+    """
+    defaults = EstimatorConfig()
+    values = {f.name: declare(node, f.name, getattr(defaults, f.name), FIELD_DOCS[f.name])
+              for f in dataclasses.fields(EstimatorConfig)}
+    try:
+        return EstimatorConfig.from_mapping(values)
+    except ConfigError as err:
+        raise ParameterError(f'parameter {err}') from err
+
+
+#: The simulator node's parameters: name -> (default, meaning).
+SIM_PARAMETERS: dict[str, tuple[Any, FieldDoc]] = {
+    'scenario': ('permanent', FieldDoc(
+        "Velocity schedule: the paper's 'permanent' or 'non_permanent' scenario, or 'custom' "
+        '(from the schedule parameter).', constraints="'permanent', 'non_permanent', 'custom'")),
+    'schedule': ((0.0,) * 9, FieldDoc(
+        'Custom schedule, rows of [t_start (s), vlx, vly, vlz (m/s), wl (rad/s), vix, viy, viz '
+        '(m/s), wi (rad/s)] concatenated; used when scenario is custom.',
+        constraints='a multiple of 9 values, first t_start 0, ascending')),
+    'duration': (30.0, FieldDoc('Length of the run (s).', (0.01, 1e6), '> 0')),
+    'odom_rate': (100.0, FieldDoc('Odometry rate of both robots (Hz).', (0.1, 10000.0))),
+    'sighting_rate': (20.0, FieldDoc('Rate of both sighting topics (Hz).', (0.01, 10000.0))),
+    'process_noise': ((5e-3, 1e-5, 1e-5, 2e-2), FieldDoc(
+        'Noise density on the target twist (vx, vy, vz, wz), target frame (m^2/s, rad^2/s): '
+        "the paper's Q.", constraints='4 values >= 0')),
+    'position_noise': ((0.05, 0.05, 0.05), FieldDoc(
+        'Variances of the simulated relative position sensor (m^2).',
+        constraints='3 values >= 0')),
+    'range_bearing_noise': ((0.01, 0.0025, 0.0025), FieldDoc(
+        'Variances of simulated range (m^2), azimuth, elevation (rad^2).',
+        constraints='3 values >= 0')),
+    'local_odom_noise': ((0.0, 0.0, 0.0, 0.0), FieldDoc(
+        'Variances of the local robot\'s reported twist per sample ((m/s)^2, (rad/s)^2); also '
+        'published as the odometry twist covariance.', constraints='4 values >= 0')),
+    'target_odom_noise': ((0.0, 0.0, 0.0, 0.0), FieldDoc(
+        'As local_odom_noise, for the target robot.', constraints='4 values >= 0')),
+    'initial_state': ((2.0, 0.0, 0.5, 0.0), FieldDoc(
+        'True relative pose at the start: x, y, z (m), theta (rad).', constraints='4 values')),
+    'seed': (0, FieldDoc('Seed of the noise generator.', (0, 2 ** 31 - 1))),
+    'on_end': ('stop', FieldDoc(
+        "After duration: 'stop' exits the node, 'hold' stays up publishing nothing.",
+        constraints="'stop' or 'hold'")),
+    'wait_for_subscribers': (0, FieldDoc(
+        'Start the run only once local/odom has this many matched subscriptions.', (0, 1000))),
+    'local_frame': ('base_link', FieldDoc('Body frame of the local robot (sightings, truth).')),
+    'target_frame': ('target_base_link', FieldDoc('Body frame of the target robot.')),
+    'odom_frame': ('odom', FieldDoc('frame_id of both odometry messages.')),
+}
+
+
+def sim_parameters(node: Node) -> dict[str, Any]:
+    """Declare the simulator's parameters on the node and return their values.
+
+    Raises:
+        ParameterError: naming the parameter, for a bad type or range.
+    """
+    return {name: declare(node, name, default, doc)
+            for name, (default, doc) in SIM_PARAMETERS.items()}

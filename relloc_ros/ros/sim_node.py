@@ -1,0 +1,168 @@
+"""sim_node: the core simulator published live, on the node clock.
+
+Publishes (reliable)
+    local/odom, target/odom        nav_msgs/Odometry (twist with covariance)
+    range_bearing                  geometry_msgs/Vector3Stamped (range, azimuth, elevation)
+    relative_position              geometry_msgs/PointStamped
+    ground_truth/relative_pose     geometry_msgs/PoseStamped
+
+The whole run is simulated at start (relloc_ros.sim, seeded); a timer at the odometry rate on
+the node clock then publishes every message whose time has come, stamped with the start time
+plus its simulated time. With ``use_sim_time`` it follows /clock.
+"""
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped
+from nav_msgs.msg import Odometry
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from relloc_ros.core.errors import ConfigError
+from relloc_ros.ros import conversions
+from relloc_ros.ros.params import ParameterError, sim_parameters
+from relloc_ros.sim import SimConfig, SimResult, simulate, VelocitySchedule
+
+
+def schedule_from(params: dict[str, Any]) -> VelocitySchedule:
+    """Build the velocity schedule the parameters name."""
+    if params['scenario'] == 'custom':
+        return VelocitySchedule.from_flat(params['schedule'])
+    if params['scenario'] not in ('permanent', 'non_permanent'):
+        raise ConfigError(f"scenario: {params['scenario']!r} is not one of 'permanent', "
+                          "'non_permanent', 'custom'")
+    return VelocitySchedule.by_name(params['scenario'], params['duration'])
+
+
+def sim_config_from(params: dict[str, Any]) -> SimConfig:
+    """Build the simulator's config from the parameters."""
+    return SimConfig(duration_s=params['duration'], odom_rate_hz=params['odom_rate'],
+                     sighting_rate_hz=params['sighting_rate'],
+                     process_noise=params['process_noise'],
+                     position_noise=params['position_noise'],
+                     range_bearing_noise=params['range_bearing_noise'],
+                     local_odom_noise=params['local_odom_noise'],
+                     target_odom_noise=params['target_odom_noise'],
+                     initial_state=params['initial_state'])
+
+
+_LOCAL, _TARGET, _RB, _POS, _TRUTH = range(5)
+
+
+def message_plan(sim: SimResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Order every message of a run by stamp: (stamps_ns, kinds, row indices)."""
+    parts = [(sim.local_odom.stamps_ns, _LOCAL), (sim.target_odom.stamps_ns, _TARGET),
+             (sim.sighting_stamps_ns, _RB), (sim.sighting_stamps_ns, _POS),
+             (sim.truth_stamps_ns, _TRUTH)]
+    stamps = np.concatenate([s for s, _ in parts])
+    kinds = np.concatenate([np.full(s.size, k) for s, k in parts])
+    rows = np.concatenate([np.arange(s.size) for s, _ in parts])
+    order = np.argsort(stamps, kind='stable')
+    return stamps[order], kinds[order], rows[order]
+
+
+class SimNode(Node):
+    """Publishes a simulated run as it happens on the node clock."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        """Declare parameters, simulate the run, create publishers and the timer.
+
+        Raises:
+            ParameterError: a parameter is invalid (the message names it).
+        """
+        super().__init__('sim_node', **kwargs)
+        p = sim_parameters(self)
+        if p['on_end'] not in ('stop', 'hold'):
+            raise ParameterError(f"parameter 'on_end': {p['on_end']!r} is not one of 'stop', "
+                                 "'hold'")
+        try:
+            self.sim = simulate(schedule_from(p), sim_config_from(p),
+                                np.random.default_rng(p['seed']))
+        except ConfigError as err:
+            raise ParameterError(f'parameter {err}') from err
+        self._p = p
+        self._stamps, self._kinds, self._rows = message_plan(self.sim)
+        self._next = 0
+        self._t0: int | None = None
+        self.finished = False
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self._pubs = {
+            _LOCAL: self.create_publisher(Odometry, 'local/odom', qos),
+            _TARGET: self.create_publisher(Odometry, 'target/odom', qos),
+            _RB: self.create_publisher(Vector3Stamped, 'range_bearing', qos),
+            _POS: self.create_publisher(PointStamped, 'relative_position', qos),
+            _TRUTH: self.create_publisher(PoseStamped, 'ground_truth/relative_pose', qos),
+        }
+        self._timer = self.create_timer(1.0 / p['odom_rate'], self._on_tick)
+        self.get_logger().info(f"simulating {p['scenario']} for {p['duration']:g} s "
+                               f"(seed {p['seed']}), {self._stamps.size} messages")
+
+    @property
+    def stop_at_end(self) -> bool:
+        """Whether the node exits when the run is over (on_end: stop)."""
+        return bool(self._p['on_end'] == 'stop')
+
+    def _message(self, kind: int, row: int, t_ns: int) -> Any:
+        p, sim = self._p, self.sim
+        if kind in (_LOCAL, _TARGET):
+            odom = sim.local_odom if kind == _LOCAL else sim.target_odom
+            child = p['local_frame'] if kind == _LOCAL else p['target_frame']
+            return conversions.odometry(t_ns, odom.twist[row], odom.variance, p['odom_frame'],
+                                        child)
+        if kind == _RB:
+            return conversions.range_bearing_msg(t_ns, sim.range_bearing[row], p['local_frame'])
+        if kind == _POS:
+            return conversions.relative_position_msg(t_ns, sim.position[row], p['local_frame'])
+        return conversions.pose_stamped(t_ns, sim.truth[row], p['local_frame'])
+
+    def _on_tick(self) -> None:
+        now = self.get_clock().now().nanoseconds
+        if now == 0:
+            return  # sim time before the first /clock message
+        if self._t0 is None:
+            matched = self._pubs[_LOCAL].get_subscription_count()
+            if matched < self._p['wait_for_subscribers']:
+                return
+            self._t0 = now
+        elapsed = now - self._t0
+        n = self._stamps.size
+        while self._next < n and self._stamps[self._next] <= elapsed:
+            k = self._next
+            kind = int(self._kinds[k])
+            self._pubs[kind].publish(self._message(kind, int(self._rows[k]),
+                                                   self._t0 + int(self._stamps[k])))
+            self._next += 1
+        if self._next >= n and not self.finished:
+            self.finished = True
+            self._timer.cancel()
+            self.get_logger().info(f"run finished ({n} messages); on_end: {self._p['on_end']}")
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the simulator node; exit 0 at the end of the run (on_end stop), 1 on bad params."""
+    rclpy.init(args=args)
+    code = 0
+    node = None
+    try:
+        node = SimNode()
+        while rclpy.ok() and not (node.finished and node.stop_at_end):
+            rclpy.spin_once(node, timeout_sec=0.1)
+    except ParameterError as err:
+        print(f'sim_node: {err}', file=sys.stderr)
+        code = 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())
