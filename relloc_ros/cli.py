@@ -1,6 +1,7 @@
 """The ``relloc`` command: offline studies and tools around the estimator.
 
 Subcommands
+    demo    live demo: sim_node and estimator_node over DDS, scored against ground truth.
     mc      Monte Carlo study on the paper's simulated scenarios, a table per filter.
 """
 from __future__ import annotations
@@ -9,6 +10,7 @@ import argparse
 from collections.abc import Sequence
 import json
 import math
+import os
 import sys
 
 from relloc_ros.core.config import EstimatorConfig
@@ -100,6 +102,25 @@ def cmd_mc(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_demo(args: argparse.Namespace) -> int:
+    """Run ``relloc demo``."""
+    from pathlib import Path
+
+    from relloc_ros.ros.demo import format_result, run_demo
+    print(f'relloc demo: sim_node + estimator_node ({args.filter}, {args.model}) for '
+          f'{args.duration:g} s on ROS_DOMAIN_ID {args.domain_id}, localhost only ...',
+          file=sys.stderr)
+    result = run_demo(args.filter, args.model, args.duration, args.plot, args.domain_id,
+                      Path(args.log_dir))
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(format_result(result))
+        if args.plot:
+            print(f'wrote {args.plot}')
+    return 0
+
+
 def _positive_int(text: str) -> int:
     value = int(text)
     if value < 1:
@@ -118,6 +139,16 @@ def build_parser() -> argparse.ArgumentParser:
     """Build the argument parser of ``relloc``."""
     parser = argparse.ArgumentParser(prog='relloc', description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest='command', required=True)
+
+    demo = sub.add_parser('demo', help='live demo: simulator and estimator nodes over DDS')
+    demo.add_argument('--filter', choices=('iekf', 'ekf'), default='iekf')
+    demo.add_argument('--model', choices=('range_bearing', 'position'), default='range_bearing')
+    demo.add_argument('--duration', type=_positive_float, default=30.0, help='seconds')
+    demo.add_argument('--plot', metavar='FILE.png', default='relloc_demo.png')
+    demo.add_argument('--domain-id', type=int, default=int(os.environ.get('ROS_DOMAIN_ID', 42)))
+    demo.add_argument('--log-dir', default='log/demo', help='where the nodes write their logs')
+    demo.add_argument('--json', action='store_true', help='print one JSON object')
+    demo.set_defaults(func=cmd_demo)
 
     mc = sub.add_parser('mc', help='Monte Carlo study on simulated scenarios')
     mc.add_argument('--scenario', choices=SCENARIO_NAMES, default='permanent')

@@ -204,11 +204,11 @@ FIELD_DOCS: dict[str, FieldDoc] = {
     'local_frame': FieldDoc('frame_id of the published estimate (the local robot body frame).',
                             constraints='non-empty'),
     'range_bearing_form': FieldDoc(
-        'IEKF range-bearing update: converted (the paper\'s, to a position with noise J R J^T) '
+        "IEKF range-bearing update: converted (the paper's, to a position with noise J R J^T) "
         'or direct (raw innovation); the EKF always linearizes h directly.',
         constraints="'converted' or 'direct'"),
     'process_noise_mode': FieldDoc(
-        'Process noise source: fixed (process_noise), odometry (from the twists\' '
+        "Process noise source: fixed (process_noise), odometry (from the twists' "
         'variances, G Q_u G^T), auto (odometry when both odometries carry a variance).',
         constraints="'fixed', 'odometry' or 'auto'"),
     'local_twist_variance': FieldDoc(

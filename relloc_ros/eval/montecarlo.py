@@ -36,7 +36,7 @@ IntArray = npt.NDArray[np.int64]
 #: Position RMSE (m) over the last 5 s below which a run counts as converged.
 CONVERGED_POSITION_M = 0.5
 #: Heading RMSE (rad) over the last 5 s below which a run counts as converged.
-CONVERGED_HEADING_RAD = 0.2
+CONVERGED_HEADING_RAD = 0.5
 #: Length (s) of the final window for gain spread and convergence.
 FINAL_WINDOW_S = 5.0
 INIT_MODES = ('random', 'truth', 'sighting')

@@ -74,3 +74,54 @@ def plot_errors_and_gains(traces: Mapping[str, RunTrace], path: str, title: str 
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+def plot_live_run(truth_ns: np.ndarray, truth: np.ndarray, est_ns: np.ndarray,
+                  estimate: np.ndarray, covariance: np.ndarray, path: str,
+                  title: str = '') -> None:
+    """Write one PNG of a live run: trajectories in the local frame, errors with 3 sigma.
+
+    Args:
+        truth_ns: (K,) stamps of the true relative pose.
+        truth: (K, 4) true relative poses.
+        est_ns: (N,) stamps of the estimates.
+        estimate: (N, 4) estimates, local frame.
+        covariance: (N, 4, 4) their covariances.
+        path: output PNG path.
+        title: figure title.
+    """
+    from relloc_ros.eval import metrics
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5.5))
+    ax = axes[0]
+    ax.plot(truth[:, 0], truth[:, 1], 'k-', lw=1.5, label='true')
+    ax.plot(estimate[:, 0], estimate[:, 1], 'C1.', ms=2, label='estimated')
+    ax.plot([0.0], [0.0], 'k^', ms=9, label='local robot')
+    ax.set_xlabel('x (m), local frame')
+    ax.set_ylabel('y (m)')
+    ax.set_aspect('equal', adjustable='datalim')
+    ax.legend()
+    ax.grid(True, alpha=0.3)
+    ax.set_title('target in the local frame')
+    ref = metrics.interpolate_truth(est_ns, truth_ns, truth)
+    ok = ~np.isnan(ref[:, 0])
+    err = metrics.state_errors(ref[ok], estimate[ok])
+    t = (est_ns[ok] - est_ns[0]) * 1e-9
+    cov = covariance[ok]
+    ax = axes[1]
+    ax.semilogy(t, np.maximum(np.linalg.norm(err[:, :3], axis=1), 1e-6), 'C0',
+                label='|position error| (m)')
+    ax.semilogy(t, 3 * np.sqrt(np.trace(cov[:, :3, :3], axis1=1, axis2=2)), 'C0--',
+                label='3 sigma (m)')
+    ax.semilogy(t, np.maximum(np.degrees(np.abs(err[:, 3])), 1e-6), 'C3',
+                label='|heading error| (deg)')
+    ax.semilogy(t, np.degrees(3 * np.sqrt(cov[:, 3, 3])), 'C3--', label='3 sigma (deg)')
+    ax.set_xlabel('time (s)')
+    ax.legend(fontsize='small')
+    ax.grid(True, which='both', alpha=0.3)
+    ax.set_title('errors against ground truth')
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

@@ -76,8 +76,8 @@ def declare(node: Node, name: str, default: Any, doc: FieldDoc) -> Any:
     try:
         param = node.declare_parameter(name, value, descriptor(name, doc, ptype))
     except InvalidParameterTypeException as err:
-        hint = ' (write 2.0, not 2)' if ptype in (ParameterType.PARAMETER_DOUBLE,
-                                                    ParameterType.PARAMETER_DOUBLE_ARRAY) else ''
+        doubles = (ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_DOUBLE_ARRAY)
+        hint = ' (write 2.0, not 2)' if ptype in doubles else ''
         raise ParameterError(f"parameter '{name}': expected a {_TYPE_NAMES[ptype]}{hint}; "
                              f'{doc.constraints or doc.description}') from err
     except (InvalidParameterValueException, ParameterException) as err:
@@ -126,7 +126,7 @@ SIM_PARAMETERS: dict[str, tuple[Any, FieldDoc]] = {
         'Variances of simulated range (m^2), azimuth, elevation (rad^2).',
         constraints='3 values >= 0')),
     'local_odom_noise': ((0.0, 0.0, 0.0, 0.0), FieldDoc(
-        'Variances of the local robot\'s reported twist per sample ((m/s)^2, (rad/s)^2); also '
+        "Variances of the local robot's reported twist per sample ((m/s)^2, (rad/s)^2); also "
         'published as the odometry twist covariance.', constraints='4 values >= 0')),
     'target_odom_noise': ((0.0, 0.0, 0.0, 0.0), FieldDoc(
         'As local_odom_noise, for the target robot.', constraints='4 values >= 0')),

@@ -24,7 +24,7 @@ def share_file(relative: str) -> Path:
                                                  PackageNotFoundError)
         try:
             candidates.append(Path(get_package_share_directory(PACKAGE)) / relative)
-        except PackageNotFoundError:
+        except (PackageNotFoundError, OSError):  # OSError: AMENT_PREFIX_PATH not set
             pass
     except ImportError:
         pass

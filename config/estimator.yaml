@@ -1,0 +1,75 @@
+# Parameters of estimator_node (relloc_ros), every one at its default.
+#   ros2 run relloc_ros estimator_node --ros-args --params-file config/estimator.yaml
+#   ros2 launch relloc_ros sim_estimator.launch.py      (passes this file, then the overrides)
+# The names are the fields of relloc_ros.core.config.EstimatorConfig; the meanings below are
+# its FIELD_DOCS. The node declares typed parameters: write a double as 2.0, not 2 (an integer
+# for a double parameter is rejected), and exponents with a dot and a sign (1.0e-5), which YAML
+# readers other than rcl's also take as a number. Units and frames follow REP-103.
+estimator_node:
+  ros__parameters:
+    # Filter: the invariant EKF (paper section III) or the EKF (II-B).
+    # Allowed: 'iekf' or 'ekf'. Default: iekf.
+    filter: iekf
+    # Relative sensor: range/azimuth/elevation on topic range_bearing, or a relative position on
+    # topic relative_position.
+    # Allowed: 'range_bearing' or 'position'. Default: range_bearing.
+    measurement_model: range_bearing
+    # Rate of the predict/update/publish timer (Hz), on the node clock.
+    # Allowed: 0.1 to 1000. Default: 50.0.
+    frequency: 50.0
+    # Continuous-time noise density of (w_vx, w_vy, w_vz, w_w) on the target twist, target frame
+    # (m^2/s, m^2/s, m^2/s, rad^2/s); discrete covariance is this times dt.
+    # Allowed: 4 values >= 0. Default: [0.005, 1.0e-5, 1.0e-5, 0.02].
+    process_noise: [0.005, 1.0e-5, 1.0e-5, 0.02]
+    # Variances of range (m^2), azimuth (rad^2), elevation (rad^2).
+    # Allowed: 3 values > 0. Default: [0.01, 0.0025, 0.0025].
+    measurement_noise: [0.01, 0.0025, 0.0025]
+    # Variances of the relative position sensor x, y, z (m^2).
+    # Allowed: 3 values > 0. Default: [0.05, 0.05, 0.05].
+    position_noise: [0.05, 0.05, 0.05]
+    # Initial x, y, z (m) of the target in the local frame and relative heading theta (rad); with
+    # init_from_first_sighting only theta is used.
+    # Allowed: 4 values. Default: [1.0, 0.0, 0.0, 0.0].
+    initial_state: [1.0, 0.0, 0.0, 0.0]
+    # Variances of initial_state (m^2, m^2, m^2, rad^2).
+    # Allowed: 4 values > 0. Default: [1.0, 1.0, 1.0, 1.0].
+    initial_covariance: [1.0, 1.0, 1.0, 1.0]
+    # frame_id of the published estimate (the local robot body frame).
+    # Allowed: non-empty. Default: base_link.
+    local_frame: base_link
+    # IEKF range-bearing update: converted (the paper's, to a position with noise J R J^T) or
+    # direct (raw innovation); the EKF always linearizes h directly.
+    # Allowed: 'converted' or 'direct'. Default: converted.
+    range_bearing_form: converted
+    # Process noise source: fixed (process_noise), odometry (from the twists' variances, G Q_u
+    # G^T), auto (odometry when both odometries carry a variance).
+    # Allowed: 'fixed', 'odometry' or 'auto'. Default: auto.
+    process_noise_mode: auto
+    # Variances of the local twist (vx, vy, vz, wz) per odometry sample ((m/s)^2, (rad/s)^2), used
+    # when an Odometry message carries no twist covariance.
+    # Allowed: 4 values >= 0. Default: [0.0, 0.0, 0.0, 0.0].
+    local_twist_variance: [0.0, 0.0, 0.0, 0.0]
+    # As local_twist_variance, for the target robot.
+    # Allowed: 4 values >= 0. Default: [0.0, 0.0, 0.0, 0.0].
+    target_twist_variance: [0.0, 0.0, 0.0, 0.0]
+    # Density added to the odometry-derived process noise, target frame (units of process_noise):
+    # slip and timing errors the twist variances do not cover.
+    # Allowed: 4 values >= 0. Default: [0.0, 0.0, 0.0, 0.0].
+    process_noise_floor: [0.0, 0.0, 0.0, 0.0]
+    # Start at the first sighting (position from it, heading initial_state[3] with variance
+    # init_heading_variance) instead of at initial_state.
+    # Default: true.
+    init_from_first_sighting: true
+    # Heading variance (rad^2) when starting from a sighting; pi^2/3 is a uniform heading.
+    # Allowed: > 0. Default: 3.289868133696453 (pi^2/3).
+    init_heading_variance: 3.289868133696453
+    # Reject a sighting whose normalized innovation squared exceeds this (chi-square, 3 dof: 16.27
+    # is the 99.9% quantile); 0 disables the gate.
+    # Allowed: >= 0. Default: 0.0.
+    gate_threshold: 0.0
+    # Seconds without odometry or sightings before the node warns.
+    # Allowed: > 0. Default: 1.0.
+    sensor_timeout: 1.0
+    # Most inputs buffered between ticks; beyond it the oldest is dropped and counted.
+    # Allowed: 1 to 10000000. Default: 10000.
+    queue_limit: 10000

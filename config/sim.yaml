@@ -1,0 +1,64 @@
+# Parameters of sim_node (relloc_ros), every one at its default.
+#   ros2 run relloc_ros sim_node --ros-args --params-file config/sim.yaml -p duration:=60.0
+#   ros2 launch relloc_ros sim_estimator.launch.py      (passes this file)
+# The names and meanings are relloc_ros.ros.params.SIM_PARAMETERS. The node declares typed
+# parameters: write a double as 2.0, not 2 (an integer for a double parameter is rejected), and
+# exponents with a dot and a sign (1.0e-5). Units and frames follow REP-103.
+sim_node:
+  ros__parameters:
+    # Velocity schedule: the paper's 'permanent' or 'non_permanent' scenario, or 'custom' (from the
+    # schedule parameter).
+    # Allowed: 'permanent', 'non_permanent', 'custom'. Default: permanent.
+    scenario: permanent
+    # Custom schedule, rows of [t_start (s), vlx, vly, vlz (m/s), wl (rad/s), vix, viy, viz (m/s),
+    # wi (rad/s)] concatenated; used when scenario is custom.
+    # Allowed: a multiple of 9 values, first t_start 0, ascending. Default: [0.0, 0.0, 0.0, 0.0,
+    # 0.0, 0.0, 0.0, 0.0, 0.0].
+    schedule: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    # Length of the run (s).
+    # Allowed: > 0. Default: 30.0.
+    duration: 30.0
+    # Odometry rate of both robots (Hz).
+    # Allowed: 0.1 to 10000.0. Default: 100.0.
+    odom_rate: 100.0
+    # Rate of both sighting topics (Hz).
+    # Allowed: 0.01 to 10000.0. Default: 20.0.
+    sighting_rate: 20.0
+    # Noise density on the target twist (vx, vy, vz, wz), target frame (m^2/s, rad^2/s): the
+    # paper's Q.
+    # Allowed: 4 values >= 0. Default: [0.005, 1.0e-5, 1.0e-5, 0.02].
+    process_noise: [0.005, 1.0e-5, 1.0e-5, 0.02]
+    # Variances of the simulated relative position sensor (m^2).
+    # Allowed: 3 values >= 0. Default: [0.05, 0.05, 0.05].
+    position_noise: [0.05, 0.05, 0.05]
+    # Variances of simulated range (m^2), azimuth, elevation (rad^2).
+    # Allowed: 3 values >= 0. Default: [0.01, 0.0025, 0.0025].
+    range_bearing_noise: [0.01, 0.0025, 0.0025]
+    # Variances of the local robot's reported twist per sample ((m/s)^2, (rad/s)^2); also published
+    # as the odometry twist covariance.
+    # Allowed: 4 values >= 0. Default: [0.0, 0.0, 0.0, 0.0].
+    local_odom_noise: [0.0, 0.0, 0.0, 0.0]
+    # As local_odom_noise, for the target robot.
+    # Allowed: 4 values >= 0. Default: [0.0, 0.0, 0.0, 0.0].
+    target_odom_noise: [0.0, 0.0, 0.0, 0.0]
+    # True relative pose at the start: x, y, z (m), theta (rad).
+    # Allowed: 4 values. Default: [2.0, 0.0, 0.5, 0.0].
+    initial_state: [2.0, 0.0, 0.5, 0.0]
+    # Seed of the noise generator.
+    # Allowed: 0 to 2147483647. Default: 0.
+    seed: 0
+    # After duration: 'stop' exits the node, 'hold' stays up publishing nothing.
+    # Allowed: 'stop' or 'hold'. Default: stop.
+    on_end: stop
+    # Start the run only once local/odom has this many matched subscriptions.
+    # Allowed: 0 to 1000. Default: 0.
+    wait_for_subscribers: 0
+    # Body frame of the local robot (sightings, truth).
+    # Default: base_link.
+    local_frame: base_link
+    # Body frame of the target robot.
+    # Default: target_base_link.
+    target_frame: target_base_link
+    # frame_id of both odometry messages.
+    # Default: odom.
+    odom_frame: odom

@@ -1,0 +1,56 @@
+"""Simulator and estimator together: sim_node feeds estimator_node over DDS.
+
+    ros2 launch relloc_ros sim_estimator.launch.py
+    ros2 launch relloc_ros sim_estimator.launch.py filter:=ekf measurement_model:=position
+
+Both nodes read their installed params file (share/relloc_ros/config/sim.yaml and
+estimator.yaml); the launch arguments override the estimator's ``filter`` and
+``measurement_model``. The simulator publishes both sighting topics, so either model has its
+input. It waits for the estimator's local/odom subscription before starting the run, and exits
+at its end (on_end: stop); the estimator keeps running until the launch is interrupted.
+"""
+
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
+from launch_ros.actions import Node
+from launch_ros.substitutions import FindPackageShare
+
+PACKAGE = 'relloc_ros'
+
+
+def generate_launch_description():
+    """Declare the arguments and start sim_node and estimator_node with their params files."""
+    config_dir = PathJoinSubstitution([FindPackageShare(PACKAGE), 'config'])
+    filter_arg = DeclareLaunchArgument(
+        'filter', default_value='iekf', choices=['iekf', 'ekf'],
+        description='Estimator filter: the invariant EKF (iekf) or the EKF (ekf).')
+    model_arg = DeclareLaunchArgument(
+        'measurement_model', default_value='range_bearing',
+        choices=['range_bearing', 'position'],
+        description='Relative sensor the estimator uses: range_bearing or position.')
+    sim = Node(
+        package=PACKAGE,
+        executable='sim_node',
+        name='sim_node',
+        output='screen',
+        parameters=[
+            PathJoinSubstitution([config_dir, 'sim.yaml']),
+            # Start the run once the estimator listens, so it sees the first odometry.
+            {'wait_for_subscribers': 1},
+        ],
+    )
+    estimator = Node(
+        package=PACKAGE,
+        executable='estimator_node',
+        name='estimator_node',
+        output='screen',
+        parameters=[
+            PathJoinSubstitution([config_dir, 'estimator.yaml']),
+            {
+                'filter': LaunchConfiguration('filter'),
+                'measurement_model': LaunchConfiguration('measurement_model'),
+            },
+        ],
+    )
+    return LaunchDescription([filter_arg, model_arg, sim, estimator])

@@ -1,0 +1,202 @@
+"""Fixtures of the ROS tests: node processes and an in-process client, over real DDS.
+
+Every test gets its own ROS_DOMAIN_ID (:func:`ros_domain`), shared by the processes it starts
+(:class:`RosProcess`) and its rclpy client (:class:`RosClient`, in its own Context), so tests
+never hear each other. Discovery stays on localhost (ROS_AUTOMATIC_DISCOVERY_RANGE). Processes
+are stopped with SIGINT, then SIGTERM: SIGKILL would leave Fast DDS files in /dev/shm.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+import itertools
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+from typing import Any
+
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+#: Largest ROS_DOMAIN_ID that keeps the DDS ports valid on Linux.
+MAX_DOMAIN_ID = 232
+#: Domain ids for this pytest process: distinct per test, offset by the pid so that two suites
+#: running at once are unlikely to collide.
+_DOMAINS = itertools.count(100 + (os.getpid() % 50) * 2)
+#: Seconds a process gets to exit after SIGINT, then after SIGTERM.
+STOP_TIMEOUT_S = 5.0
+
+
+def next_domain_id() -> int:
+    """Return a ROS_DOMAIN_ID not used before by this pytest process."""
+    return next(_DOMAINS) % (MAX_DOMAIN_ID + 1)
+
+
+def ros_env(domain_id: int) -> dict[str, str]:
+    """Environment of a node process: its domain, localhost discovery, unbuffered output."""
+    env = dict(os.environ)
+    env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
+    env.pop('ROS_STATIC_PEERS', None)
+    env.pop('ROS_LOCALHOST_ONLY', None)
+    return env
+
+
+class RosProcess:
+    """One node process (``python -m relloc_ros.ros.<executable>``), output in files.
+
+    Args:
+        executable: module name in relloc_ros.ros, e.g. 'estimator_node'.
+        domain_id: its ROS_DOMAIN_ID.
+        log_dir: where its stdout and stderr go.
+        ros_args: what follows ``--ros-args`` (remaps ``-r``, parameters ``-p``).
+        name: label of the log files (defaults to the executable).
+    """
+
+    def __init__(self, executable: str, domain_id: int, log_dir: Path,
+                 ros_args: list[str] | None = None, name: str | None = None) -> None:
+        """Start the process."""
+        self.name = name or executable
+        self.stdout_path = log_dir / f'{self.name}.stdout.log'
+        self.stderr_path = log_dir / f'{self.name}.stderr.log'
+        self.command = [sys.executable, '-m', f'relloc_ros.ros.{executable}', '--ros-args',
+                        *(ros_args or [])]
+        with open(self.stdout_path, 'wb') as out, open(self.stderr_path, 'wb') as err:
+            self.popen = subprocess.Popen(self.command, env=ros_env(domain_id),
+                                          stdin=subprocess.DEVNULL, stdout=out, stderr=err)
+
+    @property
+    def returncode(self) -> int | None:
+        """Exit code, None while it runs."""
+        return self.popen.poll()
+
+    def output(self) -> str:
+        """Return everything it wrote so far, stdout then stderr."""
+        return (self.stdout_path.read_text(errors='replace')
+                + self.stderr_path.read_text(errors='replace'))
+
+    def wait(self, timeout: float) -> int:
+        """Wait for it to exit by itself; return its code (TimeoutExpired after timeout)."""
+        return self.popen.wait(timeout=timeout)
+
+    def stop(self) -> int:
+        """Stop it with SIGINT, SIGTERM if it ignores that, SIGKILL as the last resort."""
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            if self.popen.poll() is not None:
+                break
+            self.popen.send_signal(sig)
+            try:
+                self.popen.wait(timeout=STOP_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                continue
+        return self.popen.wait()
+
+    def report(self) -> str:
+        """Describe it for a failure message: command, exit code, output."""
+        return (f'$ {" ".join(self.command)}\n(exit code {self.returncode})\n'
+                f'{self.output()}')
+
+
+class RosClient:
+    """The test's own rclpy node, in a fresh Context on the test's domain.
+
+    Attributes:
+        node: the rclpy node ('test_client').
+        executor: a single-threaded executor spinning only this node.
+    """
+
+    def __init__(self, domain_id: int, name: str = 'test_client') -> None:
+        """Initialize a Context on the domain and create the node."""
+        self.domain_id = domain_id
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = Node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_for(self, seconds: float) -> None:
+        """Process callbacks for a while."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
+
+    def spin_until(self, predicate: Callable[[], Any], timeout: float,
+                   what: str = 'condition') -> Any:
+        """Process callbacks until predicate() is truthy; return its value.
+
+        Raises:
+            AssertionError: when timeout seconds pass first.
+        """
+        end = time.monotonic() + timeout
+        while True:
+            value = predicate()
+            if value:
+                return value
+            if time.monotonic() > end:
+                raise AssertionError(f'timed out after {timeout:g} s waiting for {what}')
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def call(self, client: Any, request: Any, timeout: float = 10.0) -> Any:
+        """Call a service once it is available and return the response."""
+        self.spin_until(client.service_is_ready, timeout, f'service {client.srv_name}')
+        future = client.call_async(request)
+        self.spin_until(future.done, timeout, f'response of {client.srv_name}')
+        return future.result()
+
+    def close(self) -> None:
+        """Destroy the node and shut the Context down."""
+        self.executor.shutdown()
+        self.node.destroy_node()
+        if self.context.ok():
+            rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture
+def ros_domain() -> int:
+    """Give the ROS_DOMAIN_ID of this test."""
+    return next_domain_id()
+
+
+@pytest.fixture
+def ros_client(ros_domain: int) -> Iterator[RosClient]:
+    """Give an rclpy client node on the test's domain, closed after the test."""
+    client = RosClient(ros_domain)
+    yield client
+    client.close()
+
+
+@pytest.fixture
+def ros_process(request: pytest.FixtureRequest, ros_domain: int,
+                tmp_path: Path) -> Iterator[Callable[..., RosProcess]]:
+    """Give a factory ``start(executable, *ros_args, name=None)`` of node processes.
+
+    Every process started is stopped after the test (SIGINT first); when the test fails, the
+    output of each is attached to the report.
+    """
+    started: list[RosProcess] = []
+    request.node.ros_processes = started
+
+    def start(executable: str, *ros_args: str, name: str | None = None) -> RosProcess:
+        label = name or f'{executable}-{len(started)}'
+        proc = RosProcess(executable, ros_domain, tmp_path, list(ros_args), label)
+        started.append(proc)
+        return proc
+
+    yield start
+    for proc in started:
+        proc.stop()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) -> Iterator[None]:
+    """Attach the output of the test's node processes to a failed test's report."""
+    outcome = yield
+    report = outcome.get_result()
+    if report.failed:
+        for proc in getattr(item, 'ros_processes', []):
+            report.sections.append((f'ROS process {proc.name}', proc.report()))
