@@ -12,5 +12,6 @@ def pytest_configure(config):
         'flake8: flake8 compliance, as ament_flake8 checks it',
         'pep257: docstring style, as ament_pep257 checks it',
         'ros: starts ROS processes that talk over DDS (each test uses its own ROS_DOMAIN_ID)',
+        'colcon: builds the package with colcon in a temporary workspace',
     ):
         config.addinivalue_line('markers', marker)

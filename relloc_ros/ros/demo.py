@@ -49,7 +49,7 @@ def run_demo(filter_name: str, model: str, duration: float, plot: str | None,
     from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
     from nav_msgs.msg import Odometry
     from relloc_ros.eval import metrics
-    from relloc_ros.ros import conversions
+    from relloc_ros import conversions
     from relloc_ros.ros.paths import share_file
 
     def params_file(name: str) -> list[str]:
@@ -137,8 +137,8 @@ def format_result(r: dict[str, Any]) -> str:
         ('position RMSE, 2nd half', f"{r['position_rmse_m']:.3f} m"),
         ('heading RMSE, 2nd half', f"{r['heading_rmse_deg']:.2f} deg"),
         ('final position error', f"{r['final_position_error_m']:.3f} m"),
-        ('mean NEES (dof 4), 2nd half', f"{r['nees_mean']:.2f} "
-                                         f"({100 * r['nees_in_95']:.0f}% inside 95% bound)"),
+        ('mean NEES (dof 4), 2nd half',
+         f"{r['nees_mean']:.2f} ({100 * r['nees_in_95']:.0f}% inside 95% bound)"),
         ('estimator CPU', f"{100 * r['estimator_cpu']:.1f}% of one core"),
     ]
     width = max(len(k) for k, _ in rows)

@@ -24,9 +24,9 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from relloc_ros import conversions
 from relloc_ros.core.config import MeasurementModel
 from relloc_ros.core.estimator import RelativeEstimator, Robot, SightingStatus
-from relloc_ros.ros import conversions
 from relloc_ros.ros.params import estimator_config, ParameterError
 
 #: Seconds between repeats of the same warning.

@@ -22,8 +22,8 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from relloc_ros import conversions
 from relloc_ros.core.errors import ConfigError
-from relloc_ros.ros import conversions
 from relloc_ros.ros.params import ParameterError, sim_parameters
 from relloc_ros.sim import SimConfig, SimResult, simulate, VelocitySchedule
 

@@ -17,11 +17,16 @@ import sys
 import time
 from typing import Any
 
+from geometry_msgs.msg import PointStamped
+from nav_msgs.msg import Odometry
+import numpy as np
 import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from relloc_ros.ros import conversions
 
 #: Largest ROS_DOMAIN_ID that keeps the DDS ports valid on Linux.
 MAX_DOMAIN_ID = 232
@@ -30,6 +35,8 @@ MAX_DOMAIN_ID = 232
 _DOMAINS = itertools.count(100 + (os.getpid() % 50) * 2)
 #: Seconds a process gets to exit after SIGINT, then after SIGTERM.
 STOP_TIMEOUT_S = 5.0
+#: QoS of the client's subscriptions: reliable, deep enough to keep a whole run.
+RELIABLE_DEEP = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def next_domain_id() -> int:
@@ -102,6 +109,12 @@ class RosProcess:
                 f'{self.output()}')
 
 
+class Received(list):  # type: ignore[type-arg]
+    """Messages received on one subscription, in arrival order (``subscription``: its handle)."""
+
+    subscription: Any = None
+
+
 class RosClient:
     """The test's own rclpy node, in a fresh Context on the test's domain.
 
@@ -141,6 +154,23 @@ class RosClient:
                 raise AssertionError(f'timed out after {timeout:g} s waiting for {what}')
             self.executor.spin_once(timeout_sec=0.05)
 
+    def collect(self, msg_type: Any, topic: str, qos: QoSProfile | None = None) -> Received:
+        """Subscribe to a topic (reliable, deep queue by default); return the growing list."""
+        received = Received()
+        received.subscription = self.node.create_subscription(msg_type, topic, received.append,
+                                                              qos or RELIABLE_DEEP)
+        return received
+
+    def wait_publisher(self, received: Received, timeout: float = 15.0) -> None:
+        """Spin until the subscription behind ``received`` has a matched publisher."""
+        sub = received.subscription
+        self.spin_until(lambda: sub.get_publisher_count() > 0, timeout,
+                        f'a publisher of {sub.topic_name}')
+
+    def now_ns(self) -> int:
+        """Return the client's clock (system time) in ns."""
+        return self.node.get_clock().now().nanoseconds
+
     def call(self, client: Any, request: Any, timeout: float = 10.0) -> Any:
         """Call a service once it is available and return the response."""
         self.spin_until(client.service_is_ready, timeout, f'service {client.srv_name}')
@@ -154,6 +184,53 @@ class RosClient:
         self.node.destroy_node()
         if self.context.ok():
             rclpy.shutdown(context=self.context)
+
+
+class EstimatorInputs:
+    """Publishers of an estimator's inputs on the client: both odometries, position sightings.
+
+    Args:
+        client: the test's client.
+        namespace: prefix of the topics ('' for the root, '/robot1', ...).
+        odom_reliability: reliability of the two odometry publishers.
+        sighting_reliability: reliability of the relative_position publisher.
+    """
+
+    def __init__(self, client: RosClient, namespace: str = '',
+                 odom_reliability: ReliabilityPolicy = ReliabilityPolicy.RELIABLE,
+                 sighting_reliability: ReliabilityPolicy = ReliabilityPolicy.RELIABLE) -> None:
+        """Create the three publishers."""
+        node = client.node
+        self.client = client
+        odom_qos = QoSProfile(depth=10, reliability=odom_reliability)
+        self.local = node.create_publisher(Odometry, f'{namespace}/local/odom', odom_qos)
+        self.target = node.create_publisher(Odometry, f'{namespace}/target/odom', odom_qos)
+        self.sighting = node.create_publisher(
+            PointStamped, f'{namespace}/relative_position',
+            QoSProfile(depth=10, reliability=sighting_reliability))
+
+    def wait_matched(self, timeout: float = 15.0) -> None:
+        """Spin until every publisher has a matched subscription (the estimator's)."""
+        pubs = (self.local, self.target, self.sighting)
+        self.client.spin_until(lambda: all(p.get_subscription_count() > 0 for p in pubs),
+                               timeout, f'subscribers of {[p.topic_name for p in pubs]}')
+
+    def publish(self, stamp_ns: int, position: Any | None,
+                target_twist: Any = (0.0, 0.0, 0.0, 0.0),
+                local_twist: Any = (0.0, 0.0, 0.0, 0.0)) -> None:
+        """Publish a sighting (unless position is None), then both odometries, all at stamp_ns.
+
+        Twists are [vx, vy, vz, wz] in each robot's body frame, without covariance.
+        """
+        if position is not None:
+            self.sighting.publish(conversions.relative_position_msg(
+                stamp_ns, np.asarray(position, dtype=np.float64), 'base_link'))
+        zero = np.zeros(4)
+        self.local.publish(conversions.odometry(
+            stamp_ns, np.asarray(local_twist, dtype=np.float64), zero, 'odom', 'base_link'))
+        self.target.publish(conversions.odometry(
+            stamp_ns, np.asarray(target_twist, dtype=np.float64), zero, 'odom',
+            'target_base_link'))
 
 
 @pytest.fixture
@@ -190,6 +267,12 @@ def ros_process(request: pytest.FixtureRequest, ros_domain: int,
     yield start
     for proc in started:
         proc.stop()
+
+
+@pytest.fixture
+def estimator_inputs(ros_client: RosClient) -> Callable[..., EstimatorInputs]:
+    """Give a factory of :class:`EstimatorInputs` on the test's client."""
+    return lambda **kwargs: EstimatorInputs(ros_client, **kwargs)
 
 
 @pytest.hookimpl(hookwrapper=True)

@@ -1,0 +1,267 @@
+"""Offline evaluation of the estimator on a bag, through the node's per-tick code path.
+
+The node buffers each message as it arrives and, on every timer tick at ``frequency`` Hz,
+calls ``RelativeEstimator.advance(now)`` and publishes ``estimate_at(now)``. Offline, a bag's
+log times stand in for arrival times: ticks fall at ``t0 + k / frequency`` from the first
+message, each tick first hands over every message logged up to it, in log-time order, then
+advances and records the estimate. The recorded estimates are scored against
+``/ground_truth/relative_pose`` interpolated at the estimate stamps (when the bag has it).
+
+``--estimate-topic`` scores an estimator's recorded output instead (e.g. a node's
+``/relative_pose`` recorded while the bag played), with the same metrics.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import time
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from relloc_ros import conversions
+from relloc_ros.core.config import EstimatorConfig, MeasurementModel
+from relloc_ros.core.errors import BagError
+from relloc_ros.core.estimator import RelativeEstimator, Robot, SightingStatus
+from relloc_ros.eval import metrics
+from relloc_ros.eval.bags import BagReader, TOPIC_TYPES
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+TRUTH_TOPIC = '/ground_truth/relative_pose'
+_ODOM, _SIGHTING = 0, 1
+_SIGHTING_TOPICS = {MeasurementModel.RANGE_BEARING: '/range_bearing',
+                    MeasurementModel.POSITION: '/relative_position'}
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class BagData:
+    """What the evaluation needs from a bag, decoded once.
+
+    Attributes:
+        log_ns: (N,) log times of the input messages, ascending.
+        kinds: (N,) 0 odometry, 1 sighting.
+        robots: (N,) Robot of an odometry row (-1 for sightings).
+        stamps_ns: (N,) header stamps.
+        values: (N, 4) twist [vx, vy, vz, wz] or sighting (3 values, then 0).
+        variances: (N, 4) twist variances (NaN where the message carries none).
+        truth_ns, truth: ground truth stamps (K,) and poses (K, 4); empty when absent.
+        messages: number of messages read (all topics the evaluation uses).
+        ignored: topic -> count of messages on topics the evaluation does not use.
+    """
+
+    log_ns: IntArray
+    kinds: npt.NDArray[np.int8]
+    robots: npt.NDArray[np.int8]
+    stamps_ns: IntArray
+    values: FloatArray
+    variances: FloatArray
+    truth_ns: IntArray
+    truth: FloatArray
+    messages: int
+    ignored: dict[str, int]
+
+
+def load_bag(path: str | os.PathLike[str], model: MeasurementModel) -> BagData:
+    """Decode the inputs of one measurement model and the ground truth from a bag.
+
+    Raises:
+        BagError: unreadable bag, or a bag without odometry or sightings for the model.
+    """
+    sighting_topic = _SIGHTING_TOPICS[model]
+    used = {'/local/odom', '/target/odom', sighting_topic, TRUTH_TOPIC}
+    log, kinds, robots, stamps, values, variances = [], [], [], [], [], []
+    truth_ns, truth = [], []
+    ignored: dict[str, int] = {}
+    count = 0
+    with BagReader(path) as reader:
+        info = reader.info()
+        for topic, (msgtype, n) in info.topics.items():
+            if topic in used and msgtype != TOPIC_TYPES[topic]:
+                raise BagError(f'{path}: {topic} has type {msgtype}, expected '
+                               f'{TOPIC_TYPES[topic]}')
+            if topic not in used:
+                ignored[topic] = n
+        for topic, t, msg in reader.messages(used):
+            count += 1
+            if topic == TRUTH_TOPIC:
+                s, x = conversions.pose_from_msg(msg)
+                truth_ns.append(s)
+                truth.append(x)
+                continue
+            log.append(t)
+            if topic == sighting_topic:
+                read = (conversions.range_bearing if model is MeasurementModel.RANGE_BEARING
+                        else conversions.relative_position)
+                s, z, _ = read(msg)
+                kinds.append(_SIGHTING)
+                robots.append(-1)
+                values.append([z[0], z[1], z[2], 0.0])
+                variances.append([math.nan] * 4)
+            else:
+                s, tw, var = conversions.odometry_twist(msg)
+                kinds.append(_ODOM)
+                robots.append(int(Robot.LOCAL if topic == '/local/odom' else Robot.TARGET))
+                values.append(tw)
+                variances.append(var if var is not None else [math.nan] * 4)
+            stamps.append(s)
+    if not any(k == _ODOM for k in kinds):
+        raise BagError(f'{path}: no odometry on /local/odom or /target/odom')
+    if not any(k == _SIGHTING for k in kinds):
+        raise BagError(f'{path}: no sightings on {sighting_topic} (measurement_model '
+                       f'{model.value})')
+    order = np.argsort(np.array(log, dtype=np.int64), kind='stable')
+    t_order = np.argsort(np.array(truth_ns, dtype=np.int64), kind='stable')
+    return BagData(
+        np.array(log, dtype=np.int64)[order], np.array(kinds, dtype=np.int8)[order],
+        np.array(robots, dtype=np.int8)[order], np.array(stamps, dtype=np.int64)[order],
+        np.array(values, dtype=np.float64).reshape(-1, 4)[order],
+        np.array(variances, dtype=np.float64).reshape(-1, 4)[order],
+        np.array(truth_ns, dtype=np.int64)[t_order],
+        np.array(truth, dtype=np.float64).reshape(-1, 4)[t_order], count, ignored)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class EvalTrace:
+    """Estimates of one run over a bag: stamps (N,), states (N, 4), covariances (N, 4, 4)."""
+
+    stamps_ns: IntArray
+    estimate: FloatArray
+    covariance: FloatArray
+    updates: int
+    rejected: int
+    counters: dict[str, int]
+    gain_stamps_ns: IntArray
+    gains: FloatArray
+
+
+def run_on_bag(data: BagData, config: EstimatorConfig) -> EvalTrace:
+    """Run one filter over decoded bag data, tick by tick as the node does."""
+    est = RelativeEstimator(config)
+    period = int(round(1e9 / config.frequency))
+    t0 = int(data.log_ns[0])
+    end = int(data.log_ns[-1])
+    n_ticks = (end - t0) // period + 1
+    stamps = np.empty(n_ticks, dtype=np.int64)
+    xs = np.empty((n_ticks, 4))
+    ps = np.empty((n_ticks, 4, 4))
+    g_stamps: list[int] = []
+    gains: list[FloatArray] = []
+    updates = rejected = 0
+    k = 0
+    i = 0
+    n = data.log_ns.size
+    log_ns, kinds, robots = data.log_ns, data.kinds, data.robots
+    stamps_ns, values, variances = data.stamps_ns, data.values, data.variances
+    model = config.measurement_model
+    for tick in range(n_ticks):
+        now = t0 + tick * period
+        while i < n and log_ns[i] <= now:
+            if kinds[i] == _ODOM:
+                var = variances[i]
+                est.add_odometry(Robot(int(robots[i])), int(stamps_ns[i]), values[i],
+                                 None if math.isnan(var[0]) else var)
+            else:
+                est.add_sighting(int(stamps_ns[i]), values[i, :3], model)
+            i += 1
+        for out in est.advance(now):
+            if out.status is SightingStatus.ACCEPTED and out.result is not None:
+                updates += 1
+                g_stamps.append(out.stamp_ns)
+                gains.append(out.result.gain)
+            elif out.status is not SightingStatus.INITIALIZED:
+                rejected += 1
+        e = est.estimate_at(now)
+        if e is not None:
+            stamps[k] = e.stamp_ns
+            xs[k] = e.state
+            ps[k] = e.covariance
+            k += 1
+    return EvalTrace(stamps[:k], xs[:k], ps[:k], updates, rejected, dict(est.counters),
+                     np.array(g_stamps, dtype=np.int64), np.array(gains).reshape(-1, 4, 3))
+
+
+def load_estimates(path: str | os.PathLike[str],
+                   topic: str) -> tuple[IntArray, FloatArray, FloatArray]:
+    """Read an estimator's recorded output (PoseWithCovarianceStamped) from a bag.
+
+    Raises:
+        BagError: the topic is missing or not a PoseWithCovarianceStamped.
+    """
+    with BagReader(path) as reader:
+        info = reader.info()
+        if topic not in info.topics:
+            raise BagError(f'{path}: no topic {topic}; topics: {", ".join(sorted(info.topics))}')
+        if info.topics[topic][0] != TOPIC_TYPES['/relative_pose']:
+            raise BagError(f'{path}: {topic} is a {info.topics[topic][0]}, expected '
+                           f'{TOPIC_TYPES["/relative_pose"]}')
+        rows = [(conversions.pose_from_msg(m), conversions.covariance_from_msg(m))
+                for _, _, m in reader.messages([topic])]
+    stamps = np.array([r[0][0] for r in rows], dtype=np.int64)
+    order = np.argsort(stamps, kind='stable')
+    return (stamps[order], np.array([r[0][1] for r in rows]).reshape(-1, 4)[order],
+            np.array([r[1] for r in rows]).reshape(-1, 4, 4)[order])
+
+
+def score(stamps_ns: IntArray, estimate: FloatArray, covariance: FloatArray,
+          truth_ns: IntArray, truth: FloatArray) -> dict[str, Any]:
+    """Score estimates against the ground truth interpolated at their stamps.
+
+    Returns:
+        position_rmse_m, heading_rmse_deg, nees_mean (dof 4), nees_in_95 (fraction below the
+        95% chi-square quantile), scored (estimates inside the truth's time span); None for
+        every figure when there is no ground truth to score against.
+    """
+    empty = {'position_rmse_m': None, 'heading_rmse_deg': None, 'nees_mean': None,
+             'nees_in_95': None, 'scored': 0}
+    if truth_ns.size < 2 or stamps_ns.size == 0:
+        return empty
+    ref = metrics.interpolate_truth(stamps_ns, truth_ns, truth)
+    ok = ~np.isnan(ref[:, 0])
+    if not np.any(ok):
+        return empty
+    err = metrics.state_errors(ref[ok], estimate[ok])
+    nees = metrics.nees(err, covariance[ok])
+    return {'position_rmse_m': metrics.position_rmse(err),
+            'heading_rmse_deg': math.degrees(metrics.heading_rmse(err)),
+            'nees_mean': float(np.mean(nees)),
+            'nees_in_95': metrics.fraction_inside(nees, 4, 0.95), 'scored': int(ok.sum())}
+
+
+def evaluate(path: str | os.PathLike[str], configs: dict[str, EstimatorConfig],
+             estimate_topic: str | None = None) -> dict[str, Any]:
+    """Run (or score) every configuration on a bag; the result of ``relloc eval --json``.
+
+    Returns:
+        ``{"<label>": {position_rmse_m, heading_rmse_deg, nees_mean, nees_in_95, updates,
+        ...}, "messages": N, "seconds": s, "has_ground_truth": bool}``.
+    """
+    out: dict[str, Any] = {}
+    start = time.perf_counter()
+    messages = 0
+    has_truth = False
+    cache: dict[MeasurementModel, BagData] = {}
+    for label, cfg in configs.items():
+        if cfg.measurement_model not in cache:
+            cache[cfg.measurement_model] = load_bag(path, cfg.measurement_model)
+        data = cache[cfg.measurement_model]
+        has_truth = data.truth_ns.size >= 2
+        if estimate_topic is not None:
+            stamps, est, cov = load_estimates(path, estimate_topic)
+            out[label] = {**score(stamps, est, cov, data.truth_ns, data.truth),
+                          'updates': None, 'estimates': int(stamps.size)}
+            messages = data.messages + int(stamps.size)
+            break
+        trace = run_on_bag(data, cfg)
+        messages += data.messages
+        out[label] = {**score(trace.stamps_ns, trace.estimate, trace.covariance,
+                              data.truth_ns, data.truth),
+                      'updates': trace.updates, 'rejected': trace.rejected,
+                      'estimates': int(trace.stamps_ns.size)}
+    seconds = time.perf_counter() - start
+    out['messages'] = messages
+    out['seconds'] = seconds
+    out['has_ground_truth'] = has_truth
+    return out

@@ -1,0 +1,82 @@
+"""sim_node -> estimator_node -> test client, over DDS: the estimate converges to the truth.
+
+For each filter (iekf, ekf) and measurement model (range_bearing, position) a simulated run is
+published by sim_node, estimated by estimator_node, and compared by this client with the
+simulator's ground truth, stamp by stamp (:func:`relloc_ros.eval.metrics.interpolate_truth`).
+Tolerances and the run length are in tolerances.yaml beside this file.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+import numpy as np
+import pytest
+from relloc_ros.eval import metrics
+from relloc_ros.ros import conversions
+import yaml
+
+TOLERANCES = yaml.safe_load((Path(__file__).parent / 'tolerances.yaml').read_text())
+RUN = TOLERANCES['end_to_end']
+#: Wall seconds allowed beyond the run's duration for start-up and shut-down.
+SLACK_S = 30.0
+
+
+def _stack(messages: list) -> tuple[np.ndarray, np.ndarray]:
+    pairs = [conversions.pose_from_msg(m) for m in messages]
+    stamps = np.array([t for t, _ in pairs], dtype=np.int64)
+    states = np.array([x for _, x in pairs], dtype=np.float64).reshape(-1, 4)
+    return stamps, states
+
+
+def _check_estimates(estimates: list) -> None:
+    """Every estimate: frame base_link, finite, covariance SPD; stamps strictly increasing."""
+    stamps, states = _stack(estimates)
+    assert all(m.header.frame_id == 'base_link' for m in estimates)
+    assert np.all(np.isfinite(states))
+    assert np.all(np.diff(stamps) > 0), 'estimate stamps are not strictly increasing'
+    for m in estimates:
+        cov = conversions.covariance_from_msg(m)
+        assert np.all(np.isfinite(cov))
+        np.testing.assert_allclose(cov, cov.T, rtol=1e-9, atol=1e-15)
+        assert np.linalg.eigvalsh(cov).min() > 0.0, f'covariance not positive definite: {cov}'
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('case', list(RUN['cases']))
+def test_estimate_converges_to_ground_truth(case, ros_client, ros_process):
+    filter_name, model = case.split('-')
+    tolerance = RUN['cases'][case]
+    duration = float(RUN['duration'])
+    estimates = ros_client.collect(PoseWithCovarianceStamped, 'relative_pose')
+    truth = ros_client.collect(PoseStamped, 'ground_truth/relative_pose')
+
+    estimator = ros_process('estimator_node', '-p', f'filter:={filter_name}',
+                            '-p', f'measurement_model:={model}', name='estimator_node')
+    ros_client.wait_publisher(estimates)
+    # The sim starts its clock once local/odom has a subscriber: the estimator's.
+    sim = ros_process('sim_node', '-p', f'duration:={duration}', '-p', 'wait_for_subscribers:=1',
+                      name='sim_node')
+    ros_client.spin_until(lambda: sim.returncode is not None, duration + SLACK_S,
+                          'the end of the simulated run')
+    assert sim.returncode == 0
+    ros_client.spin_for(0.2)
+    assert estimator.stop() == 0, 'estimator_node did not exit cleanly on SIGINT'
+
+    assert estimates, 'no estimate received'
+    _check_estimates(estimates)
+    truth_ns, truth_x = _stack(truth)
+    assert truth_ns.size > 0 and (truth_ns[-1] - truth_ns[0]) * 1e-9 >= 0.9 * duration, \
+        'the ground truth does not cover the run'
+    est_ns, est_x = _stack(estimates)
+    expected = metrics.interpolate_truth(est_ns, truth_ns, truth_x)
+    middle = truth_ns[0] + (truth_ns[-1] - truth_ns[0]) // 2
+    second_half = np.isfinite(expected[:, 0]) & (est_ns >= middle)
+    assert second_half.sum() >= RUN['min_estimates']
+    errors = metrics.state_errors(expected[second_half], est_x[second_half])
+    position = metrics.position_rmse(errors)
+    heading = metrics.heading_rmse(errors)
+    print(f'{case}: position RMSE {position:.4f} m, heading RMSE {heading:.4f} rad over '
+          f'{second_half.sum()} estimates')
+    assert position < tolerance['position_rmse']
+    assert heading < tolerance['heading_rmse']

@@ -1,0 +1,208 @@
+"""config/estimator.yaml and config/sim.yaml: complete, commented, and accepted by the nodes.
+
+The files are ROS 2 params files holding every parameter at its default. They are checked
+against the parameter definitions (FIELD_DOCS and EstimatorConfig for the estimator,
+SIM_PARAMETERS for the simulator), then handed to the real nodes with ``--params-file``.
+"""
+
+import os
+from pathlib import Path
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+from rcl_interfaces.msg import ParameterType
+from relloc_ros.core.config import EstimatorConfig, FIELD_DOCS
+from relloc_ros.ros.params import ros_default, SIM_PARAMETERS
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+ESTIMATOR_YAML = ROOT / 'config' / 'estimator.yaml'
+SIM_YAML = ROOT / 'config' / 'sim.yaml'
+#: ROS_DOMAIN_IDs of the node processes started here (one per test).
+ESTIMATOR_DOMAIN, SIM_DOMAIN = 181, 182
+
+
+def estimator_defaults():
+    """Name -> default of every estimator parameter, as EstimatorConfig holds it."""
+    defaults = EstimatorConfig()
+    return {name: getattr(defaults, name) for name in EstimatorConfig.field_names()}
+
+
+def sim_defaults():
+    """Name -> default of every simulator parameter."""
+    return {name: default for name, (default, _) in SIM_PARAMETERS.items()}
+
+
+# (file, node name, parameter name -> config default)
+FILES = [
+    pytest.param(ESTIMATOR_YAML, 'estimator_node', estimator_defaults(), id='estimator'),
+    pytest.param(SIM_YAML, 'sim_node', sim_defaults(), id='sim'),
+]
+
+
+def params_of(path, node):
+    """Return the ros__parameters mapping of one node in a params file, checking the nesting."""
+    data = yaml.safe_load(path.read_text())
+    assert isinstance(data, dict) and list(data) == [node], f'{path.name}: top level {data!r}'
+    assert list(data[node]) == ['ros__parameters'], f'{path.name}: {list(data[node])}'
+    params = data[node]['ros__parameters']
+    assert isinstance(params, dict)
+    return params
+
+
+def test_estimator_parameter_sets_agree():
+    # The two definitions the estimator file is checked against name the same parameters.
+    assert set(FIELD_DOCS) == set(EstimatorConfig.field_names())
+
+
+@pytest.mark.parametrize(('path', 'node', 'defaults'), FILES)
+def test_file_has_exactly_the_parameters(path, node, defaults):
+    params = params_of(path, node)
+    assert sorted(params) == sorted(defaults), (
+        f'{path.name}: missing {sorted(set(defaults) - set(params))}, '
+        f'unknown {sorted(set(params) - set(defaults))}')
+
+
+@pytest.mark.parametrize(('path', 'node', 'defaults'), FILES)
+def test_every_parameter_has_a_comment_with_its_default(path, node, defaults):
+    lines = path.read_text().splitlines()
+    key_line = re.compile(r'^(\s+)([A-Za-z_]\w*)\s*:')
+    seen = set()
+    for number, line in enumerate(lines):
+        match = key_line.match(line)
+        if not match or match.group(2) not in defaults or len(match.group(1)) < 4:
+            continue  # the node name and ros__parameters are not parameters
+        name = match.group(2)
+        seen.add(name)
+        comment = []
+        if '#' in line:
+            comment.append(line.split('#', 1)[1])
+        above = number - 1
+        while above >= 0 and lines[above].strip().startswith('#'):
+            comment.insert(0, lines[above].strip()[1:])
+            above -= 1
+        text = ' '.join(c.strip() for c in comment)
+        assert text, f'{path.name}:{number + 1}: {name} has no comment'
+        assert 'Default:' in text, f'{path.name}:{number + 1}: comment of {name} gives no default'
+    assert seen == set(defaults), f'{path.name}: key lines not found for {set(defaults) - seen}'
+
+
+def test_estimator_file_holds_the_defaults():
+    params = params_of(ESTIMATOR_YAML, 'estimator_node')
+    assert EstimatorConfig.from_mapping(params) == EstimatorConfig()
+
+
+def _is_type(value, ptype):
+    """Whether a YAML value has the type a parameter of ROS type ptype is declared with."""
+    if ptype == ParameterType.PARAMETER_STRING:
+        return isinstance(value, str)
+    if ptype == ParameterType.PARAMETER_BOOL:
+        return isinstance(value, bool)
+    if ptype == ParameterType.PARAMETER_INTEGER:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if ptype == ParameterType.PARAMETER_DOUBLE:
+        return isinstance(value, float)  # an int here is rejected by the typed declaration
+    if ptype == ParameterType.PARAMETER_DOUBLE_ARRAY:
+        return isinstance(value, list) and all(isinstance(v, float) for v in value)
+    if ptype == ParameterType.PARAMETER_INTEGER_ARRAY:
+        return isinstance(value, list) and all(
+            isinstance(v, int) and not isinstance(v, bool) for v in value)
+    raise AssertionError(f'unexpected parameter type {ptype}')
+
+
+@pytest.mark.parametrize(('path', 'node', 'defaults'), FILES)
+def test_values_are_the_defaults_with_the_declared_types(path, node, defaults):
+    params = params_of(path, node)
+    for name, default in defaults.items():
+        expected, ptype = ros_default(default)
+        value = params[name]
+        assert _is_type(value, ptype), \
+            f'{path.name}: {name}: {value!r} ({type(value).__name__}) for ROS type {ptype}'
+        assert value == expected, f'{path.name}: {name} is {value!r}, default {expected!r}'
+
+
+# --- the nodes accept the files ---
+
+def node_command(executable):
+    """Return the console script next to this interpreter, or ``python -m`` if there is none."""
+    script = Path(sys.executable).parent / executable
+    if script.is_file() and os.access(script, os.X_OK):
+        return [str(script)]
+    return [sys.executable, '-m', f'relloc_ros.ros.{executable}']
+
+
+def node_env(domain_id):
+    """Environment of a node process: its own domain, discovery on this machine only."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
+    env.pop('ROS_STATIC_PEERS', None)
+    return env
+
+
+def run_until_line_then_interrupt(command, env, expected, up_s=2.0, timeout_s=20.0, cwd=None):
+    """Start a node, wait for a log line, let it run up_s more, SIGINT it; return (rc, output).
+
+    The process is stopped with SIGINT (SIGTERM if it ignores that), never SIGKILL.
+    """
+    proc = subprocess.Popen(command, env=env, cwd=cwd, stdin=subprocess.DEVNULL,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = []
+    seen = threading.Event()
+
+    def read():
+        for line in proc.stdout:
+            lines.append(line)
+            if expected in line:
+                seen.set()
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    try:
+        deadline = time.monotonic() + timeout_s
+        while not seen.is_set() and proc.poll() is None and time.monotonic() < deadline:
+            seen.wait(0.05)
+        still_up = False
+        if seen.is_set():
+            time.sleep(up_s)
+            still_up = proc.poll() is None
+    finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            if proc.poll() is None:
+                proc.send_signal(sig)
+                try:
+                    proc.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    pass
+        rc = proc.wait(timeout=10)
+        reader.join(timeout=5)
+    output = ''.join(lines)
+    assert seen.is_set(), f'no {expected!r} within {timeout_s:g} s (exit {rc}):\n{output}'
+    assert still_up, f'exited within {up_s:g} s of starting (exit {rc}):\n{output}'
+    return rc, output
+
+
+@pytest.mark.ros
+def test_estimator_node_runs_with_the_params_file():
+    command = node_command('estimator_node') + ['--ros-args', '--params-file',
+                                                str(ESTIMATOR_YAML)]
+    rc, output = run_until_line_then_interrupt(
+        command, node_env(ESTIMATOR_DOMAIN),
+        'iekf filter, range_bearing sightings, 50 Hz, process noise auto')
+    assert rc == 0, output
+
+
+@pytest.mark.ros
+def test_sim_node_runs_with_the_params_file_and_stops_by_itself():
+    command = node_command('sim_node') + ['--ros-args', '--params-file', str(SIM_YAML),
+                                          '-p', 'duration:=0.5']
+    done = subprocess.run(command, env=node_env(SIM_DOMAIN), stdin=subprocess.DEVNULL,
+                          capture_output=True, text=True, timeout=30)
+    output = done.stdout + done.stderr
+    assert done.returncode == 0, output
+    assert 'simulating permanent for 0.5 s (seed 0)' in output
+    assert 'run finished' in output
