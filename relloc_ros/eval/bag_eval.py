@@ -23,15 +23,15 @@ import numpy.typing as npt
 from relloc_ros import conversions
 from relloc_ros.core.config import EstimatorConfig, MeasurementModel
 from relloc_ros.core.errors import BagError
-from relloc_ros.core.estimator import RelativeEstimator, Robot, SightingStatus
+from relloc_ros.core.estimator import Robot
 from relloc_ros.eval import metrics
 from relloc_ros.eval.bags import BagReader, TOPIC_TYPES
+from relloc_ros.eval.replay import InputEvents, ODOMETRY, replay, SIGHTING, Trace
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
 TRUTH_TOPIC = '/ground_truth/relative_pose'
-_ODOM, _SIGHTING = 0, 1
 _SIGHTING_TOPICS = {MeasurementModel.RANGE_BEARING: '/range_bearing',
                     MeasurementModel.POSITION: '/relative_position'}
 
@@ -41,23 +41,13 @@ class BagData:
     """What the evaluation needs from a bag, decoded once.
 
     Attributes:
-        log_ns: (N,) log times of the input messages, ascending.
-        kinds: (N,) 0 odometry, 1 sighting.
-        robots: (N,) Robot of an odometry row (-1 for sightings).
-        stamps_ns: (N,) header stamps.
-        values: (N, 4) twist [vx, vy, vz, wz] or sighting (3 values, then 0).
-        variances: (N, 4) twist variances (NaN where the message carries none).
+        inputs: odometry and sightings of one measurement model, in log-time order.
         truth_ns, truth: ground truth stamps (K,) and poses (K, 4); empty when absent.
         messages: number of messages read (all topics the evaluation uses).
         ignored: topic -> count of messages on topics the evaluation does not use.
     """
 
-    log_ns: IntArray
-    kinds: npt.NDArray[np.int8]
-    robots: npt.NDArray[np.int8]
-    stamps_ns: IntArray
-    values: FloatArray
-    variances: FloatArray
+    inputs: InputEvents
     truth_ns: IntArray
     truth: FloatArray
     messages: int
@@ -96,91 +86,43 @@ def load_bag(path: str | os.PathLike[str], model: MeasurementModel) -> BagData:
                 read = (conversions.range_bearing if model is MeasurementModel.RANGE_BEARING
                         else conversions.relative_position)
                 s, z, _ = read(msg)
-                kinds.append(_SIGHTING)
+                kinds.append(SIGHTING)
                 robots.append(-1)
                 values.append([z[0], z[1], z[2], 0.0])
                 variances.append([math.nan] * 4)
             else:
                 s, tw, var = conversions.odometry_twist(msg)
-                kinds.append(_ODOM)
+                kinds.append(ODOMETRY)
                 robots.append(int(Robot.LOCAL if topic == '/local/odom' else Robot.TARGET))
                 values.append(tw)
                 variances.append(var if var is not None else [math.nan] * 4)
             stamps.append(s)
-    if not any(k == _ODOM for k in kinds):
+    if not any(k == ODOMETRY for k in kinds):
         raise BagError(f'{path}: no odometry on /local/odom or /target/odom')
-    if not any(k == _SIGHTING for k in kinds):
+    if not any(k == SIGHTING for k in kinds):
         raise BagError(f'{path}: no sightings on {sighting_topic} (measurement_model '
                        f'{model.value})')
     order = np.argsort(np.array(log, dtype=np.int64), kind='stable')
     t_order = np.argsort(np.array(truth_ns, dtype=np.int64), kind='stable')
-    return BagData(
+    inputs = InputEvents(
         np.array(log, dtype=np.int64)[order], np.array(kinds, dtype=np.int8)[order],
         np.array(robots, dtype=np.int8)[order], np.array(stamps, dtype=np.int64)[order],
         np.array(values, dtype=np.float64).reshape(-1, 4)[order],
-        np.array(variances, dtype=np.float64).reshape(-1, 4)[order],
-        np.array(truth_ns, dtype=np.int64)[t_order],
-        np.array(truth, dtype=np.float64).reshape(-1, 4)[t_order], count, ignored)
+        np.array(variances, dtype=np.float64).reshape(-1, 4)[order], model)
+    return BagData(inputs, np.array(truth_ns, dtype=np.int64)[t_order],
+                   np.array(truth, dtype=np.float64).reshape(-1, 4)[t_order], count, ignored)
 
 
-@dataclasses.dataclass(frozen=True, eq=False)
-class EvalTrace:
-    """Estimates of one run over a bag: stamps (N,), states (N, 4), covariances (N, 4, 4)."""
-
-    stamps_ns: IntArray
-    estimate: FloatArray
-    covariance: FloatArray
-    updates: int
-    rejected: int
-    counters: dict[str, int]
-    gain_stamps_ns: IntArray
-    gains: FloatArray
+def tick_times(data: BagData, frequency: float) -> IntArray:
+    """The node's tick times over the bag: every 1/frequency from the first input's arrival."""
+    period = int(round(1e9 / frequency))
+    t0, end = int(data.inputs.arrival_ns[0]), int(data.inputs.arrival_ns[-1])
+    return t0 + period * np.arange((end - t0) // period + 1, dtype=np.int64)
 
 
-def run_on_bag(data: BagData, config: EstimatorConfig) -> EvalTrace:
+def run_on_bag(data: BagData, config: EstimatorConfig) -> Trace:
     """Run one filter over decoded bag data, tick by tick as the node does."""
-    est = RelativeEstimator(config)
-    period = int(round(1e9 / config.frequency))
-    t0 = int(data.log_ns[0])
-    end = int(data.log_ns[-1])
-    n_ticks = (end - t0) // period + 1
-    stamps = np.empty(n_ticks, dtype=np.int64)
-    xs = np.empty((n_ticks, 4))
-    ps = np.empty((n_ticks, 4, 4))
-    g_stamps: list[int] = []
-    gains: list[FloatArray] = []
-    updates = rejected = 0
-    k = 0
-    i = 0
-    n = data.log_ns.size
-    log_ns, kinds, robots = data.log_ns, data.kinds, data.robots
-    stamps_ns, values, variances = data.stamps_ns, data.values, data.variances
-    model = config.measurement_model
-    for tick in range(n_ticks):
-        now = t0 + tick * period
-        while i < n and log_ns[i] <= now:
-            if kinds[i] == _ODOM:
-                var = variances[i]
-                est.add_odometry(Robot(int(robots[i])), int(stamps_ns[i]), values[i],
-                                 None if math.isnan(var[0]) else var)
-            else:
-                est.add_sighting(int(stamps_ns[i]), values[i, :3], model)
-            i += 1
-        for out in est.advance(now):
-            if out.status is SightingStatus.ACCEPTED and out.result is not None:
-                updates += 1
-                g_stamps.append(out.stamp_ns)
-                gains.append(out.result.gain)
-            elif out.status is not SightingStatus.INITIALIZED:
-                rejected += 1
-        e = est.estimate_at(now)
-        if e is not None:
-            stamps[k] = e.stamp_ns
-            xs[k] = e.state
-            ps[k] = e.covariance
-            k += 1
-    return EvalTrace(stamps[:k], xs[:k], ps[:k], updates, rejected, dict(est.counters),
-                     np.array(g_stamps, dtype=np.int64), np.array(gains).reshape(-1, 4, 3))
+    return replay(data.inputs, config, tick_times(data, config.frequency))
 
 
 def load_estimates(path: str | os.PathLike[str],

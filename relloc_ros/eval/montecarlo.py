@@ -21,12 +21,14 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 from relloc_ros.core.config import EstimatorConfig, MeasurementModel
-from relloc_ros.core.estimator import RelativeEstimator, Robot, SightingStatus
+from relloc_ros.core.estimator import Robot
 from relloc_ros.eval import metrics
+from relloc_ros.eval.replay import InputEvents, merge_inputs, ODOMETRY, replay, SIGHTING
 from relloc_ros.sim import SimConfig, SimResult, simulate, VelocitySchedule
 from scipy.stats import chi2
 
@@ -77,49 +79,31 @@ class RunTrace:
         return metrics.nees(self.errors, self.covariance)
 
 
-def feed(estimator: RelativeEstimator, sim: SimResult, model: MeasurementModel) -> None:
-    """Buffer every odometry sample and sighting of a simulated run into the estimator."""
-    for robot, odom in ((Robot.LOCAL, sim.local_odom), (Robot.TARGET, sim.target_odom)):
-        var = odom.variance if np.any(odom.variance > 0.0) else None
-        for stamp, twist in zip(odom.stamps_ns.tolist(), odom.twist):
-            estimator.add_odometry(robot, stamp, twist, var)
-    values = sim.position if model is MeasurementModel.POSITION else sim.range_bearing
-    for stamp, z in zip(sim.sighting_stamps_ns.tolist(), values):
-        estimator.add_sighting(stamp, z, model)
+def sim_inputs(sim: SimResult, model: MeasurementModel) -> InputEvents:
+    """Both robots' odometry and the sightings of one model, arriving at their stamps."""
+    lo, to = sim.local_odom, sim.target_odom
+    nan4 = np.full((1, 4), np.nan)
+
+    def variances(odom: Any) -> FloatArray:
+        known = np.any(odom.variance > 0.0)
+        return np.repeat(odom.variance.reshape(1, 4) if known else nan4, odom.stamps_ns.size, 0)
+
+    z = sim.position if model is MeasurementModel.POSITION else sim.range_bearing
+    m = sim.sighting_stamps_ns.size
+    return merge_inputs([
+        (lo.stamps_ns, ODOMETRY, int(Robot.LOCAL), lo.stamps_ns, lo.twist, variances(lo)),
+        (to.stamps_ns, ODOMETRY, int(Robot.TARGET), to.stamps_ns, to.twist, variances(to)),
+        (sim.sighting_stamps_ns, SIGHTING, -1, sim.sighting_stamps_ns, z,
+         np.repeat(nan4, m, 0)),
+    ], model)
 
 
 def run_filter(sim: SimResult, config: EstimatorConfig) -> RunTrace:
-    """Run one filter configuration over a simulated run (see the module docstring)."""
-    est = RelativeEstimator(config)
-    feed(est, sim, config.measurement_model)
-    n = sim.truth_stamps_ns.size
-    stamps = np.empty(n, dtype=np.int64)
-    xs = np.empty((n, 4))
-    ps = np.empty((n, 4, 4))
-    rows = np.empty(n, dtype=np.intp)
-    g_stamps: list[int] = []
-    gains: list[FloatArray] = []
-    nis: list[float] = []
-    rejected = 0
-    k = 0
-    for j, t in enumerate(sim.truth_stamps_ns.tolist()):
-        for out in est.advance(t):
-            if out.status is SightingStatus.ACCEPTED and out.result is not None:
-                g_stamps.append(out.stamp_ns)
-                gains.append(out.result.gain)
-                nis.append(out.result.nis)
-            elif out.status is not SightingStatus.INITIALIZED:
-                rejected += 1
-        e = est.estimate_at(t)
-        if e is not None:
-            stamps[k] = t
-            xs[k] = e.state
-            ps[k] = e.covariance
-            rows[k] = j
-            k += 1
-    return RunTrace(stamps[:k], xs[:k], ps[:k], np.asarray(sim.truth[rows[:k]]),
-                    np.array(g_stamps, dtype=np.int64),
-                    np.array(gains).reshape(-1, 4, 3), np.array(nis), rejected)
+    """Run one filter configuration over a simulated run, sampled at the truth stamps."""
+    tr = replay(sim_inputs(sim, config.measurement_model), config, sim.truth_stamps_ns)
+    return RunTrace(tr.stamps_ns, tr.estimate, tr.covariance,
+                    np.asarray(sim.truth[tr.sample_index]), tr.gain_stamps_ns, tr.gains,
+                    tr.nis, tr.rejected)
 
 
 def initial_config(config: EstimatorConfig, sim: SimResult, init: str,

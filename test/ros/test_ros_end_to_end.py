@@ -10,8 +10,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
+from rclpy.qos import qos_profile_sensor_data
 from relloc_ros.eval import metrics
 from relloc_ros.ros import conversions
 import yaml
@@ -54,8 +56,10 @@ def test_estimate_converges_to_ground_truth(case, ros_client, ros_process):
     estimator = ros_process('estimator_node', '-p', f'filter:={filter_name}',
                             '-p', f'measurement_model:={model}', name='estimator_node')
     ros_client.wait_publisher(estimates)
-    # The sim starts its clock once local/odom has a subscriber: the estimator's.
-    sim = ros_process('sim_node', '-p', f'duration:={duration}', '-p', 'wait_for_subscribers:=1',
+    # The sim starts its clock once local/odom has two subscribers: the estimator and this
+    # client, whose other subscriptions (the truth) the sim discovers at the same time.
+    ros_client.collect(Odometry, 'local/odom', qos_profile_sensor_data)
+    sim = ros_process('sim_node', '-p', f'duration:={duration}', '-p', 'wait_for_subscribers:=2',
                       name='sim_node')
     ros_client.spin_until(lambda: sim.returncode is not None, duration + SLACK_S,
                           'the end of the simulated run')
