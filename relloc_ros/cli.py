@@ -1,8 +1,12 @@
 """The ``relloc`` command: offline studies and tools around the estimator.
 
 Subcommands
-    demo    live demo: sim_node and estimator_node over DDS, scored against ground truth.
-    mc      Monte Carlo study on the paper's simulated scenarios, a table per filter.
+    demo        live demo: sim_node and estimator_node over DDS, scored against ground truth.
+    mc          Monte Carlo study on the paper's simulated scenarios, a table per filter.
+    record-sim  write a bag straight from the simulator (no DDS), deterministic for a seed.
+    eval        run the filters offline over a bag (the node's code path) and score them.
+    play        publish a bag's messages with their timing, and /clock.
+    record      record live topics into a bag.
 """
 from __future__ import annotations
 
@@ -11,6 +15,7 @@ from collections.abc import Sequence
 import json
 import math
 import os
+from pathlib import Path
 import sys
 
 from relloc_ros.core.config import EstimatorConfig
@@ -104,8 +109,6 @@ def cmd_mc(args: argparse.Namespace) -> int:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """Run ``relloc demo``."""
-    from pathlib import Path
-
     from relloc_ros.ros.demo import format_result, run_demo
     print(f'relloc demo: sim_node + estimator_node ({args.filter}, {args.model}) for '
           f'{args.duration:g} s on ROS_DOMAIN_ID {args.domain_id}, localhost only ...',
@@ -119,6 +122,97 @@ def cmd_demo(args: argparse.Namespace) -> int:
         if args.plot:
             print(f'wrote {args.plot}')
     return 0
+
+
+def cmd_record_sim(args: argparse.Namespace) -> int:
+    """Run ``relloc record-sim``."""
+    import numpy as np
+
+    from relloc_ros.eval.bags import write_sim_bag
+    from relloc_ros.sim import simulate
+    schedule = VelocitySchedule.by_name(args.scenario, args.duration)
+    cfg = SimConfig(duration_s=args.duration, odom_rate_hz=args.odom_rate,
+                    sighting_rate_hz=args.sighting_rate, start_ns=int(round(args.start * 1e9)),
+                    local_odom_noise=args.local_odom_noise,
+                    target_odom_noise=args.target_odom_noise)
+    sim = simulate(schedule, cfg, np.random.default_rng(args.seed))
+    n = write_sim_bag(args.out, sim)
+    print(f'wrote {args.out}: {n} messages, {args.scenario}, {args.duration:g} s, '
+          f'seed {args.seed}')
+    return 0
+
+
+EVAL_FILTERS = ('iekf', 'ekf')
+
+
+def _eval_configs(args: argparse.Namespace) -> dict[str, EstimatorConfig]:
+    from relloc_ros.eval.paramsfile import node_parameters
+    base = node_parameters(args.params_file) if args.params_file else {}
+    names = EVAL_FILTERS if args.filter == 'all' else (args.filter,)
+    if args.filter == 'configured':
+        return {str(base.get('filter', 'iekf')): EstimatorConfig.from_mapping(base)}
+    return {name: EstimatorConfig.from_mapping({**base, 'filter': name}) for name in names}
+
+
+def _format_eval(result: dict[str, object]) -> str:
+    head = ('filter', 'pos RMSE m', 'head RMSE deg', 'NEES mean', 'NEES in 95%', 'updates',
+            'estimates')
+
+    def fmt(v: object, spec: str) -> str:
+        return '-' if v is None else format(v, spec)
+    rows = []
+    for label, r in result.items():
+        if not isinstance(r, dict):
+            continue
+        rows.append((label, fmt(r['position_rmse_m'], '.4f'), fmt(r['heading_rmse_deg'], '.3f'),
+                     fmt(r['nees_mean'], '.3f'), fmt(r['nees_in_95'], '.3f'),
+                     fmt(r['updates'], 'd'), fmt(r['estimates'], 'd')))
+    widths = [max(len(h), *(len(x[k]) for x in rows)) for k, h in enumerate(head)]
+    line = '  '.join(f'{{:>{w}}}' for w in widths)
+    return '\n'.join([line.format(*head), line.format(*('-' * w for w in widths))]
+                     + [line.format(*x) for x in rows])
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    """Run ``relloc eval``."""
+    from relloc_ros.eval.bag_eval import evaluate
+    configs = ({args.estimate_topic: EstimatorConfig()} if args.estimate_topic
+               else _eval_configs(args))
+    keep = bool(args.plot)
+    result = evaluate(args.bag, configs, args.estimate_topic, keep_traces=keep)
+    traces = result.pop('traces', None)
+    rate = result['messages'] / result['seconds'] if result['seconds'] > 0 else math.inf
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        mode = (f'recorded estimates on {args.estimate_topic}' if args.estimate_topic
+                else 'offline filters, ticks as the node')
+        print(f'relloc eval {args.bag}: {mode}; {result["messages"]} messages in '
+              f'{result["seconds"]:.2f} s ({rate:,.0f} messages/s)')
+        if not result['has_ground_truth']:
+            print('no /ground_truth/relative_pose in the bag: nothing to score against '
+                  '(estimates and updates only)')
+        print(_format_eval(result))
+    if args.plot and traces:
+        from relloc_ros.eval.plots import plot_errors_and_gains
+        plot_errors_and_gains(traces, args.plot, f'relloc eval {Path(args.bag).name}')
+        print(f'wrote {args.plot}', file=sys.stderr)
+    return 0
+
+
+def cmd_play(args: argparse.Namespace) -> int:
+    """Run ``relloc play``."""
+    from relloc_ros.ros.bagtools import play
+    return play(args.bag, rate=args.rate, loop=args.loop, start_offset=args.start_offset,
+                topics=args.topics, clock=not args.no_clock, delay=args.delay,
+                wait_for=args.wait_for, progress=not args.quiet)
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    """Run ``relloc record``."""
+    from relloc_ros.ros.bagtools import record
+    return record(args.out, args.topics, duration=args.duration, use_sim_time=args.use_sim_time,
+                  progress=not args.quiet)
 
 
 def _positive_int(text: str) -> int:
@@ -164,6 +258,58 @@ def build_parser() -> argparse.ArgumentParser:
     mc.add_argument('--json', action='store_true', help='print one JSON object')
     mc.add_argument('--plot', metavar='FILE.png', help="the paper's Fig. 3 and 4 for run 0")
     mc.set_defaults(func=cmd_mc)
+
+    rs = sub.add_parser('record-sim', help='write a bag from the simulator (no DDS)')
+    rs.add_argument('out', help='bag directory to create')
+    rs.add_argument('--scenario', choices=SCENARIO_NAMES, default='permanent')
+    rs.add_argument('--duration', type=_positive_float, default=30.0, help='seconds')
+    rs.add_argument('--odom-rate', type=_positive_float, default=100.0, help='Hz')
+    rs.add_argument('--sighting-rate', type=_positive_float, default=20.0, help='Hz')
+    rs.add_argument('--seed', type=int, default=0)
+    rs.add_argument('--start', type=float, default=1000.0,
+                    help='stamp of the first message (s since the epoch of the bag clock)')
+    rs.add_argument('--local-odom-noise', type=float, nargs=4, default=(0.0,) * 4,
+                    metavar='VAR', help='per-sample twist variances vx vy vz wz')
+    rs.add_argument('--target-odom-noise', type=float, nargs=4, default=(0.0,) * 4,
+                    metavar='VAR')
+    rs.set_defaults(func=cmd_record_sim)
+
+    ev = sub.add_parser('eval', help='run the filters offline over a bag and score them')
+    ev.add_argument('bag')
+    ev.add_argument('--filter', choices=('all', 'configured', *EVAL_FILTERS), default='all',
+                    help="all: iekf and ekf; configured: the params file's filter")
+    ev.add_argument('--params-file', metavar='YAML',
+                    help='estimator parameters, as the node takes them')
+    ev.add_argument('--estimate-topic', metavar='TOPIC',
+                    help='score an estimator output recorded in the bag instead')
+    ev.add_argument('--json', action='store_true', help='print one JSON object')
+    ev.add_argument('--plot', metavar='PNG', help="the paper's Fig. 2, 3 and 4 for this bag")
+    ev.set_defaults(func=cmd_eval)
+
+    pl = sub.add_parser('play', help="publish a bag's messages with their timing, and /clock")
+    pl.add_argument('bag')
+    pl.add_argument('--rate', type=_positive_float, default=1.0)
+    pl.add_argument('--loop', action='store_true')
+    pl.add_argument('--start-offset', type=float, default=0.0, metavar='S',
+                    help='start S seconds into the bag')
+    pl.add_argument('--topics', nargs='+', metavar='TOPIC', help='only these topics')
+    pl.add_argument('--no-clock', action='store_true', help='do not publish /clock')
+    pl.add_argument('--delay', type=float, default=0.0, metavar='S',
+                    help='wait S seconds before playing (for discovery)')
+    pl.add_argument('--wait-for', metavar='TOPIC',
+                    help='wait (up to 30 s) until TOPIC has a subscriber before playing')
+    pl.add_argument('--quiet', action='store_true', help='no progress line')
+    pl.set_defaults(func=cmd_play)
+
+    rec = sub.add_parser('record', help='record live topics into a bag')
+    rec.add_argument('out', help='bag directory to create')
+    rec.add_argument('--topics', nargs='+', metavar='TOPIC', required=True)
+    rec.add_argument('--duration', type=_positive_float, metavar='S',
+                     help='stop after S seconds (default: until Ctrl-C)')
+    rec.add_argument('--use-sim-time', action='store_true',
+                     help='log times from /clock instead of the system clock')
+    rec.add_argument('--quiet', action='store_true')
+    rec.set_defaults(func=cmd_record)
     return parser
 
 
@@ -177,6 +323,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # output piped into head and the like
+        sys.stderr.close()
+        return 0
     return code
 
 

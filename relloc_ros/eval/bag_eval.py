@@ -26,7 +26,8 @@ from relloc_ros.core.errors import BagError
 from relloc_ros.core.estimator import Robot
 from relloc_ros.eval import metrics
 from relloc_ros.eval.bags import BagReader, TOPIC_TYPES
-from relloc_ros.eval.replay import InputEvents, ODOMETRY, replay, SIGHTING, Trace
+from relloc_ros.eval.replay import (InputEvents, ODOMETRY, replay, RunTrace, scored_trace,
+                                    SIGHTING, Trace)
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -114,7 +115,7 @@ def load_bag(path: str | os.PathLike[str], model: MeasurementModel) -> BagData:
 
 
 def tick_times(data: BagData, frequency: float) -> IntArray:
-    """The node's tick times over the bag: every 1/frequency from the first input's arrival."""
+    """Return the node's tick times over the bag: every 1/frequency from the first arrival."""
     period = int(round(1e9 / frequency))
     t0, end = int(data.inputs.arrival_ns[0]), int(data.inputs.arrival_ns[-1])
     return t0 + period * np.arange((end - t0) // period + 1, dtype=np.int64)
@@ -123,6 +124,15 @@ def tick_times(data: BagData, frequency: float) -> IntArray:
 def run_on_bag(data: BagData, config: EstimatorConfig) -> Trace:
     """Run one filter over decoded bag data, tick by tick as the node does."""
     return replay(data.inputs, config, tick_times(data, config.frequency))
+
+
+def load_truth(path: str | os.PathLike[str]) -> tuple[IntArray, FloatArray]:
+    """Read the ground truth (stamps (K,), poses (K, 4)) from a bag; empty when absent."""
+    with BagReader(path) as reader:
+        rows = [conversions.pose_from_msg(m) for _, _, m in reader.messages([TRUTH_TOPIC])]
+    stamps = np.array([r[0] for r in rows], dtype=np.int64)
+    order = np.argsort(stamps, kind='stable')
+    return stamps[order], np.array([r[1] for r in rows]).reshape(-1, 4)[order]
 
 
 def load_estimates(path: str | os.PathLike[str],
@@ -173,37 +183,43 @@ def score(stamps_ns: IntArray, estimate: FloatArray, covariance: FloatArray,
 
 
 def evaluate(path: str | os.PathLike[str], configs: dict[str, EstimatorConfig],
-             estimate_topic: str | None = None) -> dict[str, Any]:
+             estimate_topic: str | None = None, keep_traces: bool = False) -> dict[str, Any]:
     """Run (or score) every configuration on a bag; the result of ``relloc eval --json``.
 
     Returns:
         ``{"<label>": {position_rmse_m, heading_rmse_deg, nees_mean, nees_in_95, updates,
-        ...}, "messages": N, "seconds": s, "has_ground_truth": bool}``.
+        ...}, "messages": N, "seconds": s, "has_ground_truth": bool}``; with keep_traces also
+        ``"traces": {label: RunTrace}`` (for plots; only where there is ground truth).
     """
+    traces: dict[str, RunTrace] = {}
     out: dict[str, Any] = {}
     start = time.perf_counter()
-    messages = 0
     has_truth = False
     cache: dict[MeasurementModel, BagData] = {}
+    if estimate_topic is not None:
+        truth_ns, truth = load_truth(path)
+        stamps, est, cov = load_estimates(path, estimate_topic)
+        label = next(iter(configs), 'estimate')
+        out[label] = {**score(stamps, est, cov, truth_ns, truth), 'updates': None,
+                      'estimates': int(stamps.size)}
+        return {**out, 'messages': int(stamps.size + truth_ns.size),
+                'seconds': time.perf_counter() - start, 'has_ground_truth': truth_ns.size >= 2}
     for label, cfg in configs.items():
         if cfg.measurement_model not in cache:
             cache[cfg.measurement_model] = load_bag(path, cfg.measurement_model)
         data = cache[cfg.measurement_model]
         has_truth = data.truth_ns.size >= 2
-        if estimate_topic is not None:
-            stamps, est, cov = load_estimates(path, estimate_topic)
-            out[label] = {**score(stamps, est, cov, data.truth_ns, data.truth),
-                          'updates': None, 'estimates': int(stamps.size)}
-            messages = data.messages + int(stamps.size)
-            break
         trace = run_on_bag(data, cfg)
-        messages += data.messages
+        if keep_traces and data.truth_ns.size >= 2:
+            traces[label] = scored_trace(trace, data.truth_ns, data.truth)
         out[label] = {**score(trace.stamps_ns, trace.estimate, trace.covariance,
                               data.truth_ns, data.truth),
                       'updates': trace.updates, 'rejected': trace.rejected,
                       'estimates': int(trace.stamps_ns.size)}
     seconds = time.perf_counter() - start
-    out['messages'] = messages
+    out['messages'] = sum(d.messages for d in cache.values())
     out['seconds'] = seconds
     out['has_ground_truth'] = has_truth
+    if keep_traces:
+        out['traces'] = traces
     return out

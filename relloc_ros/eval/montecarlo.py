@@ -28,7 +28,8 @@ import numpy.typing as npt
 from relloc_ros.core.config import EstimatorConfig, MeasurementModel
 from relloc_ros.core.estimator import Robot
 from relloc_ros.eval import metrics
-from relloc_ros.eval.replay import InputEvents, merge_inputs, ODOMETRY, replay, SIGHTING
+from relloc_ros.eval.replay import (InputEvents, merge_inputs, ODOMETRY, replay, RunTrace,
+                                    SIGHTING)
 from relloc_ros.sim import SimConfig, SimResult, simulate, VelocitySchedule
 from scipy.stats import chi2
 
@@ -42,41 +43,6 @@ CONVERGED_HEADING_RAD = 0.5
 #: Length (s) of the final window for gain spread and convergence.
 FINAL_WINDOW_S = 5.0
 INIT_MODES = ('random', 'truth', 'sighting')
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class RunTrace:
-    """One filter over one simulated run.
-
-    Attributes:
-        stamps_ns: (N,) sample stamps (the ground-truth stamps once the filter has started).
-        estimate: (N, 4) estimates, local frame.
-        covariance: (N, 4, 4) local-frame covariances.
-        truth: (N, 4) true relative poses.
-        gain_stamps_ns: (G,) stamps of the accepted updates.
-        gains: (G, 4, 3) gains in the filter's own error coordinates.
-        nis: (G,) normalized innovation squared of the accepted updates.
-        rejected: number of sightings not applied (gated, stale, invalid).
-    """
-
-    stamps_ns: IntArray
-    estimate: FloatArray
-    covariance: FloatArray
-    truth: FloatArray
-    gain_stamps_ns: IntArray
-    gains: FloatArray
-    nis: FloatArray
-    rejected: int
-
-    @property
-    def errors(self) -> FloatArray:
-        """(N, 4) true minus estimate, heading wrapped."""
-        return metrics.state_errors(self.truth, self.estimate)
-
-    @property
-    def nees(self) -> FloatArray:
-        """(N,) NEES of the full state (dof 4)."""
-        return metrics.nees(self.errors, self.covariance)
 
 
 def sim_inputs(sim: SimResult, model: MeasurementModel) -> InputEvents:

@@ -1,5 +1,6 @@
 """Figures in the style of the paper (matplotlib, Agg backend, PNG files).
 
+Fig. 2: true and estimated trajectories of the target in the local frame.
 Fig. 3 / 7: position and heading error of each filter with its 3-sigma bound, log scale.
 Fig. 4 / 6 / 8: the gains of each filter against time.
 Gains are plotted in each filter's own error coordinates (the IEKF's in the estimate's frame,
@@ -15,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from relloc_ros.eval.montecarlo import RunTrace
+from relloc_ros.eval.replay import RunTrace
 
 GAIN_ENTRIES = (('K_x', 0, 0), ('K_y', 1, 1), ('K_z', 2, 2), ('K_theta', 3, 1))
 
@@ -28,7 +29,7 @@ def _pyplot() -> Any:
 
 
 def plot_errors_and_gains(traces: Mapping[str, RunTrace], path: str, title: str = '') -> None:
-    """Write one PNG: errors with 3-sigma (top two rows) and gains (one panel per filter).
+    """Write one PNG: trajectories, errors with 3-sigma, and gains (one panel per filter).
 
     Args:
         traces: label -> one run of that filter (all over the same simulated data).
@@ -37,10 +38,11 @@ def plot_errors_and_gains(traces: Mapping[str, RunTrace], path: str, title: str 
     """
     plt = _pyplot()
     n = len(traces)
-    fig = plt.figure(figsize=(12, 8 + 2.5 * math.ceil(n / 2)))
-    grid = fig.add_gridspec(2 + math.ceil(n / 2), 2)
-    ax_p = fig.add_subplot(grid[0, :])
-    ax_h = fig.add_subplot(grid[1, :], sharex=ax_p)
+    fig = plt.figure(figsize=(13, 9 + 3 * math.ceil(n / 2)))
+    grid = fig.add_gridspec(2 + math.ceil(n / 2), 6)
+    ax_xy = fig.add_subplot(grid[0:2, 0:2])
+    ax_p = fig.add_subplot(grid[0, 2:])
+    ax_h = fig.add_subplot(grid[1, 2:], sharex=ax_p)
     colors = plt.rcParams['axes.prop_cycle'].by_key()['color']
     for k, (label, tr) in enumerate(traces.items()):
         t = (tr.stamps_ns - tr.stamps_ns[0]) * 1e-9
@@ -50,11 +52,16 @@ def plot_errors_and_gains(traces: Mapping[str, RunTrace], path: str, title: str 
         head_err = np.degrees(np.abs(err[:, 3]))
         head_3s = np.degrees(3.0 * np.sqrt(tr.covariance[:, 3, 3]))
         c = colors[k % len(colors)]
+        if k == 0:
+            ax_xy.plot(tr.truth[:, 0], tr.truth[:, 1], 'k-', lw=1.5, label='true')
+        ax_xy.plot(tr.estimate[:, 0], tr.estimate[:, 1], '.', color=c, ms=1.5,
+                   label=f'estimated {label}')
         ax_p.semilogy(t, np.maximum(pos_err, 1e-6), color=c, label=f'|error| {label}')
         ax_p.semilogy(t, pos_3s, color=c, ls='--', label=f'3 sigma {label}')
         ax_h.semilogy(t, np.maximum(head_err, 1e-6), color=c, label=f'|error| {label}')
         ax_h.semilogy(t, head_3s, color=c, ls='--', label=f'3 sigma {label}')
-        ax_g = fig.add_subplot(grid[2 + k // 2, k % 2], sharex=ax_p)
+        column = 3 * (k % 2)
+        ax_g = fig.add_subplot(grid[2 + k // 2, column:column + 3], sharex=ax_p)
         tg = (tr.gain_stamps_ns - tr.stamps_ns[0]) * 1e-9
         for name, i, j in GAIN_ENTRIES:
             if tr.gains.shape[0]:
@@ -63,6 +70,13 @@ def plot_errors_and_gains(traces: Mapping[str, RunTrace], path: str, title: str 
         ax_g.set_xlabel('time (s)')
         ax_g.legend(fontsize='small', ncol=4)
         ax_g.grid(True, alpha=0.3)
+    ax_xy.plot([0.0], [0.0], 'k^', ms=8, label='local robot')
+    ax_xy.set_xlabel('x (m), local frame')
+    ax_xy.set_ylabel('y (m)')
+    ax_xy.set_aspect('equal', adjustable='datalim')
+    ax_xy.legend(fontsize='small')
+    ax_xy.grid(True, alpha=0.3)
+    ax_xy.set_title('trajectory of the target')
     ax_p.set_ylabel('position error (m)')
     ax_h.set_ylabel('heading error (deg)')
     ax_h.set_xlabel('time (s)')

@@ -16,6 +16,7 @@ import numpy as np
 import numpy.typing as npt
 from relloc_ros.core.config import EstimatorConfig, MeasurementModel
 from relloc_ros.core.estimator import RelativeEstimator, Robot, SightingStatus
+from relloc_ros.eval import metrics
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -80,6 +81,41 @@ class Trace:
     counters: dict[str, int]
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class RunTrace:
+    """One filter over one run, with the true state at each sample (for scoring and plots).
+
+    Attributes:
+        stamps_ns: (N,) sample stamps (the ground-truth stamps once the filter has started).
+        estimate: (N, 4) estimates, local frame.
+        covariance: (N, 4, 4) local-frame covariances.
+        truth: (N, 4) true relative poses.
+        gain_stamps_ns: (G,) stamps of the accepted updates.
+        gains: (G, 4, 3) gains in the filter's own error coordinates.
+        nis: (G,) normalized innovation squared of the accepted updates.
+        rejected: number of sightings not applied (gated, stale, invalid).
+    """
+
+    stamps_ns: IntArray
+    estimate: FloatArray
+    covariance: FloatArray
+    truth: FloatArray
+    gain_stamps_ns: IntArray
+    gains: FloatArray
+    nis: FloatArray
+    rejected: int
+
+    @property
+    def errors(self) -> FloatArray:
+        """(N, 4) true minus estimate, heading wrapped."""
+        return metrics.state_errors(self.truth, self.estimate)
+
+    @property
+    def nees(self) -> FloatArray:
+        """(N,) NEES of the full state (dof 4)."""
+        return metrics.nees(self.errors, self.covariance)
+
+
 def replay(events: InputEvents, config: EstimatorConfig, sample_ns: IntArray) -> Trace:
     """Feed the inputs to a new estimator and record its estimate at each sample time.
 
@@ -130,6 +166,14 @@ def replay(events: InputEvents, config: EstimatorConfig, sample_ns: IntArray) ->
     return Trace(stamps[:k], xs[:k], ps[:k], rows[:k], np.array(g_stamps, dtype=np.int64),
                  np.array(gains).reshape(-1, 4, 3), np.array(nis), updates, rejected,
                  dict(est.counters))
+
+
+def scored_trace(trace: Trace, truth_ns: IntArray, truth: FloatArray) -> RunTrace:
+    """Pair a trace with the truth interpolated at its stamps (rows outside the truth dropped)."""
+    ref = metrics.interpolate_truth(trace.stamps_ns, truth_ns, truth)
+    ok = ~np.isnan(ref[:, 0])
+    return RunTrace(trace.stamps_ns[ok], trace.estimate[ok], trace.covariance[ok], ref[ok],
+                    trace.gain_stamps_ns, trace.gains, trace.nis, trace.rejected)
 
 
 def _four_columns(values: FloatArray, n: int) -> FloatArray:

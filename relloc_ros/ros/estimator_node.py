@@ -48,6 +48,8 @@ class EstimatorNode(Node):
         self._model = self.config.measurement_model
         self._reported: Counter[str] = Counter()
         self._warned: dict[str, float] = {}
+        self._last_tick_ns: int | None = None
+        self.resets = 0
         self._last_input_ns: dict[str, int | None] = {
             'local/odom': None, 'target/odom': None, 'sighting': None}
         sensor = qos_profile_sensor_data
@@ -98,6 +100,16 @@ class EstimatorNode(Node):
 
     def _on_tick(self) -> None:
         now = self.get_clock().now().nanoseconds
+        if self._last_tick_ns is not None and now < self._last_tick_ns:
+            # The clock went back (a bag loop, a restarted simulation): everything buffered
+            # and estimated belongs to the old time line.
+            self.get_logger().warning(
+                f'clock jumped back by {(self._last_tick_ns - now) * 1e-9:.3f} s: filter and '
+                'buffered inputs reset')
+            self.estimator.reset()
+            self._last_input_ns = dict.fromkeys(self._last_input_ns)
+            self.resets += 1
+        self._last_tick_ns = now
         for out in self.estimator.advance(now):
             if out.status is SightingStatus.INITIALIZED:
                 self.get_logger().info('initialized from the first sighting')

@@ -1,0 +1,65 @@
+"""Read a ROS 2 parameters YAML file for one node, as ``--params-file`` would apply it.
+
+Accepted forms (those rcl's YAML parser accepts)::
+
+    estimator_node:              # the node by name (optionally with a namespace:
+      ros__parameters: {...}     # /robot1/estimator_node, or nested robot1: estimator_node:)
+    /**:                         # every node
+      ros__parameters: {...}
+    /**/estimator_node:          # the node in any namespace
+      ros__parameters: {...}
+
+Wildcard entries apply first, then entries naming the node, later entries overriding
+earlier ones, as in ROS 2.
+"""
+from __future__ import annotations
+
+import os
+from typing import Any
+
+from relloc_ros.core.errors import ConfigError
+
+
+def _entries(tree: Any, prefix: str) -> list[tuple[str, dict[str, Any]]]:
+    out: list[tuple[str, dict[str, Any]]] = []
+    if not isinstance(tree, dict):
+        return out
+    for key, value in tree.items():
+        if not isinstance(value, dict):
+            continue
+        name = f'{prefix}/{str(key).strip("/")}' if prefix else '/' + str(key).strip('/')
+        if 'ros__parameters' in value:
+            params = value['ros__parameters']
+            if not isinstance(params, dict):
+                raise ConfigError(f'{name}: ros__parameters must be a mapping')
+            out.append((name, params))
+        out.extend(_entries({k: v for k, v in value.items() if k != 'ros__parameters'}, name))
+    return out
+
+
+def node_parameters(path: str | os.PathLike[str], node: str = 'estimator_node') -> dict[str, Any]:
+    """Return the parameters a params file gives the node (root namespace or any).
+
+    Raises:
+        ConfigError: unreadable YAML, no entry for the node, or a malformed entry.
+    """
+    import yaml
+    try:
+        with open(path, encoding='utf-8') as f:
+            tree = yaml.safe_load(f)
+    except (OSError, yaml.YAMLError) as err:
+        raise ConfigError(f'{path}: cannot read parameters file: {err}') from err
+    entries = _entries(tree, '')
+    if not entries:
+        raise ConfigError(f'{path}: no "<node>: ros__parameters:" entry found')
+    # An entry applies when its node name (the last path component) is the node or a
+    # wildcard; the namespace part is not checked (offline there is none to check against).
+    wildcard = [p for name, p in entries if name.rsplit('/', 1)[-1] in ('*', '**')]
+    named = [p for name, p in entries if name.rsplit('/', 1)[-1] == node]
+    if not wildcard and not named:
+        raise ConfigError(f'{path}: no parameters for {node} (entries: '
+                          f'{", ".join(name for name, _ in entries)})')
+    merged: dict[str, Any] = {}
+    for params in wildcard + named:
+        merged.update(params)
+    return merged
