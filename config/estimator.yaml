@@ -73,3 +73,7 @@ estimator_node:
     # Most inputs buffered between ticks; beyond it the oldest is dropped and counted.
     # Allowed: 1 to 10000000. Default: 10000.
     queue_limit: 10000
+    # Also fuse the target's range-bearing sightings of the local robot (topic
+    # target/range_bearing, target frame, noise measurement_noise); with the local sightings they
+    # constrain the relative heading directly. Allowed: true or false. Default: false.
+    use_reciprocal: false

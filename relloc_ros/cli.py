@@ -146,8 +146,8 @@ EVAL_FILTERS = ('iekf', 'ekf')
 
 
 def _eval_configs(args: argparse.Namespace) -> dict[str, EstimatorConfig]:
-    from relloc_ros.eval.paramsfile import node_parameters
-    base = node_parameters(args.params_file) if args.params_file else {}
+    from relloc_ros.eval.paramsfile import node_parameters, without_ros_parameters
+    base = without_ros_parameters(node_parameters(args.params_file)) if args.params_file else {}
     names = EVAL_FILTERS if args.filter == 'all' else (args.filter,)
     if args.filter == 'configured':
         return {str(base.get('filter', 'iekf')): EstimatorConfig.from_mapping(base)}

@@ -30,10 +30,16 @@ class FilterKind(str, Enum):
 
 
 class MeasurementModel(str, Enum):
-    """The relative sensor: range-azimuth-elevation (eq. 10) or relative position (eq. 2)."""
+    """The relative sensor: range-azimuth-elevation (eq. 10) or relative position (eq. 2).
+
+    RECIPROCAL is the target's range-bearing sighting of the local robot, in the target's
+    frame; it is fused beside the local sensor (``use_reciprocal``), never as the
+    ``measurement_model`` itself.
+    """
 
     RANGE_BEARING = 'range_bearing'
     POSITION = 'position'
+    RECIPROCAL = 'reciprocal'
 
 
 class RangeBearingForm(str, Enum):
@@ -87,13 +93,15 @@ class EstimatorConfig:
     gate_threshold: float = 0.0
     sensor_timeout: float = 1.0
     queue_limit: int = 10000
+    use_reciprocal: bool = False
 
     def __post_init__(self) -> None:
         """Coerce and validate every field; raise ConfigError naming the first bad one."""
         coerce = object.__setattr__
         coerce(self, 'filter', _choice('filter', self.filter, FilterKind))
         coerce(self, 'measurement_model',
-               _choice('measurement_model', self.measurement_model, MeasurementModel))
+               _choice('measurement_model', self.measurement_model, MeasurementModel,
+                       exclude=(MeasurementModel.RECIPROCAL,)))
         coerce(self, 'range_bearing_form',
                _choice('range_bearing_form', self.range_bearing_form, RangeBearingForm))
         coerce(self, 'process_noise_mode',
@@ -115,6 +123,9 @@ class EstimatorConfig:
         coerce(self, 'queue_limit', int(self.queue_limit))
         if not isinstance(self.local_frame, str) or not self.local_frame.strip():
             raise ConfigError('local_frame: must be a non-empty string')
+        if not isinstance(self.use_reciprocal, bool):
+            raise ConfigError(f'use_reciprocal: must be true or false, got '
+                              f'{self.use_reciprocal!r}')
         if not isinstance(self.init_from_first_sighting, bool):
             raise ConfigError('init_from_first_sighting: must be true or false, got '
                               f'{self.init_from_first_sighting!r}')
@@ -233,6 +244,10 @@ FIELD_DOCS: dict[str, FieldDoc] = {
     'queue_limit': FieldDoc(
         'Most inputs buffered between ticks; beyond it the oldest is dropped and counted.',
         (1, 10_000_000), '1 to 10000000'),
+    'use_reciprocal': FieldDoc(
+        "Also fuse the target's range-bearing sightings of the local robot (topic "
+        'target/range_bearing, target frame, noise measurement_noise); with the local '
+        'sightings they constrain the relative heading directly.'),
     'sensor_timeout': FieldDoc('Seconds without odometry or sightings before the node warns.',
                                (0.001, 3600.0), '> 0'),
 }
@@ -252,12 +267,15 @@ _VECTORS: tuple[tuple[str, int, bool, bool], ...] = (
 _E = Any
 
 
-def _choice(name: str, value: object, enum: type[_E]) -> _E:
+def _choice(name: str, value: object, enum: type[_E], exclude: tuple[Any, ...] = ()) -> _E:
+    allowed = ', '.join(repr(m.value) for m in enum if m not in exclude)
     try:
-        return enum(value.value if isinstance(value, Enum) else value)
+        member = enum(value.value if isinstance(value, Enum) else value)
     except ValueError as err:
-        allowed = ', '.join(repr(m.value) for m in enum)
         raise ConfigError(f'{name}: {value!r} is not one of {allowed}') from err
+    if member in exclude:
+        raise ConfigError(f'{name}: {value!r} is not one of {allowed}')
+    return member
 
 
 def _number(name: str, value: object, positive: bool = False,

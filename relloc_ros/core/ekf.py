@@ -19,6 +19,8 @@ Prediction over dt with the twists u = [v_l, w_l, v_i, w_i] held (models.propaga
 Updates (kalman.RelativeFilter.update does the algebra)
     position (eq. 2):        nu = y - p_hat,           H = [I3, 0],         N = R
     range-bearing (eq. 10):  nu = z - h(p_hat) (angles wrapped), H = [dh/dp, 0], N = R
+    reciprocal:              nu = z - h(q_hat), q = R(theta)^T (-p),
+                             H = dh/dq [-R(theta_hat)^T, -S(e3) q_hat], N = R
     correction:              x_hat <- x_hat + K nu, heading wrapped
 """
 from __future__ import annotations
@@ -26,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from relloc_ros.core import models
+from relloc_ros.core import models, segments
 from relloc_ros.core.config import MeasurementModel
 from relloc_ros.core.geometry import wrap_angle
 from relloc_ros.core.kalman import heading_frame, RelativeFilter, wrap_bearings
@@ -74,6 +76,33 @@ class EKF(RelativeFilter):
         # (4) P <- F P F^T + Qd
         self._set_covariance(f @ self._p @ f.T + qd)
 
+    def _composite_transition(self, x0: FloatArray, psi_l: FloatArray, d_i: FloatArray,
+                              psi_i: FloatArray) -> tuple[FloatArray, FloatArray]:
+        # The Jacobian at x0 of the composite map: [[R(-psi_l), R(-psi_l) S(e3) R(theta_0) d_i],
+        # [0, 1]] (the product of the step Jacobians along the estimate, by the chain rule).
+        del psi_i
+        theta0 = np.broadcast_to(np.asarray(x0)[..., models.ITHETA], psi_l.shape)
+        return -psi_l, segments.rotate(theta0, d_i)
+
+    def _step_noises(self, before: FloatArray, u: FloatArray, u_density: FloatArray | None,
+                     dt: FloatArray) -> FloatArray:
+        m = segments.heading_frames(before[:, 3])
+        q = np.einsum('kij,jl,kml->kim', m, self._q, m) * dt[:, None, None]
+        odo = self._odometry_mask(u_density, dt.size)
+        if np.any(odo):
+            assert u_density is not None
+            g = segments.input_jacobians(before[odo], u[odo])
+            mo = m[odo]
+            q[odo] = (np.einsum('kia,ka,kja->kij', g, u_density[odo], g)
+                      + np.einsum('kij,jl,kml->kim', mo, self._q_floor, mo)) \
+                * dt[odo, None, None]
+        return np.asarray(q, dtype=np.float64)
+
+    def local_covariances(self, states: FloatArray, error_covariances: FloatArray) -> FloatArray:
+        """Return the covariances as they are: the EKF's error is already local."""
+        del states
+        return error_covariances
+
     def linearize(self, model: MeasurementModel, z: FloatArray,
                   noise: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         p_hat = self._x[:3]
@@ -81,6 +110,10 @@ class EKF(RelativeFilter):
         if model is MeasurementModel.POSITION:
             h[:, :3] = np.eye(3)
             return z - p_hat, h, noise
+        if model is MeasurementModel.RECIPROCAL:
+            q = models.reciprocal_position(self._x)
+            h = models.J_rb_p(q) @ models.J_q_x(self._x)
+            return wrap_bearings(z - models.range_bearing(q)), h, noise
         h[:, :3] = models.J_rb_p(p_hat)
         return wrap_bearings(z - models.range_bearing(p_hat)), h, noise
 

@@ -78,6 +78,7 @@ class SightingOutcome:
     stamp_ns: int
     status: SightingStatus
     result: UpdateResult | None
+    model: MeasurementModel = MeasurementModel.RANGE_BEARING
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,6 +93,24 @@ class Estimate:
 def make_filter(config: EstimatorConfig) -> RelativeFilter:
     """Build the filter the config names ('iekf' or 'ekf')."""
     return IEKF(config) if config.filter is FilterKind.IEKF else EKF(config)
+
+
+def initial_estimate(config: EstimatorConfig, model: MeasurementModel,
+                     z: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Return the start (x0 (4,), P0 (4, 4), local frame) from a first sighting z.
+
+    Position from the sighting (covariance R, or J R J^T for range-bearing), heading
+    ``initial_state[3]`` with variance ``init_heading_variance``, uncorrelated.
+    """
+    if model is MeasurementModel.POSITION:
+        p, r = z, config.position_noise_matrix()
+    else:
+        p, r = models.converted_position(z, config.range_bearing_noise_matrix())
+    x0 = np.array([p[0], p[1], p[2], config.initial_state[models.ITHETA]])
+    p0 = np.zeros((4, 4))
+    p0[:3, :3] = r
+    p0[models.ITHETA, models.ITHETA] = config.init_heading_variance
+    return x0, p0
 
 
 _ODOM = 0
@@ -253,44 +272,39 @@ class RelativeEstimator:
         z = np.asarray(z, dtype=np.float64)
         if z.shape != (3,) or not np.all(np.isfinite(z)):
             self.counters['invalid_sighting'] += 1
-            return SightingOutcome(stamp_ns, SightingStatus.INVALID, None)
+            return SightingOutcome(stamp_ns, SightingStatus.INVALID, None, model)
         if not self._started and not self._config.init_from_first_sighting:
             self._started = True
             self._time_ns = stamp_ns
         if not self._started:
+            if model is MeasurementModel.RECIPROCAL:
+                # Without the heading the target's sighting says nothing about p.
+                self.counters['reciprocal_before_start'] += 1
+                return SightingOutcome(stamp_ns, SightingStatus.STALE, None, model)
             return self._initialize(stamp_ns, model, z)
         assert self._time_ns is not None
         if stamp_ns < self._time_ns:
             self.counters['stale_sighting'] += 1
-            return SightingOutcome(stamp_ns, SightingStatus.STALE, None)
+            return SightingOutcome(stamp_ns, SightingStatus.STALE, None, model)
         self._predict_to(stamp_ns)
         try:
             result = self._filter.update(model, z)
         except MeasurementError:
             self.counters['invalid_sighting'] += 1
-            return SightingOutcome(stamp_ns, SightingStatus.INVALID, None)
+            return SightingOutcome(stamp_ns, SightingStatus.INVALID, None, model)
         if not result.accepted:
             self.counters['gated_sighting'] += 1
-            return SightingOutcome(stamp_ns, SightingStatus.GATED, result)
+            return SightingOutcome(stamp_ns, SightingStatus.GATED, result, model)
         self.counters['accepted_sighting'] += 1
-        return SightingOutcome(stamp_ns, SightingStatus.ACCEPTED, result)
+        return SightingOutcome(stamp_ns, SightingStatus.ACCEPTED, result, model)
 
     def _initialize(self, stamp_ns: int, model: MeasurementModel,
                     z: FloatArray) -> SightingOutcome:
-        cfg = self._config
-        if model is MeasurementModel.POSITION:
-            p, r = z, cfg.position_noise_matrix()
-        else:
-            if z[models.IRANGE] <= 0.0:
-                self.counters['invalid_sighting'] += 1
-                return SightingOutcome(stamp_ns, SightingStatus.INVALID, None)
-            p, r = models.converted_position(z, cfg.range_bearing_noise_matrix())
-        x0 = np.array([p[0], p[1], p[2], cfg.initial_state[models.ITHETA]])
-        p0 = np.zeros((4, 4))
-        p0[:3, :3] = r
-        p0[models.ITHETA, models.ITHETA] = cfg.init_heading_variance
-        self._filter.reset(x0, p0)
+        if model is MeasurementModel.RANGE_BEARING and z[models.IRANGE] <= 0.0:
+            self.counters['invalid_sighting'] += 1
+            return SightingOutcome(stamp_ns, SightingStatus.INVALID, None, model)
+        self._filter.reset(*initial_estimate(self._config, model, z))
         self._started = True
         self._time_ns = stamp_ns
         self.counters['initialized'] += 1
-        return SightingOutcome(stamp_ns, SightingStatus.INITIALIZED, None)
+        return SightingOutcome(stamp_ns, SightingStatus.INITIALIZED, None, model)

@@ -39,6 +39,9 @@ Updates (kalman.RelativeFilter.update does the algebra; R_hat = R(theta_hat))
     range-bearing, 'converted' (the paper's): y_p = polar(z), R = J R_rb J^T, then as above.
     range-bearing, 'direct': nu = z - h(p_hat) (angles wrapped), since
     ``p = p_hat + R_hat xi_p``, ``H = [dh/dp(p_hat) R_hat, 0]``, N = R_rb.
+    reciprocal (the target's sighting of the local robot, z = h(q), q = R(theta)^T (-p)):
+    ``q = R(-xi_theta) (q_hat - xi_p)``, so ``H = dh/dq(q_hat) [-I3, -S(e3) q_hat]``, N = R_rb;
+    the heading enters linearly through the azimuth, which is what makes it informative.
     correction d = K nu: ``p_hat <- p_hat + R_hat d_p``, ``theta_hat <- theta_hat + d_theta``
     (the paper's first-order correction).
 """
@@ -47,7 +50,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from relloc_ros.core import models
+from relloc_ros.core import models, segments
 from relloc_ros.core.config import EstimatorConfig, MeasurementModel, RangeBearingForm
 from relloc_ros.core.geometry import arc_increment, rot_z, S_E3, wrap_angle
 from relloc_ros.core.kalman import heading_frame, RelativeFilter, wrap_bearings
@@ -116,11 +119,40 @@ class IEKF(RelativeFilter):
         # (4) P <- Phi P Phi^T + Qd
         self._set_covariance(phi @ self._p @ phi.T + qd)
 
+    def _composite_transition(self, x0: FloatArray, psi_l: FloatArray, d_i: FloatArray,
+                              psi_i: FloatArray) -> tuple[FloatArray, FloatArray]:
+        # Phi(k, 0) = [[R(-psi_i), R(-psi_i) S(e3) d_i], [0, 1]]: the target's composite only.
+        return -psi_i, d_i
+
+    def _step_noises(self, before: FloatArray, u: FloatArray, u_density: FloatArray | None,
+                     dt: FloatArray) -> FloatArray:
+        q = self._q[None, :, :] * dt[:, None, None]
+        odo = self._odometry_mask(u_density, dt.size)
+        if np.any(odo):
+            assert u_density is not None
+            g = np.einsum('kji,kjl->kil', segments.heading_frames(before[odo, 3]),
+                          segments.input_jacobians(before[odo], u[odo]))
+            q[odo] = (np.einsum('kia,ka,kja->kij', g, u_density[odo], g)
+                      + self._q_floor[None, :, :]) * dt[odo, None, None]
+        return q
+
+    def local_covariances(self, states: FloatArray, error_covariances: FloatArray) -> FloatArray:
+        """Return T P T^T for each row (K, 4, 4), T = diag(R(theta_k), 1)."""
+        t = segments.heading_frames(states[:, 3])
+        p = np.einsum('kij,kjl,kml->kim', t, error_covariances, t)
+        return np.asarray(0.5 * (p + np.transpose(p, (0, 2, 1))))
+
     def linearize(self, model: MeasurementModel, z: FloatArray,
                   noise: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         p_hat = self._x[:3]
         r_hat = rot_z(float(self._x[models.ITHETA]))
         h = np.zeros((3, 4))
+        if model is MeasurementModel.RECIPROCAL:
+            q_hat = models.reciprocal_position(self._x)
+            h[:, :3] = -np.eye(3)
+            h[:, models.ITHETA] = -(S_E3 @ q_hat)
+            return (wrap_bearings(z - models.range_bearing(q_hat)), models.J_rb_p(q_hat) @ h,
+                    noise)
         if model is MeasurementModel.RANGE_BEARING and self._direct:
             h[:, :3] = models.J_rb_p(p_hat) @ r_hat
             return wrap_bearings(z - models.range_bearing(p_hat)), h, noise

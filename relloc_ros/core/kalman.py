@@ -21,7 +21,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from relloc_ros.core import models
+from relloc_ros.core import models, segments
 from relloc_ros.core.config import EstimatorConfig, MeasurementModel, ProcessNoiseMode
 from relloc_ros.core.errors import MeasurementError
 from relloc_ros.core.geometry import rot_z, wrap_angle
@@ -143,7 +143,8 @@ class RelativeFilter(abc.ABC):
 
         Args:
             model: which sensor produced z.
-            z: (3,) relative position (m, local frame) or [range (m), azimuth, elevation (rad)].
+            z: (3,) relative position (m, local frame) or [range (m), azimuth, elevation (rad)]
+                (for RECIPROCAL: of the local robot, in the target's frame).
             noise: (3, 3) covariance of z; None takes position_noise or measurement_noise of
                 the config.
 
@@ -177,6 +178,73 @@ class RelativeFilter(abc.ABC):
         self._set_covariance(p)
         self._gain = k
         return UpdateResult(True, nu, s, nis, k)
+
+    def predict_many(self, dt: FloatArray, u: FloatArray,
+                     u_density: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
+        """Run K predict steps at once (core.segments); equal to K calls of predict.
+
+        Args:
+            dt: (K,) step durations (s), >= 0.
+            u: (K, 8) inputs held over each step.
+            u_density: (K, 8) their noise densities, or None.
+
+        Returns:
+            (states (K, 4), error covariances (K, 4, 4)) after each step, in the filter's own
+            error coordinates; the filter is left after the last step.
+        """
+        x0 = self._x
+        dl, psil = segments.cumulative(*segments.arcs(u[:, 0:4], dt))
+        di, psii = segments.cumulative(*segments.arcs(u[:, 4:8], dt))
+        states = segments.composite_states(x0, dl, psil, di, psii)
+        before = np.vstack([x0[None, :], states[:-1]])
+        q = self._step_noises(before, u, u_density, dt)
+        a, c = self._composite_transition(x0, psil, di, psii)
+        p = segments.propagate_covariance(self._p, a, c, q)
+        self._x = states[-1].copy()
+        self._p = p[-1].copy()
+        return states, p
+
+    def predict_rows(self, x: FloatArray, p: FloatArray, dt: FloatArray, u: FloatArray,
+                     u_density: FloatArray | None) -> tuple[FloatArray, FloatArray]:
+        """One predict step from each of S starting points, without touching the filter.
+
+        Args:
+            x: (S, 4) states; p: (S, 4, 4) error covariances; dt: (S,) durations;
+            u: (S, 8) inputs; u_density: (S, 8) or None.
+
+        Returns:
+            (states (S, 4), error covariances (S, 4, 4)) after the step; equal to copying the
+            filter at each start and calling predict (what estimate_at does).
+        """
+        dl, psil = segments.arcs(u[:, 0:4], dt)
+        di, psii = segments.arcs(u[:, 4:8], dt)
+        states = segments.composite_states(x, dl, psil, di, psii)
+        q = self._step_noises(x, u, u_density, dt)
+        a, c = self._composite_transition(x, psil, di, psii)
+        return states, segments.step_covariance(p, a, c, q)
+
+    @abc.abstractmethod
+    def _composite_transition(self, x0: FloatArray, psi_l: FloatArray, d_i: FloatArray,
+                              psi_i: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Return (a (K,), c (K, 3)) of Phi(k, 0) for cumulative displacements (core.segments)."""
+
+    @abc.abstractmethod
+    def _step_noises(self, before: FloatArray, u: FloatArray, u_density: FloatArray | None,
+                     dt: FloatArray) -> FloatArray:
+        """(K, 4, 4) process noise of each step, from the states at the steps' starts."""
+
+    @abc.abstractmethod
+    def local_covariances(self, states: FloatArray, error_covariances: FloatArray) -> FloatArray:
+        """Convert (K, 4, 4) error covariances at states (K, 4) to the local frame."""
+
+    def _odometry_mask(self, u_density: FloatArray | None, k: int) -> npt.NDArray[np.bool_]:
+        """Per step: whether its process noise comes from the twists (as predict decides)."""
+        if self._mode is ProcessNoiseMode.FIXED or u_density is None:
+            return np.zeros(k, dtype=bool)
+        if self._mode is ProcessNoiseMode.ODOMETRY:
+            return np.ones(k, dtype=bool)
+        return np.asarray(np.any(u_density[:, 0:4] > 0.0, axis=1)
+                          & np.any(u_density[:, 4:8] > 0.0, axis=1))
 
     def _use_odometry_noise(self, u_density: FloatArray | None) -> bool:
         """Whether this step's process noise comes from the twists' variances."""

@@ -23,6 +23,8 @@ Measurements
     position (eq. 2):          y = p + nu_p
     range-bearing (eq. 10):    r = |p|, alpha = atan2(y, x), beta = atan2(z, sqrt(x^2 + y^2))
     converted range-bearing:   y_p = r [cos b cos a, cos b sin a, sin b], R_p = J R J^T
+    reciprocal:                z = h(q), q = R(theta)^T (-p): the target's range-bearing sighting
+                               of the local robot, in the target's frame
 
 Jacobians are named ``J_<out>_<in>``: the derivative of the output with respect to an additive
 perturbation of the input (``f(x + dx) = f(x) + J dx + O(dx^2)``).
@@ -228,3 +230,24 @@ def converted_position(z: FloatArray, noise: FloatArray) -> tuple[FloatArray, Fl
     """
     j = J_position_rb(z)
     return rb_to_position(z), j @ noise @ j.T
+
+
+def reciprocal_position(x: FloatArray) -> FloatArray:
+    """Position of the local robot in the target's frame, ``q = R(theta)^T (-p)`` (m)."""
+    return -(rot_z(float(x[ITHETA])).T @ x[:3])
+
+
+def J_q_x(x: FloatArray) -> FloatArray:
+    """Jacobian of :func:`reciprocal_position` with respect to the state (linear error).
+
+    ``dq/dp = -R(theta)^T``, ``dq/dtheta = -S(e3) q``, since
+    ``d R(-theta) / dtheta = -S(e3) R(-theta)``.
+
+    Returns:
+        (3, 4) matrix.
+    """
+    q = reciprocal_position(x)
+    j = np.zeros((3, 4))
+    j[:, :3] = -rot_z(float(x[ITHETA])).T
+    j[:, ITHETA] = -(S_E3 @ q)
+    return j

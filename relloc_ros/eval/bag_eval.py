@@ -63,8 +63,14 @@ def load_bag(path: str | os.PathLike[str], model: MeasurementModel) -> BagData:
     """
     sighting_topic = _SIGHTING_TOPICS[model]
     used = {'/local/odom', '/target/odom', sighting_topic, TRUTH_TOPIC}
-    log, kinds, robots, stamps, values, variances = [], [], [], [], [], []
-    truth_ns, truth = [], []
+    log: list[int] = []
+    kinds: list[int] = []
+    robots: list[int] = []
+    stamps: list[int] = []
+    values: list[Any] = []
+    variances: list[Any] = []
+    truth_ns: list[int] = []
+    truth: list[Any] = []
     ignored: dict[str, int] = {}
     count = 0
     with BagReader(path) as reader:

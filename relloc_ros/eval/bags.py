@@ -5,6 +5,8 @@ Topics are the contract's, absolute (DESIGN.md section 4)::
     /local/odom                   nav_msgs/msg/Odometry
     /target/odom                  nav_msgs/msg/Odometry
     /range_bearing                geometry_msgs/msg/Vector3Stamped
+    /target/range_bearing         geometry_msgs/msg/Vector3Stamped (the target's sightings of
+                                  the local robot, in the target's frame)
     /relative_position            geometry_msgs/msg/PointStamped
     /ground_truth/relative_pose   geometry_msgs/msg/PoseStamped
     /relative_pose                geometry_msgs/msg/PoseWithCovarianceStamped (an estimator's)
@@ -33,6 +35,7 @@ TOPIC_TYPES: dict[str, str] = {
     '/local/odom': 'nav_msgs/msg/Odometry',
     '/target/odom': 'nav_msgs/msg/Odometry',
     '/range_bearing': 'geometry_msgs/msg/Vector3Stamped',
+    '/target/range_bearing': 'geometry_msgs/msg/Vector3Stamped',
     '/relative_position': 'geometry_msgs/msg/PointStamped',
     '/ground_truth/relative_pose': 'geometry_msgs/msg/PoseStamped',
     '/relative_pose': 'geometry_msgs/msg/PoseWithCovarianceStamped',

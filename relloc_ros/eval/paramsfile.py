@@ -11,6 +11,10 @@ Accepted forms (those rcl's YAML parser accepts)::
 
 Wildcard entries apply first, then entries naming the node, later entries overriding
 earlier ones, as in ROS 2.
+
+Every rclpy node also takes the parameters in :data:`ROS_NODE_PARAMETERS` (``use_sim_time``,
+typical in a ``/**`` entry for bag playback); offline tools drop them with
+:func:`without_ros_parameters` rather than treat them as the estimator's.
 """
 from __future__ import annotations
 
@@ -18,6 +22,11 @@ import os
 from typing import Any
 
 from relloc_ros.core.errors import ConfigError
+
+#: Parameters rclpy declares on every node (``qos_overrides`` is the root of the nested
+#: ``qos_overrides./topic.publisher.*`` form): not the estimator's.
+ROS_NODE_PARAMETERS = frozenset({'use_sim_time', 'start_type_description_service',
+                                 'qos_overrides'})
 
 
 def _entries(tree: Any, prefix: str) -> list[tuple[str, dict[str, Any]]]:
@@ -63,3 +72,9 @@ def node_parameters(path: str | os.PathLike[str], node: str = 'estimator_node') 
     for params in wildcard + named:
         merged.update(params)
     return merged
+
+
+def without_ros_parameters(params: dict[str, Any]) -> dict[str, Any]:
+    """Return params without the parameters every rclpy node has (ROS_NODE_PARAMETERS)."""
+    return {k: v for k, v in params.items()
+            if k not in ROS_NODE_PARAMETERS and not k.startswith('qos_overrides.')}

@@ -1,14 +1,17 @@
 """Replay time-stamped inputs through the estimator the way the node does, and record it.
 
 The node buffers each message as it arrives and, on each tick, calls
-``RelativeEstimator.advance(now)`` and publishes ``estimate_at(now)``. :func:`replay` does the
-same over recorded or simulated inputs: at each sample time it hands over every input that
+``RelativeEstimator.advance(now)`` and publishes ``estimate_at(now)``. :func:`replay_stepwise`
+does the same over recorded or simulated inputs: at each sample time it hands over every input that
 arrived (``arrival_ns``) up to then, in arrival order, advances, and records the estimate
 predicted to the sample time. The bag evaluation samples at the node's tick times; the Monte
-Carlo study at the ground-truth stamps.
+Carlo study at the ground-truth stamps. :func:`replay_fast` computes the same with the
+predictions between sightings vectorized (core.segments); :func:`replay` picks it when it
+applies.
 """
 from __future__ import annotations
 
+from collections import Counter
 import dataclasses
 import math
 
@@ -21,7 +24,7 @@ from relloc_ros.eval import metrics
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
-ODOMETRY, SIGHTING = 0, 1
+ODOMETRY, SIGHTING, RECIPROCAL = 0, 1, 2
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -30,7 +33,8 @@ class InputEvents:
 
     Attributes:
         arrival_ns: (N,) when each input arrived (a bag's log time; a simulation's stamp).
-        kinds: (N,) ODOMETRY or SIGHTING.
+        kinds: (N,) ODOMETRY, SIGHTING (of the local sensor) or RECIPROCAL (the target's
+            range-bearing sighting of the local robot).
         robots: (N,) the Robot of an odometry input, -1 for sightings.
         stamps_ns: (N,) header stamps (measurement time).
         values: (N, 4) twist [vx, vy, vz, wz], or a sighting's 3 values then 0.
@@ -64,9 +68,11 @@ class Trace:
         gain_stamps_ns: (G,) stamps of the accepted updates.
         gains: (G, 4, 3) their gains, in the filter's error coordinates.
         nis: (G,) their normalized innovation squared.
-        updates: accepted updates.
-        rejected: sightings not applied (gated, stale, invalid).
+        updates: accepted updates of the local sensor.
+        rejected: local sightings not applied (gated, stale, invalid).
         counters: the estimator's counters at the end.
+        reciprocal_updates: accepted reciprocal updates.
+        reciprocal_rejected: reciprocal sightings not applied.
     """
 
     stamps_ns: IntArray
@@ -79,6 +85,8 @@ class Trace:
     updates: int
     rejected: int
     counters: dict[str, int]
+    reciprocal_updates: int = 0
+    reciprocal_rejected: int = 0
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -116,8 +124,22 @@ class RunTrace:
         return metrics.nees(self.errors, self.covariance)
 
 
-def replay(events: InputEvents, config: EstimatorConfig, sample_ns: IntArray) -> Trace:
-    """Feed the inputs to a new estimator and record its estimate at each sample time.
+def replay(events: InputEvents, config: EstimatorConfig, sample_ns: IntArray,
+           fast: bool = True) -> Trace:
+    """Record the estimator's estimate at each sample time (see the module docstring).
+
+    Uses :func:`replay_fast` where it applies (``fast``), else :func:`replay_stepwise`; both
+    give the same result (a test checks 1e-9).
+    """
+    if fast:
+        trace = replay_fast(events, config, sample_ns)
+        if trace is not None:
+            return trace
+    return replay_stepwise(events, config, sample_ns)
+
+
+def replay_stepwise(events: InputEvents, config: EstimatorConfig, sample_ns: IntArray) -> Trace:
+    """Feed the inputs one by one to a new RelativeEstimator, exactly as the node does.
 
     Args:
         events: the inputs, in arrival order.
@@ -134,6 +156,7 @@ def replay(events: InputEvents, config: EstimatorConfig, sample_ns: IntArray) ->
     gains: list[FloatArray] = []
     nis: list[float] = []
     updates = rejected = 0
+    reciprocal: Counter[SightingStatus] = Counter()
     k = i = 0
     n = events.count
     arrival, kinds, robots = events.arrival_ns, events.kinds, events.robots
@@ -145,10 +168,15 @@ def replay(events: InputEvents, config: EstimatorConfig, sample_ns: IntArray) ->
                 var = variances[i]
                 est.add_odometry(Robot(int(robots[i])), int(stamps_ns[i]), values[i],
                                  None if math.isnan(var[0]) else var)
-            else:
+            elif kinds[i] == SIGHTING:
                 est.add_sighting(int(stamps_ns[i]), values[i, :3], model)
+            elif config.use_reciprocal:
+                est.add_sighting(int(stamps_ns[i]), values[i, :3], MeasurementModel.RECIPROCAL)
             i += 1
         for out in est.advance(now):
+            if out.model is MeasurementModel.RECIPROCAL:
+                reciprocal[out.status] += 1
+                continue
             if out.status is SightingStatus.ACCEPTED and out.result is not None:
                 updates += 1
                 g_stamps.append(out.stamp_ns)
@@ -165,7 +193,8 @@ def replay(events: InputEvents, config: EstimatorConfig, sample_ns: IntArray) ->
             k += 1
     return Trace(stamps[:k], xs[:k], ps[:k], rows[:k], np.array(g_stamps, dtype=np.int64),
                  np.array(gains).reshape(-1, 4, 3), np.array(nis), updates, rejected,
-                 dict(est.counters))
+                 dict(est.counters), reciprocal[SightingStatus.ACCEPTED],
+                 sum(v for s, v in reciprocal.items() if s is not SightingStatus.ACCEPTED))
 
 
 def scored_trace(trace: Trace, truth_ns: IntArray, truth: FloatArray) -> RunTrace:
@@ -203,3 +232,180 @@ def merge_inputs(parts: list[tuple[IntArray, int, int, IntArray, FloatArray, Flo
     order = np.argsort(arrival, kind='stable')
     return InputEvents(arrival[order], kinds[order], robots[order], stamps[order],
                        values[order], variances[order], model)
+
+
+def _held(values: FloatArray, is_source: npt.NDArray[np.bool_],
+          initial: FloatArray) -> FloatArray:
+    """Forward-fill rows: row k is values[j] for the last j <= k with is_source[j]."""
+    idx = np.where(is_source, np.arange(is_source.size), -1)
+    idx = np.maximum.accumulate(idx)
+    out = np.where((idx >= 0)[:, None], values[np.maximum(idx, 0)], initial[None, :])
+    return np.asarray(out, dtype=np.float64)
+
+
+def _periods(stamps_ns: IntArray) -> FloatArray:
+    """Return the estimator's running odometry period after each of a robot's samples (s)."""
+    from relloc_ros.core.estimator import DEFAULT_ODOM_PERIOD, PERIOD_SMOOTHING
+    from scipy.signal import lfilter
+    spacing = np.diff(stamps_ns, prepend=stamps_ns[:1]) * 1e-9
+    positive = spacing > 0.0
+    positive[0] = False
+    out = np.full(stamps_ns.size, DEFAULT_ODOM_PERIOD)
+    if np.any(positive):
+        sp = spacing[positive]
+        alpha = PERIOD_SMOOTHING
+        # y_0 = sp_0, y_n = y_{n-1} + alpha (sp_n - y_{n-1})
+        y = lfilter([alpha], [1.0, alpha - 1.0], sp, zi=[(1.0 - alpha) * sp[0]])[0]
+        idx = np.maximum.accumulate(np.where(positive, np.arange(stamps_ns.size), -1))
+        rank = np.cumsum(positive) - 1
+        has = idx >= 0
+        out[has] = y[rank[has]]
+    return out
+
+
+def replay_fast(events: InputEvents, config: EstimatorConfig,
+                sample_ns: IntArray) -> Trace | None:
+    """Compute what :func:`replay_stepwise` does, with the predictions vectorized.
+
+    Applies when the inputs' stamps are in arrival order and no sample interval overflows
+    the estimator's queue; returns None otherwise (then use :func:`replay`). Between two
+    sightings the filter runs RelativeFilter.predict_many over every odometry step; the
+    sightings go through the same update; each sample is predicted from the last processed
+    input as estimate_at does (RelativeFilter.predict_rows).
+    """
+    from relloc_ros.core.errors import MeasurementError
+    from relloc_ros.core.estimator import initial_estimate, make_filter
+    keep = events.kinds != RECIPROCAL if not config.use_reciprocal else \
+        np.ones(events.count, dtype=bool)
+    arrival, kinds = events.arrival_ns[keep], events.kinds[keep]
+    robots, stamps = events.robots[keep], events.stamps_ns[keep]
+    values, variances = events.values[keep], events.variances[keep]
+    n = int(stamps.size)
+    if n == 0 or np.any(np.diff(stamps) < 0) or np.any(np.diff(arrival) < 0):
+        return None
+    pa = np.searchsorted(arrival, sample_ns, side='right')
+    prefix = np.minimum(pa, np.searchsorted(stamps, sample_ns, side='right'))
+    pending = pa - np.concatenate([[0], prefix[:-1]])
+    if np.any(pending > config.queue_limit):
+        return None
+    m = int(prefix[-1]) if prefix.size else 0
+    odo = kinds == ODOMETRY
+    # Held twists and noise densities after each input (core.estimator._set_twist).
+    fallback = (np.array(config.local_twist_variance), np.array(config.target_twist_variance))
+    u_after = np.zeros((n, 8))
+    dens_after = np.zeros((n, 8))
+    for r in (0, 1):
+        mine = odo & (robots == r)
+        var = variances.copy()
+        unknown = ~np.any(np.nan_to_num(var, nan=0.0) > 0.0, axis=1)
+        var[unknown] = fallback[r]
+        density = np.zeros((n, 4))
+        if np.any(mine):
+            density[mine] = var[mine] * _periods(stamps[mine])[:, None]
+        u_after[:, 4 * r:4 * r + 4] = _held(values, mine, np.zeros(4))
+        dens_after[:, 4 * r:4 * r + 4] = _held(density, mine, np.zeros(4))
+    sighting = ~odo
+    valid = sighting & np.all(np.isfinite(values[:, :3]), axis=1)
+    if config.init_from_first_sighting:
+        can_start = valid & (kinds == SIGHTING)
+        if events.model is MeasurementModel.RANGE_BEARING:
+            can_start &= values[:, 0] > 0.0
+    else:
+        can_start = odo | valid
+    starts = np.flatnonzero(can_start[:m])
+    counters: Counter[str] = Counter()
+    reciprocal: Counter[SightingStatus] = Counter()
+    xs = np.full((n, 4), np.nan)
+    ps = np.full((n, 4, 4), np.nan)
+    g_stamps: list[int] = []
+    gains: list[FloatArray] = []
+    nis: list[float] = []
+    updates = rejected = 0
+    # what happens to sightings before the start
+    first = int(starts[0]) if starts.size else m
+    for early in np.flatnonzero(sighting[:first]):
+        if kinds[early] == RECIPROCAL and valid[early]:
+            counters['reciprocal_before_start'] += 1
+            reciprocal[SightingStatus.STALE] += 1
+        else:
+            counters['invalid_sighting'] += 1
+            if kinds[early] == RECIPROCAL:
+                reciprocal[SightingStatus.INVALID] += 1
+            else:
+                rejected += 1
+    filt = make_filter(config)
+    if starts.size:
+        if config.init_from_first_sighting:
+            filt.reset(*initial_estimate(config, events.model, values[first, :3]))
+            counters['initialized'] += 1
+        xs[first] = filt.state
+        ps[first] = filt.error_covariance
+        last: int = first
+        todo = np.flatnonzero(sighting[first + 1:m]) + first + 1
+        if not config.init_from_first_sighting and sighting[first]:
+            todo = np.concatenate([[first], todo])
+        targets: list[int] = [int(t) for t in todo]
+        if not targets or targets[-1] != m - 1:
+            targets.append(m - 1)  # predict on to the last processed input
+        for j in targets:
+            if j > last:
+                steps = np.arange(last, j)
+                x_run, p_run = filt.predict_many((stamps[steps + 1] - stamps[steps]) * 1e-9,
+                                                 u_after[steps], dens_after[steps])
+                xs[last + 1:j + 1] = x_run
+                ps[last + 1:j + 1] = p_run
+                last = j
+            if not sighting[j] or (j == first and config.init_from_first_sighting):
+                continue
+            model = MeasurementModel.RECIPROCAL if kinds[j] == RECIPROCAL else events.model
+            tally = reciprocal if kinds[j] == RECIPROCAL else None
+            if not valid[j]:
+                counters['invalid_sighting'] += 1
+                status = SightingStatus.INVALID
+            else:
+                try:
+                    res = filt.update(model, values[j, :3])
+                except MeasurementError:
+                    counters['invalid_sighting'] += 1
+                    status = SightingStatus.INVALID
+                else:
+                    if res.accepted:
+                        counters['accepted_sighting'] += 1
+                        status = SightingStatus.ACCEPTED
+                        if tally is None:
+                            g_stamps.append(int(stamps[j]))
+                            gains.append(res.gain)
+                            nis.append(res.nis)
+                    else:
+                        counters['gated_sighting'] += 1
+                        status = SightingStatus.GATED
+            if tally is not None:
+                tally[status] += 1
+            elif status is SightingStatus.ACCEPTED:
+                updates += 1
+            else:
+                rejected += 1
+            xs[j] = filt.state
+            ps[j] = filt.error_covariance
+    # samples: estimate_at(T) from the last processed input
+    e = prefix - 1
+    has = (e >= first) & (e >= 0) & bool(starts.size)
+    rows = np.flatnonzero(has)
+    ei = e[rows]
+    t_samples = sample_ns[rows]
+    dt = (t_samples - stamps[ei]) * 1e-9
+    ahead = dt > 0.0
+    x_out = xs[ei].copy()
+    p_out = ps[ei].copy()
+    stamp_out = np.where(ahead, t_samples, stamps[ei])
+    if np.any(ahead):
+        xa, pa_ = filt.predict_rows(xs[ei[ahead]], ps[ei[ahead]], dt[ahead], u_after[ei[ahead]],
+                                    dens_after[ei[ahead]])
+        x_out[ahead] = xa
+        p_out[ahead] = pa_
+    cov_out = filt.local_covariances(x_out, p_out) if rows.size else np.zeros((0, 4, 4))
+    return Trace(stamp_out.astype(np.int64), x_out, cov_out, rows,
+                 np.array(g_stamps, dtype=np.int64), np.array(gains).reshape(-1, 4, 3),
+                 np.array(nis), updates, rejected, dict(counters),
+                 reciprocal[SightingStatus.ACCEPTED],
+                 sum(v for s, v in reciprocal.items() if s is not SightingStatus.ACCEPTED))

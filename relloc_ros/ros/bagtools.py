@@ -151,10 +151,20 @@ def record(out: str, topics: Sequence[str], duration: float | None = None,
     old = signal.signal(signal.SIGINT, on_signal), signal.signal(signal.SIGTERM, on_signal)
     try:
         types = _discover(node, topics, discovery_timeout)
+        # With use_sim_time the node clock reads 0 until the first /clock arrives; what comes
+        # before it waits here and is logged at the first clock time, not at 0.
+        early: list[tuple[str, str, bytes]] = []
         with BagWriter(out) as writer:
             def make_callback(topic: str, msgtype: str) -> Any:
                 def callback(data: bytes) -> None:
-                    writer.write_raw(topic, msgtype, node.get_clock().now().nanoseconds, data)
+                    now = node.get_clock().now().nanoseconds
+                    if use_sim_time and now == 0:
+                        early.append((topic, msgtype, data))
+                        return
+                    for item in early:
+                        writer.write_raw(item[0], item[1], now, item[2])
+                    early.clear()
+                    writer.write_raw(topic, msgtype, now, data)
                 return callback
             for topic, msgtype in types.items():
                 # Best effort accepts reliable and best-effort publishers alike.
@@ -166,6 +176,12 @@ def record(out: str, topics: Sequence[str], duration: float | None = None,
             while not stop and (duration is None or time.monotonic() - t0 < duration):
                 rclpy.spin_once(node, timeout_sec=0.05)
                 bar.show(time.monotonic() - t0, 'record')
+            end = node.get_clock().now().nanoseconds
+            if early and end == 0:
+                print(f'no /clock received: {len(early)} messages logged at time 0',
+                      file=sys.stderr)
+            for topic, msgtype, data in early:
+                writer.write_raw(topic, msgtype, end, data)
         print(f'recorded {writer.count} messages into {out}', file=sys.stderr)
     finally:
         signal.signal(signal.SIGINT, old[0])

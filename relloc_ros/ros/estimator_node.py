@@ -5,6 +5,8 @@ Subscribes (sensor-data QoS: best effort, so reliable and best-effort publishers
     target/odom          nav_msgs/Odometry          target robot's body twist
     range_bearing        geometry_msgs/Vector3Stamped  (measurement_model = range_bearing)
     relative_position    geometry_msgs/PointStamped    (measurement_model = position)
+    target/range_bearing geometry_msgs/Vector3Stamped  the target's sightings of the local
+                                                       robot (use_reciprocal)
 Publishes (reliable)
     relative_pose        geometry_msgs/PoseWithCovarianceStamped, frame_id = local_frame
 
@@ -61,6 +63,9 @@ class EstimatorNode(Node):
         else:
             self.create_subscription(PointStamped, 'relative_position', self._on_position,
                                      sensor)
+        if self.config.use_reciprocal:
+            self.create_subscription(Vector3Stamped, 'target/range_bearing',
+                                     self._on_reciprocal, sensor)
         self._pub = self.create_publisher(
             PoseWithCovarianceStamped, 'relative_pose',
             QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
@@ -91,6 +96,10 @@ class EstimatorNode(Node):
     def _on_position(self, msg: PointStamped) -> None:
         stamp, z, _ = conversions.relative_position(msg)
         self._sighting(stamp, z)
+
+    def _on_reciprocal(self, msg: Vector3Stamped) -> None:
+        stamp, z, _ = conversions.range_bearing(msg)
+        self.estimator.add_sighting(stamp, z, MeasurementModel.RECIPROCAL)
 
     def _sighting(self, stamp: int, z: object) -> None:
         self.estimator.add_sighting(stamp, z, self._model)  # type: ignore[arg-type]

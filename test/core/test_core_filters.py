@@ -15,6 +15,7 @@ from test_core_models import INPUTS, numeric_jacobian, STATES
 
 RB = MeasurementModel.RANGE_BEARING
 POS = MeasurementModel.POSITION
+REC = MeasurementModel.RECIPROCAL
 
 
 def invariant_error(x: np.ndarray, x_hat: np.ndarray) -> np.ndarray:
@@ -101,17 +102,46 @@ def test_iekf_h_matches_numerical_innovation(x_hat: np.ndarray, model: Measureme
     np.testing.assert_allclose(h, numeric_jacobian(innovation, np.zeros(4)), atol=1e-7)
 
 
+def _observe(model: MeasurementModel, x: np.ndarray) -> np.ndarray:
+    """Return the noise-free measurement of the true state x."""
+    if model is RB:
+        return models.range_bearing(x[:3])
+    if model is REC:
+        return models.range_bearing(models.reciprocal_position(x))
+    return x[:3].copy()
+
+
 @pytest.mark.parametrize('x_hat', STATES)
-@pytest.mark.parametrize('model', [POS, RB])
+@pytest.mark.parametrize('model', [POS, RB, REC])
 def test_ekf_h_matches_numerical_innovation(x_hat: np.ndarray, model: MeasurementModel) -> None:
     f = _filter(EKF, x_hat)
     noise = np.diag([0.01, 0.002, 0.003])
-    h_true = models.range_bearing if model is RB else (lambda p: p)
 
     def innovation(e: np.ndarray) -> np.ndarray:
-        return f.linearize(model, h_true((x_hat + e)[:3]), noise)[0]
-    _, h, _ = f.linearize(model, h_true(x_hat[:3]), noise)
+        return f.linearize(model, _observe(model, x_hat + e), noise)[0]
+    nu0, h, _ = f.linearize(model, _observe(model, x_hat), noise)
+    np.testing.assert_allclose(nu0, 0.0, atol=1e-12)
     np.testing.assert_allclose(h, numeric_jacobian(innovation, np.zeros(4)), atol=1e-7)
+
+
+@pytest.mark.parametrize('x_hat', STATES)
+def test_iekf_reciprocal_h_matches_numerical_innovation(x_hat: np.ndarray) -> None:
+    f = _filter(IEKF, x_hat)
+    noise = np.diag([0.01, 0.002, 0.003])
+
+    def innovation(xi: np.ndarray) -> np.ndarray:
+        return f.linearize(REC, _observe(REC, retract(x_hat, xi)), noise)[0]
+    nu0, h, _ = f.linearize(REC, _observe(REC, x_hat), noise)
+    np.testing.assert_allclose(nu0, 0.0, atol=1e-12)
+    np.testing.assert_allclose(h, numeric_jacobian(innovation, np.zeros(4)), atol=1e-7)
+    # the heading enters the azimuth with slope -1 (exactly linear)
+    assert h[1, 3] == pytest.approx(-1.0)
+
+
+def test_reciprocal_jacobian_q_x() -> None:
+    for x in STATES:
+        np.testing.assert_allclose(models.J_q_x(x),
+                                   numeric_jacobian(models.reciprocal_position, x), atol=1e-8)
 
 
 def test_iekf_position_noise_is_rotated_into_the_estimate_frame() -> None:

@@ -8,14 +8,16 @@ are stopped with SIGINT, then SIGTERM: SIGKILL would leave Fast DDS files in /de
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+import fcntl
 import itertools
 import os
 from pathlib import Path
 import signal
 import subprocess
 import sys
+import tempfile
 import time
-from typing import Any
+from typing import Any, IO
 
 from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Odometry
@@ -33,6 +35,8 @@ MAX_DOMAIN_ID = 232
 #: Domain ids for this pytest process: distinct per test, offset by the pid so that two suites
 #: running at once are unlikely to collide.
 _DOMAINS = itertools.count(100 + (os.getpid() % 50) * 2)
+#: Where the lock files reserving domain ids live.
+LOCK_DIR = Path(tempfile.gettempdir()) / 'relloc_ros_test_domains'
 #: Seconds a process gets to exit after SIGINT, then after SIGTERM.
 STOP_TIMEOUT_S = 5.0
 #: QoS of the client's subscriptions: reliable, deep enough to keep a whole run.
@@ -42,6 +46,25 @@ RELIABLE_DEEP = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
 def next_domain_id() -> int:
     """Return a ROS_DOMAIN_ID not used before by this pytest process."""
     return next(_DOMAINS) % (MAX_DOMAIN_ID + 1)
+
+
+def reserve_domain_id() -> tuple[int, IO[bytes]]:
+    """Return a fresh domain id and the open lock file that reserves it until it is closed.
+
+    The lock (an flock on a file per id in the temporary directory) keeps two test suites
+    running at once, e.g. by two developers' sessions, out of each other's domains.
+    """
+    LOCK_DIR.mkdir(exist_ok=True)
+    for _ in range(MAX_DOMAIN_ID + 1):
+        domain_id = next_domain_id()
+        lock = open(LOCK_DIR / f'{domain_id}.lock', 'wb')
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            lock.close()
+            continue
+        return domain_id, lock
+    raise RuntimeError('every ROS domain id is in use by other test runs')
 
 
 def ros_env(domain_id: int) -> dict[str, str]:
@@ -234,9 +257,11 @@ class EstimatorInputs:
 
 
 @pytest.fixture
-def ros_domain() -> int:
-    """Give the ROS_DOMAIN_ID of this test."""
-    return next_domain_id()
+def ros_domain() -> Iterator[int]:
+    """Give the ROS_DOMAIN_ID of this test, reserved for it alone."""
+    domain_id, lock = reserve_domain_id()
+    with lock:
+        yield domain_id
 
 
 @pytest.fixture

@@ -53,12 +53,11 @@ def test_estimate_converges_to_ground_truth(case, ros_client, ros_process):
     estimates = ros_client.collect(PoseWithCovarianceStamped, 'relative_pose')
     truth = ros_client.collect(PoseStamped, 'ground_truth/relative_pose')
 
-    estimator = ros_process('estimator_node', '-p', f'filter:={filter_name}',
-                            '-p', f'measurement_model:={model}', name='estimator_node')
-    ros_client.wait_publisher(estimates)
     # The sim starts its clock once local/odom has two subscribers: the estimator and this
     # client, whose other subscriptions (the truth) the sim discovers at the same time.
     ros_client.collect(Odometry, 'local/odom', qos_profile_sensor_data)
+    estimator = ros_process('estimator_node', '-p', f'filter:={filter_name}',
+                            '-p', f'measurement_model:={model}', name='estimator_node')
     sim = ros_process('sim_node', '-p', f'duration:={duration}', '-p', 'wait_for_subscribers:=2',
                       name='sim_node')
     ros_client.spin_until(lambda: sim.returncode is not None, duration + SLACK_S,
@@ -66,8 +65,10 @@ def test_estimate_converges_to_ground_truth(case, ros_client, ros_process):
     assert sim.returncode == 0
     ros_client.spin_for(0.2)
     assert estimator.stop() == 0, 'estimator_node did not exit cleanly on SIGINT'
+    assert 'Traceback' not in estimator.output() + sim.output()
 
     assert estimates, 'no estimate received'
+    assert truth, 'no ground truth received'
     _check_estimates(estimates)
     truth_ns, truth_x = _stack(truth)
     assert truth_ns.size > 0 and (truth_ns[-1] - truth_ns[0]) * 1e-9 >= 0.9 * duration, \

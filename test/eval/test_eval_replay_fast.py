@@ -1,0 +1,98 @@
+"""The vectorized replay equals the node's step-by-step path (1e-9), in every mode."""
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import pytest
+from relloc_ros.core.config import EstimatorConfig
+from relloc_ros.core.estimator import make_filter
+from relloc_ros.eval.montecarlo import sim_inputs
+from relloc_ros.eval.replay import replay_fast, replay_stepwise, Trace
+from relloc_ros.sim import SimConfig, simulate, VelocitySchedule
+
+MRCLAM6 = Path(__file__).resolve().parents[3] / 'shared' / 'data' / 'mrclam' / 'MRCLAM_Dataset6'
+
+
+def assert_same(a: Trace, b: Trace, tol: float = 1e-9) -> None:
+    np.testing.assert_array_equal(a.stamps_ns, b.stamps_ns)
+    np.testing.assert_array_equal(a.sample_index, b.sample_index)
+    np.testing.assert_allclose(a.estimate, b.estimate, atol=tol, rtol=0)
+    scale = max(1.0, float(np.max(np.abs(a.covariance))))
+    np.testing.assert_allclose(a.covariance, b.covariance, atol=tol * scale, rtol=0)
+    np.testing.assert_allclose(a.gains, b.gains, atol=tol, rtol=0)
+    np.testing.assert_allclose(a.nis, b.nis, atol=tol, rtol=1e-9)
+    assert (a.updates, a.rejected, a.reciprocal_updates, a.reciprocal_rejected) == \
+        (b.updates, b.rejected, b.reciprocal_updates, b.reciprocal_rejected)
+    assert a.counters == b.counters
+
+
+@pytest.mark.parametrize('name', ['iekf', 'ekf'])
+@pytest.mark.parametrize('mode', ['fixed', 'odometry', 'auto'])
+def test_predict_many_equals_predict_steps(name: str, mode: str) -> None:
+    rng = np.random.default_rng(0)
+    k = 300
+    dt = rng.uniform(0.0, 0.03, k)
+    dt[7] = 0.0
+    u = rng.normal(0.0, 0.5, (k, 8))
+    density = np.abs(rng.normal(0.0, 0.01, (k, 8)))
+    density[10:20, 0:4] = 0.0  # auto falls back to the fixed density there
+    f = make_filter(EstimatorConfig(filter=name, process_noise_mode=mode,
+                                    process_noise_floor=(1e-3, 1e-4, 1e-5, 1e-3)))
+    f.reset(np.array([2.0, 1.0, 0.3, 0.5]), np.diag([0.1, 0.2, 0.3, 0.4]))
+    g = copy.copy(f)
+    states, covs = g.predict_many(dt, u, density)
+    for j in range(k):
+        f.predict(dt[j], u[j], density[j])
+        np.testing.assert_allclose(states[j], f.state, atol=1e-12)
+        np.testing.assert_allclose(covs[j], f.error_covariance, atol=1e-12)
+    np.testing.assert_allclose(g.covariance, f.covariance, atol=1e-12)
+
+
+@pytest.mark.parametrize('name', ['iekf', 'ekf'])
+@pytest.mark.parametrize('model', ['position', 'range_bearing'])
+@pytest.mark.parametrize('mode,init', [('fixed', False), ('odometry', True), ('auto', True)])
+def test_fast_replay_equals_stepwise_on_simulated_runs(name: str, model: str, mode: str,
+                                                       init: bool) -> None:
+    sim = simulate(VelocitySchedule.non_permanent(8.0),
+                   SimConfig(duration_s=8.0, local_odom_noise=(1e-3, 0, 0, 1e-3),
+                             target_odom_noise=(1e-3, 0, 0, 1e-3), target_odom_offset_s=0.003),
+                   np.random.default_rng(1))
+    cfg = EstimatorConfig(filter=name, measurement_model=model, process_noise_mode=mode,
+                          init_from_first_sighting=init, gate_threshold=9.0)
+    events = sim_inputs(sim, cfg.measurement_model)
+    samples = np.arange(sim.truth_stamps_ns[0], sim.truth_stamps_ns[-1], 13_000_000)
+    fast = replay_fast(events, cfg, samples)
+    assert fast is not None
+    assert_same(replay_stepwise(events, cfg, samples), fast)
+
+
+def test_fast_replay_declines_out_of_order_inputs() -> None:
+    sim = simulate(VelocitySchedule.permanent(), SimConfig(duration_s=2.0),
+                   np.random.default_rng(2))
+    events = sim_inputs(sim, EstimatorConfig().measurement_model)
+    swapped = events.stamps_ns.copy()
+    swapped[[10, 11]] = swapped[[11, 10]] + np.array([0, 5_000_000])
+    import dataclasses
+    shuffled = dataclasses.replace(events, stamps_ns=swapped)
+    assert replay_fast(shuffled, EstimatorConfig(), sim.truth_stamps_ns) is None
+
+
+@pytest.mark.skipif(not MRCLAM6.is_dir(), reason='shared MRCLAM data not present')
+@pytest.mark.parametrize('reciprocal', [False, True])
+def test_fast_replay_equals_stepwise_on_real_data(reciprocal: bool) -> None:
+    """MRCLAM Dataset 6, robots 3 -> 1, the first 120 s: gaps, bursts, gating, reciprocal."""
+    from relloc_ros.eval.mrclam import load_dataset, pair
+    from relloc_ros.eval.mrclam_report import pair_inputs, sample_times
+    data = pair(load_dataset(MRCLAM6), 3, 1)
+    events = pair_inputs(data)
+    samples = sample_times(data)
+    samples = samples[samples < samples[0] + 120_000_000_000]
+    cfg = EstimatorConfig(measurement_noise=(0.01, 4e-4, 4e-4), process_noise_mode='odometry',
+                          local_twist_variance=(0.05, 0.005, 0.0, 0.1),
+                          target_twist_variance=(0.05, 0.005, 0.0, 0.1),
+                          use_reciprocal=reciprocal, gate_threshold=16.0)
+    fast = replay_fast(events, cfg, samples)
+    assert fast is not None
+    assert_same(replay_stepwise(events, cfg, samples), fast)

@@ -1,0 +1,39 @@
+"""A bad parameter stops estimator_node at once: exit code 1, a message naming it, no traceback."""
+from __future__ import annotations
+
+import pytest
+
+#: Seconds the node gets to start, reject the parameter and exit.
+EXIT_TIMEOUT_S = 20.0
+
+BAD = [
+    # (parameter override, fragments the message must contain)
+    ('filter:=ukf', ['filter', "'ukf'", "'iekf', 'ekf'"]),
+    ('measurement_model:=lidar', ['measurement_model', "'range_bearing', 'position'"]),
+    ('process_noise:=[1.0,2.0]', ['process_noise', 'expected 4 values']),
+    ('frequency:=-5.0', ['frequency', '0.1', '1000']),
+    ('frequency:=5', ['frequency', 'double']),
+    ('initial_covariance:=[1.0,1.0,1.0,0.0]', ['initial_covariance', '> 0']),
+]
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize(('override', 'fragments'), BAD, ids=[b[0] for b in BAD])
+def test_bad_parameter_exits_with_a_message(override, fragments, ros_process):
+    proc = ros_process('estimator_node', '-p', override)
+    assert proc.wait(timeout=EXIT_TIMEOUT_S) == 1
+    output = proc.output()
+    assert 'Traceback' not in output
+    message = [line for line in output.splitlines() if line.startswith('estimator_node: ')]
+    assert len(message) == 1, output
+    for fragment in fragments:
+        assert fragment in message[0], f'{fragment!r} missing from {message[0]!r}'
+
+
+@pytest.mark.ros
+def test_bad_sim_parameter_exits_with_a_message(ros_process):
+    proc = ros_process('sim_node', '-p', 'on_end:=loop')
+    assert proc.wait(timeout=EXIT_TIMEOUT_S) == 1
+    output = proc.output()
+    assert 'Traceback' not in output
+    assert "sim_node: parameter 'on_end'" in output and "'stop', 'hold'" in output

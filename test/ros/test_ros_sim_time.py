@@ -1,0 +1,89 @@
+"""use_sim_time: the estimator's timer runs on /clock, published here at twice the wall rate.
+
+Its estimates are stamped with the published clock, never ahead of it; when the clock stops,
+so do the estimates; when it moves again, they resume.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from geometry_msgs.msg import PoseWithCovarianceStamped
+import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from relloc_ros.ros import conversions
+from rosgraph_msgs.msg import Clock
+import yaml
+
+SIM = yaml.safe_load((Path(__file__).parent / 'tolerances.yaml').read_text())['sim_time']
+TARGET = (1.0, 2.0, 0.3)
+
+
+class SimClock:
+    """Publishes /clock (and the estimator's inputs at the clock's time) from a wall timer."""
+
+    def __init__(self, client, feed):
+        """Create the /clock publisher and the timer, clock held at the start time."""
+        self.client = client
+        self.feed = feed
+        self.pub = client.node.create_publisher(
+            Clock, '/clock', QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self.now_ns = int(SIM['start'] * 1e9)
+        self.step_ns = int(SIM['clock_period'] * SIM['speed'] * 1e9)
+        self.running = False
+        self.ticks = 0
+        self.timer = client.node.create_timer(SIM['clock_period'], self._tick)
+
+    def _tick(self):
+        if self.running:
+            self.now_ns += self.step_ns
+            self.ticks += 1
+            if self.ticks % SIM['input_every'] == 0:
+                self.feed.publish(self.now_ns, TARGET)
+        self.pub.publish(Clock(clock=conversions.ns_to_stamp(self.now_ns)))
+
+
+@pytest.mark.ros
+def test_estimates_follow_the_published_clock(ros_client, ros_process, estimator_inputs):
+    ros_process('estimator_node', '-p', 'use_sim_time:=true', '-p', 'measurement_model:=position')
+    feed = estimator_inputs()
+    clock = SimClock(ros_client, feed)
+    arrivals = []  # (estimate stamp, latest published clock when it arrived), ns
+    sub = ros_client.node.create_subscription(
+        PoseWithCovarianceStamped, 'relative_pose',
+        lambda m: arrivals.append((conversions.stamp_to_ns(m.header.stamp), clock.now_ns)),
+        QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    feed.wait_matched()
+    ros_client.spin_until(lambda: clock.pub.get_subscription_count() > 0, 15.0,
+                          "the estimator's /clock subscription")
+    ros_client.spin_until(lambda: sub.get_publisher_count() > 0, 15.0, 'relative_pose')
+
+    # Running: estimates stamped with the clock, at most a timer period and delivery behind.
+    clock.running = True
+    ros_client.spin_until(lambda: arrivals, 10.0, 'a first estimate')
+    ros_client.spin_for(SIM['run'])
+    start_ns = int(SIM['start'] * 1e9)
+    lags = [(clk - stamp) * 1e-9 for stamp, clk in arrivals]
+    print(f'{len(arrivals)} estimates while running, lag behind /clock at most {max(lags):.3f}'
+          f' s (sim)')
+    assert all(stamp > start_ns for stamp, _ in arrivals)
+    assert all((stamp - start_ns) % clock.step_ns == 0 for stamp, _ in arrivals), \
+        'estimates stamped at times /clock never published'
+    assert min(lags) >= 0.0, 'an estimate is stamped ahead of the published clock'
+    assert max(lags) < SIM['max_lag']
+    # At 50 Hz of sim time the estimator ticks speed * 50 times per wall second.
+    assert len(arrivals) > 0.5 * 50 * SIM['speed'] * SIM['run']
+
+    # Paused: /clock keeps coming, at the same time; no tick, so no estimate.
+    clock.running = False
+    held_ns = clock.now_ns
+    ros_client.spin_for(SIM['drain'])
+    before = len(arrivals)
+    ros_client.spin_for(SIM['pause'])
+    assert len(arrivals) == before, f'{len(arrivals) - before} estimates with the clock held'
+    assert all(stamp <= held_ns for stamp, _ in arrivals)
+
+    # Resumed: estimates again, stamped after the pause.
+    clock.running = True
+    ros_client.spin_until(lambda: len(arrivals) > before + 10, 10.0, 'estimates after the pause')
+    assert all(stamp > held_ns for stamp, _ in arrivals[before:])
+    ros_client.node.destroy_timer(clock.timer)
