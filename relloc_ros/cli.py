@@ -7,6 +7,8 @@ Subcommands
     eval        run the filters offline over a bag (the node's code path) and score them.
     play        publish a bag's messages with their timing, and /clock.
     record      record live topics into a bag.
+    mrclam      convert one ordered robot pair of a UTIAS MRCLAM dataset into a bag.
+    mrclam-report  every ordered pair of an MRCLAM dataset through the filters, tables, plots.
 """
 from __future__ import annotations
 
@@ -215,6 +217,58 @@ def cmd_record(args: argparse.Namespace) -> int:
                   progress=not args.quiet)
 
 
+def cmd_mrclam(args: argparse.Namespace) -> int:
+    """Run ``relloc mrclam``."""
+    from relloc_ros.eval.mrclam import load_dataset, pair, write_pair_bag
+    data = pair(load_dataset(args.dataset), args.observer, args.target)
+    n = write_pair_bag(args.out, data)
+    truth = 'with' if data.truth_ns.size else 'without'
+    print(f'wrote {args.out}: robot {args.observer} observing robot {args.target}, {n} messages '
+          f'({data.sighting_ns.size} sightings, {data.reciprocal_ns.size} reciprocal, '
+          f'{truth} ground truth; {data.misreads} misread barcodes ignored)')
+    return 0
+
+
+#: Configurations ``relloc mrclam-report`` compares, on top of config/mrclam.yaml.
+MRCLAM_VARIANTS: dict[str, dict[str, object]] = {
+    'default (mrclam.yaml)': {},
+    'no reciprocal': {'use_reciprocal': False},
+    'direct range-bearing': {'range_bearing_form': 'direct'},
+    'ekf': {'filter': 'ekf'},
+    'no gate': {'gate_threshold': 0.0},
+    'fixed process noise': {'process_noise_mode': 'fixed'},
+}
+
+
+def cmd_mrclam_report(args: argparse.Namespace) -> int:
+    """Run ``relloc mrclam-report``."""
+    from relloc_ros.eval.mrclam import load_dataset
+    from relloc_ros.eval.mrclam_report import markdown, run_report, write_report
+    from relloc_ros.eval.paramsfile import node_parameters
+    from relloc_ros.ros.paths import share_file
+    params = node_parameters(args.params_file or share_file('config/mrclam.yaml'))
+    variants = MRCLAM_VARIANTS if args.all else {'default (mrclam.yaml)': {}}
+    configs = {label: EstimatorConfig.from_mapping({**params, **change})
+               for label, change in variants.items()}
+    dataset = load_dataset(args.dataset)
+    if not dataset.has_ground_truth:
+        raise RellocError(f'{args.dataset}: no ground truth (RobotN_Groundtruth.dat) to score '
+                          'against')
+    import time
+    start = time.perf_counter()
+    report = run_report(dataset, configs,
+                        progress=_Progress('mrclam-report', sys.stderr.isatty()))
+    seconds = time.perf_counter() - start
+    title = f'{Path(args.dataset).name}: relloc mrclam-report'
+    print(markdown(report, title).split('\n## ', 2)[0] if not args.full else
+          markdown(report, title))
+    print(f'{len(configs)} configuration(s) x 20 pairs in {seconds:.1f} s')
+    if args.out:
+        files = write_report(report, args.out, title)
+        print('wrote ' + ', '.join(str(f) for f in files))
+    return 0
+
+
 def _positive_int(text: str) -> int:
     value = int(text)
     if value < 1:
@@ -310,6 +364,22 @@ def build_parser() -> argparse.ArgumentParser:
                      help='log times from /clock instead of the system clock')
     rec.add_argument('--quiet', action='store_true')
     rec.set_defaults(func=cmd_record)
+
+    mr = sub.add_parser('mrclam', help='convert an MRCLAM robot pair into a bag')
+    mr.add_argument('dataset', help='an MRCLAM_DatasetN directory')
+    mr.add_argument('out', help='bag directory to create')
+    mr.add_argument('--observer', type=int, required=True, help='local robot (1-5)')
+    mr.add_argument('--target', type=int, required=True, help='target robot (1-5)')
+    mr.set_defaults(func=cmd_mrclam)
+
+    mrr = sub.add_parser('mrclam-report', help='all 20 ordered pairs through the filters')
+    mrr.add_argument('dataset', help='an MRCLAM_DatasetN directory with ground truth')
+    mrr.add_argument('--out', metavar='DIR', help='write report.md, report.csv and plots')
+    mrr.add_argument('--params-file', metavar='YAML', help='default: config/mrclam.yaml')
+    mrr.add_argument('--all', action='store_true',
+                     help='also the variants worth comparing (reciprocal off, direct, ekf, ...)')
+    mrr.add_argument('--full', action='store_true', help='print the per-pair tables too')
+    mrr.set_defaults(func=cmd_mrclam_report)
     return parser
 
 

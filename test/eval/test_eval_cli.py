@@ -5,6 +5,8 @@ the exit code and that stderr holds one clear message and no traceback.
 """
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 from pathlib import Path
 import shutil
@@ -46,10 +48,18 @@ def _copy(out: Path, topics: list[str] | None, extra: int = 0) -> Path:
 
 @pytest.fixture(scope='module')
 def default_result():
-    """Give the JSON of ``relloc eval bags/permanent --json`` (one process, shared)."""
+    """Give the JSON of ``relloc eval bags/permanent --json``, run in this process (shared)."""
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert cli.main(['eval', str(PERMANENT), '--json']) == 0
+    return json.loads(out.getvalue())
+
+
+def test_eval_json_from_a_shell():
     proc = relloc('eval', PERMANENT, '--json')
     assert proc.returncode == 0, proc.stderr
-    return json.loads(proc.stdout)
+    assert proc.stderr == ''
+    _check_figures(json.loads(proc.stdout))
 
 
 def _check_figures(result: dict, labels: tuple[str, ...] = ('iekf', 'ekf')) -> None:
