@@ -77,3 +77,7 @@ estimator_node:
     # target/range_bearing, target frame, noise measurement_noise); with the local sightings they
     # constrain the relative heading directly. Allowed: true or false. Default: false.
     use_reciprocal: false
+    # Restart from the sighting (position from it, heading kept with variance
+    # init_heading_variance) after this many consecutive gated sightings: the filter is lost. 0
+    # never restarts. Allowed: 0 to 1000. Default: 0.
+    reinit_after_gated: 0

@@ -260,8 +260,9 @@ def cmd_mrclam_report(args: argparse.Namespace) -> int:
                         progress=_Progress('mrclam-report', sys.stderr.isatty()))
     seconds = time.perf_counter() - start
     title = f'{Path(args.dataset).name}: relloc mrclam-report'
-    print(markdown(report, title).split('\n## ', 2)[0] if not args.full else
-          markdown(report, title))
+    text = markdown(report, title)
+    # Without --full, the title and the medians section (up to the per-pair tables).
+    print(text if args.full else '\n## '.join(text.split('\n## ')[:2]))
     print(f'{len(configs)} configuration(s) x 20 pairs in {seconds:.1f} s')
     if args.out:
         files = write_report(report, args.out, title)

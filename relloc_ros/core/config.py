@@ -94,6 +94,7 @@ class EstimatorConfig:
     sensor_timeout: float = 1.0
     queue_limit: int = 10000
     use_reciprocal: bool = False
+    reinit_after_gated: int = 0
 
     def __post_init__(self) -> None:
         """Coerce and validate every field; raise ConfigError naming the first bad one."""
@@ -121,6 +122,12 @@ class EstimatorConfig:
         if not 1 <= self.queue_limit <= 10_000_000:
             raise ConfigError(f'queue_limit: must be in 1..10000000, got {self.queue_limit}')
         coerce(self, 'queue_limit', int(self.queue_limit))
+        if isinstance(self.reinit_after_gated, bool) or not isinstance(
+                self.reinit_after_gated, (int, np.integer)) or not \
+                0 <= self.reinit_after_gated <= 1000:
+            raise ConfigError('reinit_after_gated: expected an integer in 0..1000, got '
+                              f'{self.reinit_after_gated!r}')
+        coerce(self, 'reinit_after_gated', int(self.reinit_after_gated))
         if not isinstance(self.local_frame, str) or not self.local_frame.strip():
             raise ConfigError('local_frame: must be a non-empty string')
         if not isinstance(self.use_reciprocal, bool):
@@ -248,6 +255,10 @@ FIELD_DOCS: dict[str, FieldDoc] = {
         "Also fuse the target's range-bearing sightings of the local robot (topic "
         'target/range_bearing, target frame, noise measurement_noise); with the local '
         'sightings they constrain the relative heading directly.'),
+    'reinit_after_gated': FieldDoc(
+        'Restart from the sighting (position from it, heading kept with variance '
+        'init_heading_variance) after this many consecutive gated sightings: the filter is '
+        'lost. 0 never restarts.', (0, 1000), '0 to 1000'),
     'sensor_timeout': FieldDoc('Seconds without odometry or sightings before the node warns.',
                                (0.001, 3600.0), '> 0'),
 }

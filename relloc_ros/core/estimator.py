@@ -25,7 +25,9 @@ Start
     With ``init_from_first_sighting`` the filter starts at the first sighting: position from
     it (covariance R, or J R J^T for range-bearing), heading ``initial_state[3]`` with
     variance ``init_heading_variance``. Otherwise it starts at ``initial_state`` at the stamp of
-    the first event.
+    the first event. With ``reinit_after_gated`` = N, N consecutive gated sightings (the
+    estimate confidently disagrees with the sensor: it is lost) restart it from the last of
+    them, keeping the heading estimate with the unknown-heading variance.
 """
 from __future__ import annotations
 
@@ -95,18 +97,20 @@ def make_filter(config: EstimatorConfig) -> RelativeFilter:
     return IEKF(config) if config.filter is FilterKind.IEKF else EKF(config)
 
 
-def initial_estimate(config: EstimatorConfig, model: MeasurementModel,
-                     z: FloatArray) -> tuple[FloatArray, FloatArray]:
+def initial_estimate(config: EstimatorConfig, model: MeasurementModel, z: FloatArray,
+                     heading: float | None = None) -> tuple[FloatArray, FloatArray]:
     """Return the start (x0 (4,), P0 (4, 4), local frame) from a first sighting z.
 
     Position from the sighting (covariance R, or J R J^T for range-bearing), heading
-    ``initial_state[3]`` with variance ``init_heading_variance``, uncorrelated.
+    ``heading`` (default ``initial_state[3]``) with variance ``init_heading_variance``,
+    uncorrelated.
     """
     if model is MeasurementModel.POSITION:
         p, r = z, config.position_noise_matrix()
     else:
         p, r = models.converted_position(z, config.range_bearing_noise_matrix())
-    x0 = np.array([p[0], p[1], p[2], config.initial_state[models.ITHETA]])
+    theta = config.initial_state[models.ITHETA] if heading is None else heading
+    x0 = np.array([p[0], p[1], p[2], theta])
     p0 = np.zeros((4, 4))
     p0[:3, :3] = r
     p0[models.ITHETA, models.ITHETA] = config.init_heading_variance
@@ -145,6 +149,7 @@ class RelativeEstimator:
         self._last_odom_ns: list[int | None] = [None, None]
         self._events: list[tuple[int, int, int, object]] = []
         self._seq = 0
+        self._gated_run = 0
 
     @property
     def config(self) -> EstimatorConfig:
@@ -294,7 +299,19 @@ class RelativeEstimator:
             return SightingOutcome(stamp_ns, SightingStatus.INVALID, None, model)
         if not result.accepted:
             self.counters['gated_sighting'] += 1
+            if model is not MeasurementModel.RECIPROCAL:
+                self._gated_run += 1
+                limit = self._config.reinit_after_gated
+                if limit and self._gated_run >= limit:
+                    # Lost: the sightings keep disagreeing with a confident estimate.
+                    self._filter.reset(*initial_estimate(
+                        self._config, model, z, float(self._filter.state[models.ITHETA])))
+                    self._gated_run = 0
+                    self.counters['reinitialized'] += 1
+                    return SightingOutcome(stamp_ns, SightingStatus.INITIALIZED, result, model)
             return SightingOutcome(stamp_ns, SightingStatus.GATED, result, model)
+        if model is not MeasurementModel.RECIPROCAL:
+            self._gated_run = 0
         self.counters['accepted_sighting'] += 1
         return SightingOutcome(stamp_ns, SightingStatus.ACCEPTED, result, model)
 

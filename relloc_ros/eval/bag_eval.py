@@ -26,13 +26,15 @@ from relloc_ros.core.errors import BagError
 from relloc_ros.core.estimator import Robot
 from relloc_ros.eval import metrics
 from relloc_ros.eval.bags import BagReader, TOPIC_TYPES
-from relloc_ros.eval.replay import (InputEvents, ODOMETRY, replay, RunTrace, scored_trace,
-                                    SIGHTING, Trace)
+from relloc_ros.eval.replay import (InputEvents, ODOMETRY, RECIPROCAL, replay, RunTrace,
+                                    scored_trace, SIGHTING, Trace)
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
 TRUTH_TOPIC = '/ground_truth/relative_pose'
+#: The target's sightings of the local robot (used when use_reciprocal is on).
+RECIPROCAL_TOPIC = '/target/range_bearing'
 _SIGHTING_TOPICS = {MeasurementModel.RANGE_BEARING: '/range_bearing',
                     MeasurementModel.POSITION: '/relative_position'}
 
@@ -62,7 +64,7 @@ def load_bag(path: str | os.PathLike[str], model: MeasurementModel) -> BagData:
         BagError: unreadable bag, or a bag without odometry or sightings for the model.
     """
     sighting_topic = _SIGHTING_TOPICS[model]
-    used = {'/local/odom', '/target/odom', sighting_topic, TRUTH_TOPIC}
+    used = {'/local/odom', '/target/odom', sighting_topic, RECIPROCAL_TOPIC, TRUTH_TOPIC}
     log: list[int] = []
     kinds: list[int] = []
     robots: list[int] = []
@@ -89,7 +91,13 @@ def load_bag(path: str | os.PathLike[str], model: MeasurementModel) -> BagData:
                 truth.append(x)
                 continue
             log.append(t)
-            if topic == sighting_topic:
+            if topic == RECIPROCAL_TOPIC:
+                s, z, _ = conversions.range_bearing(msg)
+                kinds.append(RECIPROCAL)
+                robots.append(-1)
+                values.append([z[0], z[1], z[2], 0.0])
+                variances.append([math.nan] * 4)
+            elif topic == sighting_topic:
                 read = (conversions.range_bearing if model is MeasurementModel.RANGE_BEARING
                         else conversions.relative_position)
                 s, z, _ = read(msg)

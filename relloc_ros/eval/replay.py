@@ -320,7 +320,7 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
     g_stamps: list[int] = []
     gains: list[FloatArray] = []
     nis: list[float] = []
-    updates = rejected = 0
+    updates = rejected = gated_run = 0
     # what happens to sightings before the start
     first = int(starts[0]) if starts.size else m
     for early in np.flatnonzero(sighting[:first]):
@@ -379,11 +379,21 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
                     else:
                         counters['gated_sighting'] += 1
                         status = SightingStatus.GATED
+            if tally is None and status is SightingStatus.ACCEPTED:
+                gated_run = 0
+            elif tally is None and status is SightingStatus.GATED:
+                gated_run += 1
+                if config.reinit_after_gated and gated_run >= config.reinit_after_gated:
+                    filt.reset(*initial_estimate(config, model, values[j, :3],
+                                                 float(filt.state[3])))
+                    gated_run = 0
+                    counters['reinitialized'] += 1
+                    status = SightingStatus.INITIALIZED
             if tally is not None:
                 tally[status] += 1
             elif status is SightingStatus.ACCEPTED:
                 updates += 1
-            else:
+            elif status is not SightingStatus.INITIALIZED:
                 rejected += 1
             xs[j] = filt.state
             ps[j] = filt.error_covariance

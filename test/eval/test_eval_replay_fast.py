@@ -80,19 +80,22 @@ def test_fast_replay_declines_out_of_order_inputs() -> None:
 
 
 @pytest.mark.skipif(not MRCLAM6.is_dir(), reason='shared MRCLAM data not present')
-@pytest.mark.parametrize('reciprocal', [False, True])
-def test_fast_replay_equals_stepwise_on_real_data(reciprocal: bool) -> None:
+@pytest.mark.parametrize('reciprocal,reinit', [(False, 0), (True, 0), (True, 2)])
+def test_fast_replay_equals_stepwise_on_real_data(reciprocal: bool, reinit: int) -> None:
     """MRCLAM Dataset 6, robots 3 -> 1, the first 120 s: gaps, bursts, gating, reciprocal."""
     from relloc_ros.eval.mrclam import load_dataset, pair
     from relloc_ros.eval.mrclam_report import pair_inputs, sample_times
     data = pair(load_dataset(MRCLAM6), 3, 1)
     events = pair_inputs(data)
     samples = sample_times(data)
-    samples = samples[samples < samples[0] + 120_000_000_000]
+    samples = samples[samples < samples[0] + 240_000_000_000]
     cfg = EstimatorConfig(measurement_noise=(0.01, 4e-4, 4e-4), process_noise_mode='odometry',
                           local_twist_variance=(0.05, 0.005, 0.0, 0.1),
                           target_twist_variance=(0.05, 0.005, 0.0, 0.1),
-                          use_reciprocal=reciprocal, gate_threshold=16.0)
+                          use_reciprocal=reciprocal, gate_threshold=16.0,
+                          reinit_after_gated=reinit)
     fast = replay_fast(events, cfg, samples)
     assert fast is not None
     assert_same(replay_stepwise(events, cfg, samples), fast)
+    if reinit:
+        assert fast.counters.get('reinitialized', 0) > 0  # the case is exercised
