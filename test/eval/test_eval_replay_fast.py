@@ -80,7 +80,7 @@ def test_fast_replay_declines_out_of_order_inputs() -> None:
 
 
 @pytest.mark.skipif(not MRCLAM6.is_dir(), reason='shared MRCLAM data not present')
-@pytest.mark.parametrize('reciprocal,reinit', [(False, 0), (True, 0), (True, 2)])
+@pytest.mark.parametrize('reciprocal,reinit', [(False, 0), (True, 0), (False, 2)])
 def test_fast_replay_equals_stepwise_on_real_data(reciprocal: bool, reinit: int) -> None:
     """MRCLAM Dataset 6, robots 3 -> 1, the first 120 s: gaps, bursts, gating, reciprocal."""
     from relloc_ros.eval.mrclam import load_dataset, pair
