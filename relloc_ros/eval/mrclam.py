@@ -125,7 +125,10 @@ def _interpolate_track(query_ns: IntArray, t_ns: IntArray, pose: FloatArray) -> 
     idx = np.searchsorted(t_ns, query_ns, side='right')
     inside = (idx > 0) & (idx < t_ns.size)
     gap = np.zeros(query_ns.size, dtype=bool)
-    gap[inside] = (t_ns[idx[inside]] - t_ns[idx[inside] - 1]) > MAX_TRUTH_GAP_S * 1e9
+    before = t_ns[idx[inside] - 1]
+    # A query on a sample's own stamp bridges nothing, even where a gap follows that sample.
+    gap[inside] = ((t_ns[idx[inside]] - before) > MAX_TRUTH_GAP_S * 1e9) & (
+        before != query_ns[inside])
     out[gap] = np.nan
     return np.asarray(out)
 

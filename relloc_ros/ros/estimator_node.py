@@ -22,14 +22,13 @@ import time
 
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from relloc_ros import conversions
 from relloc_ros.core.config import MeasurementModel
 from relloc_ros.core.estimator import RelativeEstimator, Robot, SightingStatus
-from relloc_ros.ros.params import estimator_config, ParameterError
+from relloc_ros.ros.params import estimator_config
+from relloc_ros.ros.run import run_node
 
 #: Seconds between repeats of the same warning.
 WARN_PERIOD_S = 5.0
@@ -161,23 +160,7 @@ class EstimatorNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run the estimator node until interrupted; exit code 1 on a bad parameter."""
-    rclpy.init(args=args)
-    code = 0
-    node = None
-    try:
-        node = EstimatorNode()
-        rclpy.spin(node)
-    except ParameterError as err:
-        print(f'estimator_node: {err}', file=sys.stderr)
-        code = 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return code
+    return run_node('estimator_node', EstimatorNode, args)
 
 
 if __name__ == '__main__':

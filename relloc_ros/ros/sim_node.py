@@ -18,13 +18,12 @@ from typing import Any
 from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from relloc_ros import conversions
 from relloc_ros.core.errors import ConfigError
 from relloc_ros.ros.params import ParameterError, sim_parameters
+from relloc_ros.ros.run import run_node
 from relloc_ros.sim import SimConfig, SimResult, simulate, VelocitySchedule
 
 
@@ -144,24 +143,7 @@ class SimNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run the simulator node; exit 0 at the end of the run (on_end stop), 1 on bad params."""
-    rclpy.init(args=args)
-    code = 0
-    node = None
-    try:
-        node = SimNode()
-        while rclpy.ok() and not (node.finished and node.stop_at_end):
-            rclpy.spin_once(node, timeout_sec=0.1)
-    except ParameterError as err:
-        print(f'sim_node: {err}', file=sys.stderr)
-        code = 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return code
+    return run_node('sim_node', SimNode, args, done=lambda n: n.finished and n.stop_at_end)
 
 
 if __name__ == '__main__':
