@@ -244,9 +244,10 @@ def cmd_mrclam_report(args: argparse.Namespace) -> int:
     """Run ``relloc mrclam-report``."""
     from relloc_ros.eval.mrclam import load_dataset
     from relloc_ros.eval.mrclam_report import markdown, run_report, write_report
-    from relloc_ros.eval.paramsfile import node_parameters
+    from relloc_ros.eval.paramsfile import node_parameters, without_ros_parameters
     from relloc_ros.ros.paths import share_file
-    params = node_parameters(args.params_file or share_file('config/mrclam.yaml'))
+    params = without_ros_parameters(
+        node_parameters(args.params_file or share_file('config/mrclam.yaml')))
     variants = MRCLAM_VARIANTS if args.all else {'default (mrclam.yaml)': {}}
     configs = {label: EstimatorConfig.from_mapping({**params, **change})
                for label, change in variants.items()}

@@ -251,8 +251,8 @@ def write_pair_bag(path: str | os.PathLike[str], data: PairData) -> int:
     with BagWriter(path, store) as writer:
         for t, _, topic, msg in heapq.merge(*streams, key=lambda e: (e[0], e[1])):
             writer.write(topic, t, msg)
-    if writer.count == 0:
-        raise BagError('the pair has no data')
+        if writer.count == 0:
+            raise BagError('the pair has no data')  # inside the block: nothing is left
     return writer.count
 
 

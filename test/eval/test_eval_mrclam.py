@@ -102,7 +102,7 @@ def _robot_file(root: Path, n: int, kind: str) -> list[list[str]]:
 
 
 def _sightings(root: Path, observer: int, target: int) -> list[list[str]]:
-    """The observer's measurement rows whose barcode is the target's per Barcodes.dat."""
+    """Return the observer's measurement rows holding the target's barcode (Barcodes.dat)."""
     barcode = _barcodes(root)[target]
     return [f for f in _robot_file(root, observer, 'Measurement') if int(f[1]) == barcode]
 
@@ -370,8 +370,8 @@ def test_cli_mrclam_writes_the_contract_bag(carved, tmp_path):
         np.testing.assert_array_equal([tw for _, tw, _ in got],
                                       [[float(f[1]), 0.0, 0.0, float(f[2])] for f in rows])
         assert all(var is None for _, _, var in got)  # MRCLAM gives no covariance
-    assert len({m.header.stamp.sec * NS + m.header.stamp.nanosec
-                for m in by_topic['/local/odom']}) < counts['/local/odom']
+    local_stamps = [conversions.stamp_to_ns(m.header.stamp) for m in by_topic['/local/odom']]
+    assert len(set(local_stamps)) < len(local_stamps)  # the repeated stamps are all there
     for topic, rows in rb.items():
         got = [conversions.range_bearing(m) for m in by_topic[topic]]
         assert [s for s, _, _ in got] == [_ns(f[0]) for f in rows]
@@ -468,7 +468,7 @@ def test_d6_pair_end_to_end(tmp_path, tolerances):
 # --- 3. the 20-pair report on Dataset 6 ---
 
 def _printed_medians(stdout: str) -> list[str]:
-    """The cells of the printed medians row of the default configuration."""
+    """Return the cells of the printed medians row of the default configuration."""
     rows = [line for line in stdout.splitlines() if line.startswith('| default (mrclam.yaml)')]
     assert len(rows) == 1, stdout
     return [cell.strip() for cell in rows[0].strip('|').split('|')][1:]
