@@ -81,3 +81,11 @@ estimator_node:
     # init_heading_variance) after this many consecutive gated sightings: the filter is lost. 0
     # never restarts. Allowed: 0 to 1000. Default: 0.
     reinit_after_gated: 0
+    # Odometry noise that grows with motion: each twist component (vx, vy, vz, wz) adds gain x
+    # |component| to its noise density, i.e. variance per metre travelled (m^2/m) or per radian
+    # turned (rad^2/rad); used in odometry mode. Allowed: 4 values >= 0. Default: [0.0, 0.0,
+    # 0.0, 0.0].
+    local_twist_noise_gain: [0.0, 0.0, 0.0, 0.0]
+    # As local_twist_noise_gain, for the target robot. Allowed: 4 values >= 0. Default: [0.0,
+    # 0.0, 0.0, 0.0].
+    target_twist_noise_gain: [0.0, 0.0, 0.0, 0.0]

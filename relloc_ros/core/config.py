@@ -88,6 +88,8 @@ class EstimatorConfig:
     local_twist_variance: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     target_twist_variance: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     process_noise_floor: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    local_twist_noise_gain: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    target_twist_noise_gain: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     init_from_first_sighting: bool = True
     init_heading_variance: float = UNKNOWN_HEADING_VARIANCE
     gate_threshold: float = 0.0
@@ -239,6 +241,12 @@ FIELD_DOCS: dict[str, FieldDoc] = {
         'Density added to the odometry-derived process noise, target frame (units of '
         'process_noise): slip and timing errors the twist variances do not cover.',
         constraints='4 values >= 0'),
+    'local_twist_noise_gain': FieldDoc(
+        'Odometry noise that grows with motion: each twist component (vx, vy, vz, wz) adds '
+        'gain x |component| to its noise density, i.e. variance per metre travelled (m^2/m) or '
+        'per radian turned (rad^2/rad); used in odometry mode.', constraints='4 values >= 0'),
+    'target_twist_noise_gain': FieldDoc('As local_twist_noise_gain, for the target robot.',
+                                        constraints='4 values >= 0'),
     'init_from_first_sighting': FieldDoc(
         'Start at the first sighting (position from it, heading initial_state[3] with '
         'variance init_heading_variance) instead of at initial_state.'),
@@ -273,6 +281,8 @@ _VECTORS: tuple[tuple[str, int, bool, bool], ...] = (
     ('local_twist_variance', 4, True, False),
     ('target_twist_variance', 4, True, False),
     ('process_noise_floor', 4, True, False),
+    ('local_twist_noise_gain', 4, True, False),
+    ('target_twist_noise_gain', 4, True, False),
 )
 
 _E = Any

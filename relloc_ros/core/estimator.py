@@ -19,7 +19,9 @@ Odometry noise
     A twist sample's variance (from the message, else the config's ``*_twist_variance``) is
     turned into a density ``Q_u = variance * period`` with the robot's mean odometry period
     (a running mean of its stamp spacing), so that the noise of one sample held over its period
-    integrates to ``G var G^T period^2`` whatever the sub-steps.
+    integrates to ``G var G^T period^2`` whatever the sub-steps; ``*_twist_noise_gain`` adds
+    ``gain * |twist|`` to the density, noise that grows with the distance travelled and the
+    angle turned (wheel slip, a wrong wheel base) rather than with time.
 
 Start
     With ``init_from_first_sighting`` the filter starts at the first sighting: position from
@@ -132,6 +134,8 @@ class RelativeEstimator:
         self._filter = make_filter(config)
         self._fallback_variance = (np.array(config.local_twist_variance),
                                    np.array(config.target_twist_variance))
+        self._noise_gain = (np.array(config.local_twist_noise_gain),
+                            np.array(config.target_twist_noise_gain))
         self.counters: Counter[str] = Counter()
         self.reset()
 
@@ -270,7 +274,7 @@ class RelativeEstimator:
         var = variance if variance is not None and np.any(variance > 0.0) \
             else self._fallback_variance[k]
         self._var[block] = var
-        self._density[block] = var * self._period[k]
+        self._density[block] = var * self._period[k] + self._noise_gain[k] * np.abs(twist)
 
     def _sighting(self, stamp_ns: int, model: MeasurementModel,
                   z: FloatArray) -> SightingOutcome:

@@ -292,6 +292,7 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
     odo = kinds == ODOMETRY
     # Held twists and noise densities after each input (core.estimator._set_twist).
     fallback = (np.array(config.local_twist_variance), np.array(config.target_twist_variance))
+    gain = (np.array(config.local_twist_noise_gain), np.array(config.target_twist_noise_gain))
     u_after = np.zeros((n, 8))
     dens_after = np.zeros((n, 8))
     for r in (0, 1):
@@ -301,7 +302,8 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
         var[unknown] = fallback[r]
         density = np.zeros((n, 4))
         if np.any(mine):
-            density[mine] = var[mine] * _periods(stamps[mine])[:, None]
+            density[mine] = (var[mine] * _periods(stamps[mine])[:, None]
+                             + gain[r] * np.abs(values[mine]))
         u_after[:, 4 * r:4 * r + 4] = _held(values, mine, np.zeros(4))
         dens_after[:, 4 * r:4 * r + 4] = _held(density, mine, np.zeros(4))
     sighting = ~odo

@@ -60,7 +60,9 @@ def test_fast_replay_equals_stepwise_on_simulated_runs(name: str, model: str, mo
                              target_odom_noise=(1e-3, 0, 0, 1e-3), target_odom_offset_s=0.003),
                    np.random.default_rng(1))
     cfg = EstimatorConfig(filter=name, measurement_model=model, process_noise_mode=mode,
-                          init_from_first_sighting=init, gate_threshold=9.0)
+                          init_from_first_sighting=init, gate_threshold=9.0,
+                          local_twist_noise_gain=(1e-3, 1e-4, 0.0, 1e-2),
+                          target_twist_noise_gain=(2e-3, 0.0, 1e-4, 2e-2))
     events = sim_inputs(sim, cfg.measurement_model)
     samples = np.arange(sim.truth_stamps_ns[0], sim.truth_stamps_ns[-1], 13_000_000)
     fast = replay_fast(events, cfg, samples)
