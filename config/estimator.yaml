@@ -89,3 +89,9 @@ estimator_node:
     # As local_twist_noise_gain, for the target robot. Allowed: 4 values >= 0. Default: [0.0,
     # 0.0, 0.0, 0.0].
     target_twist_noise_gain: [0.0, 0.0, 0.0, 0.0]
+    # Odometry with a speed above this (m/s) is refused as absurd. Allowed: > 0. Default: 50.0.
+    max_speed: 50.0
+    # Odometry with |yaw rate| above this (rad/s) is refused. Allowed: > 0. Default: 20.0.
+    max_yaw_rate: 20.0
+    # Sightings farther than this (m) are refused. Allowed: > 0. Default: 1000.0.
+    max_range: 1000.0

@@ -96,6 +96,9 @@ class EstimatorConfig:
     sensor_timeout: float = 1.0
     queue_limit: int = 10000
     use_reciprocal: bool = False
+    max_speed: float = 50.0
+    max_yaw_rate: float = 20.0
+    max_range: float = 1000.0
     reinit_after_gated: int = 0
 
     def __post_init__(self) -> None:
@@ -118,6 +121,8 @@ class EstimatorConfig:
                _number('gate_threshold', self.gate_threshold, non_negative=True))
         coerce(self, 'sensor_timeout', _number('sensor_timeout', self.sensor_timeout,
                                                positive=True))
+        for name in ('max_speed', 'max_yaw_rate', 'max_range'):
+            coerce(self, name, _number(name, getattr(self, name), positive=True))
         if isinstance(self.queue_limit, bool) or not isinstance(self.queue_limit,
                                                                 (int, np.integer)):
             raise ConfigError(f'queue_limit: expected an integer, got {self.queue_limit!r}')
@@ -267,6 +272,11 @@ FIELD_DOCS: dict[str, FieldDoc] = {
         'Restart from the sighting (position from it, heading kept with variance '
         'init_heading_variance) after this many consecutive gated sightings: the filter is '
         'lost. 0 never restarts.', (0, 1000), '0 to 1000'),
+    'max_speed': FieldDoc('Odometry with a speed above this (m/s) is refused as absurd.',
+                          (1e-3, 1e6), '> 0'),
+    'max_yaw_rate': FieldDoc('Odometry with |yaw rate| above this (rad/s) is refused.',
+                             (1e-3, 1e6), '> 0'),
+    'max_range': FieldDoc('Sightings farther than this (m) are refused.', (1e-3, 1e9), '> 0'),
     'sensor_timeout': FieldDoc('Seconds without odometry or sightings before the node warns.',
                                (0.001, 3600.0), '> 0'),
 }

@@ -43,7 +43,7 @@ from typing import cast
 import numpy as np
 import numpy.typing as npt
 
-from relloc_ros.core import models
+from relloc_ros.core import models, validation
 from relloc_ros.core.config import EstimatorConfig, FilterKind, MeasurementModel
 from relloc_ros.core.ekf import EKF
 from relloc_ros.core.errors import MeasurementError
@@ -200,21 +200,53 @@ class RelativeEstimator:
         return Estimate(t_ns, f.state, f.covariance)
 
     def add_odometry(self, robot: Robot, stamp_ns: int, twist: FloatArray,
-                     variance: FloatArray | None = None) -> None:
-        """Buffer one odometry sample.
+                     variance: FloatArray | None = None) -> str | None:
+        """Buffer one odometry sample, unless core.validation refuses it.
 
         Args:
             robot: whose twist it is.
             stamp_ns: stamp (ns) from which the twist holds.
             twist: (4,) [vx, vy, vz, wz] in the robot's body frame (m/s, rad/s).
             variance: (4,) variances of the twist, or None (the config's fallback is used).
+
+        Returns:
+            None when buffered, else the reason it was refused (also counted).
         """
-        self._push(stamp_ns, _ODOM, (robot, twist, variance))
+        tw = np.asarray(twist, dtype=np.float64).reshape(1, -1)
+        var = (np.full((1, 4), np.nan) if variance is None
+               else np.asarray(variance, dtype=np.float64).reshape(1, -1))
+        if tw.shape != (1, 4) or var.shape != (1, 4):
+            self.counters['odometry_non_finite'] += 1
+            return 'odometry_non_finite'
+        code = int(validation.odometry_rejections(np.array([stamp_ns]), tw, var,
+                                                  self._config)[0])
+        if code:
+            reason = validation.ODOMETRY_REASONS[code]
+            self.counters[reason] += 1
+            return reason
+        self._push(stamp_ns, _ODOM, (robot, tw[0], None if variance is None else var[0]))
+        return None
 
     def add_sighting(self, stamp_ns: int, z: FloatArray,
-                     model: MeasurementModel | None = None) -> None:
-        """Buffer one sighting: a position (m) or [range, azimuth, elevation] (m, rad)."""
-        self._push(stamp_ns, _SIGHTING, (model or self._config.measurement_model, z))
+                     model: MeasurementModel | None = None) -> str | None:
+        """Buffer one sighting (position (m), or range, azimuth, elevation (m, rad)).
+
+        Returns:
+            None when buffered, else the reason core.validation refused it (also counted).
+        """
+        model = model or self._config.measurement_model
+        values = np.asarray(z, dtype=np.float64).reshape(1, -1)
+        if values.shape != (1, 3):
+            self.counters['sighting_non_finite'] += 1
+            return 'sighting_non_finite'
+        code = int(validation.sighting_rejections(np.array([stamp_ns]), values, model,
+                                                  self._config)[0])
+        if code:
+            reason = validation.SIGHTING_REASONS[code]
+            self.counters[reason] += 1
+            return reason
+        self._push(stamp_ns, _SIGHTING, (model, values[0]))
+        return None
 
     def advance(self, t_ns: int) -> list[SightingOutcome]:
         """Process every buffered event stamped at or before t_ns, in stamp order.

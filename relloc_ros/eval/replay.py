@@ -275,8 +275,26 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
     """
     from relloc_ros.core.errors import MeasurementError
     from relloc_ros.core.estimator import initial_estimate, make_filter
+    from relloc_ros.core import validation
     keep = events.kinds != RECIPROCAL if not config.use_reciprocal else \
         np.ones(events.count, dtype=bool)
+    # The estimator's add_* refusals (core.validation), counted, and never buffered.
+    refused: Counter[str] = Counter()
+    is_odo = events.kinds == ODOMETRY
+    codes = np.zeros(events.count, dtype=np.int8)
+    codes[is_odo] = validation.odometry_rejections(
+        events.stamps_ns[is_odo], events.values[is_odo], events.variances[is_odo], config)
+    sights = ~is_odo & keep
+    models = [MeasurementModel.RECIPROCAL if k == RECIPROCAL else events.model
+              for k in events.kinds[sights]]
+    codes[sights] = validation.sighting_rejections(
+        events.stamps_ns[sights], events.values[sights, :3], models, config)
+    for rows, reasons in ((keep & is_odo, validation.ODOMETRY_REASONS),
+                          (sights, validation.SIGHTING_REASONS)):
+        for code, count in enumerate(np.bincount(codes[rows], minlength=len(reasons))):
+            if code and count:
+                refused[reasons[code]] += int(count)
+    keep &= codes == 0
     arrival, kinds = events.arrival_ns[keep], events.kinds[keep]
     robots, stamps = events.robots[keep], events.stamps_ns[keep]
     values, variances = events.values[keep], events.variances[keep]
@@ -315,7 +333,7 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
     else:
         can_start = odo | valid
     starts = np.flatnonzero(can_start[:m])
-    counters: Counter[str] = Counter()
+    counters: Counter[str] = Counter(refused)
     reciprocal: Counter[SightingStatus] = Counter()
     xs = np.full((n, 4), np.nan)
     ps = np.full((n, 4, 4), np.nan)

@@ -53,11 +53,11 @@ _LOCAL, _TARGET, _RB, _POS, _TRUTH = range(5)
 
 
 def message_plan(sim: SimResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Order every message of a run by stamp: (stamps_ns, kinds, row indices)."""
+    """Order every message of a run by stamp: (ns since the run's start, kinds, row indices)."""
     parts = [(sim.local_odom.stamps_ns, _LOCAL), (sim.target_odom.stamps_ns, _TARGET),
              (sim.sighting_stamps_ns, _RB), (sim.sighting_stamps_ns, _POS),
              (sim.truth_stamps_ns, _TRUTH)]
-    stamps = np.concatenate([s for s, _ in parts])
+    stamps = np.concatenate([s for s, _ in parts]) - sim.config.start_ns
     kinds = np.concatenate([np.full(s.size, k) for s, k in parts])
     rows = np.concatenate([np.arange(s.size) for s, _ in parts])
     order = np.argsort(stamps, kind='stable')

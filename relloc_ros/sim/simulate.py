@@ -103,7 +103,7 @@ class SimConfig:
         initial_state: (4,) true relative pose [x, y, z, theta] at t = 0 (m, rad).
         target_odom_offset_s: shift of the target's odometry stamps (s),
             0 <= offset < 1 / odom_rate_hz.
-        start_ns: stamp of t = 0 (int ns).
+        start_ns: stamp of t = 0 (int ns); 1 s by default, since a zero stamp means "unset".
 
     Raises:
         ConfigError: naming the field, on a wrong length, a non-finite value, a negative
@@ -120,7 +120,7 @@ class SimConfig:
     target_odom_noise: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     initial_state: tuple[float, ...] = (2.0, 0.0, 0.5, 0.0)
     target_odom_offset_s: float = 0.0
-    start_ns: int = 0
+    start_ns: int = 1_000_000_000
 
     def __post_init__(self) -> None:
         """Validate every field and normalize sequences to tuples of floats."""

@@ -10,6 +10,7 @@ from relloc_ros.core.estimator import (DEFAULT_ODOM_PERIOD, RelativeEstimator, R
 from relloc_ros.core.iekf import IEKF
 
 MS = 1_000_000
+T0 = 1_000 * MS  # stamps start here: a zero stamp means 'unset' and is refused
 
 
 def test_every_odometry_sample_is_integrated_in_stamp_order() -> None:
@@ -17,28 +18,29 @@ def test_every_odometry_sample_is_integrated_in_stamp_order() -> None:
     cfg = EstimatorConfig(init_from_first_sighting=False, initial_state=(2.0, 1.0, 0.0, 0.3),
                           process_noise_mode='fixed')
     est = RelativeEstimator(cfg)
-    local = [(0, [0.5, 0, 0, -0.5]), (10 * MS, [0.6, 0, 0, -0.4]), (20 * MS, [0.4, 0, 0, 0.1])]
-    target = [(5 * MS, [0.5, 0.1, 0, 0.5]), (15 * MS, [0.2, 0, 0.1, 0.9])]
+    local = [(T0, [0.5, 0, 0, -0.5]), (T0 + 10 * MS, [0.6, 0, 0, -0.4]),
+             (T0 + 20 * MS, [0.4, 0, 0, 0.1])]
+    target = [(T0 + 5 * MS, [0.5, 0.1, 0, 0.5]), (T0 + 15 * MS, [0.2, 0, 0.1, 0.9])]
     # pushed out of order: the estimator sorts by stamp
     for stamp, tw in reversed(local):
         est.add_odometry(Robot.LOCAL, stamp, np.array(tw, dtype=float))
     for stamp, tw in target:
         est.add_odometry(Robot.TARGET, stamp, np.array(tw, dtype=float))
-    est.advance(30 * MS)
-    assert est.time_ns == 20 * MS
-    e = est.estimate_at(30 * MS)
-    assert e is not None and est.time_ns == 20 * MS
+    est.advance(T0 + 30 * MS)
+    assert est.time_ns == T0 + 20 * MS
+    e = est.estimate_at(T0 + 30 * MS)
+    assert e is not None and est.time_ns == T0 + 20 * MS
 
     ref = IEKF(cfg)
     u = np.zeros(8)
     events = sorted([(s, 0, tw) for s, tw in local] + [(s, 1, tw) for s, tw in target],
                     key=lambda e: e[0])
-    t = 0
+    t = T0
     for stamp, who, tw in events:
         ref.predict((stamp - t) * 1e-9, u)
         t = stamp
         u[4 * who:4 * who + 4] = tw
-    ref.predict((30 * MS - t) * 1e-9, u)
+    ref.predict((T0 + 30 * MS - t) * 1e-9, u)
     np.testing.assert_allclose(e.state, ref.state, atol=1e-12)
     np.testing.assert_allclose(e.covariance, ref.covariance, atol=1e-12)
 
@@ -47,10 +49,10 @@ def test_sighting_is_applied_at_its_own_stamp() -> None:
     cfg = EstimatorConfig(init_from_first_sighting=False, initial_state=(2.0, 0.0, 0.0, 0.0),
                           measurement_model='position', process_noise_mode='fixed')
     est = RelativeEstimator(cfg)
-    est.add_odometry(Robot.LOCAL, 0, np.array([1.0, 0.0, 0.0, 0.0]))
-    est.add_odometry(Robot.TARGET, 0, np.zeros(4))
-    est.add_sighting(50 * MS, np.array([1.95, 0.0, 0.0]))
-    outcomes = est.advance(100 * MS)
+    est.add_odometry(Robot.LOCAL, T0, np.array([1.0, 0.0, 0.0, 0.0]))
+    est.add_odometry(Robot.TARGET, T0, np.zeros(4))
+    est.add_sighting(T0 + 50 * MS, np.array([1.95, 0.0, 0.0]))
+    outcomes = est.advance(T0 + 100 * MS)
     assert [o.status for o in outcomes] == [SightingStatus.ACCEPTED]
 
     ref = IEKF(cfg)
@@ -58,14 +60,14 @@ def test_sighting_is_applied_at_its_own_stamp() -> None:
     ref.predict(0.05, u)
     ref.update(MeasurementModel.POSITION, np.array([1.95, 0.0, 0.0]))
     ref.predict(0.05, u)
-    e = est.estimate_at(100 * MS)
+    e = est.estimate_at(T0 + 100 * MS)
     assert e is not None
     np.testing.assert_allclose(e.state, ref.state, atol=1e-12)
 
 
 def test_initialization_from_first_range_bearing_sighting() -> None:
     est = RelativeEstimator(EstimatorConfig())
-    est.add_odometry(Robot.LOCAL, 0, np.zeros(4))
+    est.add_odometry(Robot.LOCAL, MS, np.zeros(4))
     assert est.estimate() is None and est.advance(10 * MS) == []
     z = np.array([3.0, 0.5, 0.1])
     est.add_sighting(20 * MS, z)
@@ -87,10 +89,11 @@ def test_late_and_bad_sightings_are_counted_not_applied() -> None:
     est.add_odometry(Robot.LOCAL, 200 * MS, np.zeros(4))
     est.advance(200 * MS)
     est.add_sighting(150 * MS, np.array([2.0, 0.1, 0.0]))   # older than the filter's time
-    est.add_sighting(250 * MS, np.array([np.nan, 0.0, 0.0]))
+    # refused on arrival (core.validation), never buffered
+    assert est.add_sighting(250 * MS, np.array([np.nan, 0.0, 0.0])) == 'sighting_non_finite'
     statuses = [o.status for o in est.advance(300 * MS)]
-    assert statuses == [SightingStatus.STALE, SightingStatus.INVALID]
-    assert est.counters['stale_sighting'] == 1 and est.counters['invalid_sighting'] == 1
+    assert statuses == [SightingStatus.STALE]
+    assert est.counters['stale_sighting'] == 1 and est.counters['sighting_non_finite'] == 1
 
 
 def test_odometry_density_uses_the_robots_period() -> None:
@@ -101,10 +104,10 @@ def test_odometry_density_uses_the_robots_period() -> None:
     est = RelativeEstimator(cfg)
     period = 10 * MS
     for k in range(101):
-        est.add_odometry(Robot.LOCAL, k * period, np.zeros(4), var)
-        est.add_odometry(Robot.TARGET, k * period, np.zeros(4), np.zeros(4))
-    est.advance(100 * period)
-    assert est.time_ns == 100 * period
+        est.add_odometry(Robot.LOCAL, T0 + k * period, np.zeros(4), var)
+        est.add_odometry(Robot.TARGET, T0 + k * period, np.zeros(4), np.zeros(4))
+    est.advance(T0 + 100 * period)
+    assert est.time_ns == T0 + 100 * period
     # heading variance: 100 samples, each var * period^2, but the first, held before the
     # period is known, counts with DEFAULT_ODOM_PERIOD in place of one period
     expected = 0.04 * 0.01 * (99 * 0.01 + DEFAULT_ODOM_PERIOD)

@@ -19,7 +19,7 @@ QUIET: dict[str, Any] = {
     'range_bearing_noise': (0.0, 0.0, 0.0)}
 
 
-def seconds(stamps_ns: np.ndarray, start_ns: int = 0) -> np.ndarray:
+def seconds(stamps_ns: np.ndarray, start_ns: int = SimConfig().start_ns) -> np.ndarray:
     return (stamps_ns - start_ns) / NS
 
 
