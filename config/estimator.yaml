@@ -95,3 +95,7 @@ estimator_node:
     max_yaw_rate: 20.0
     # Sightings farther than this (m) are refused. Allowed: > 0. Default: 1000.0.
     max_range: 1000.0
+    # Seconds of past inputs kept so that a late input (stamped before the filter time) is
+    # applied at its stamp and the later ones replayed; older ones are refused. 0 keeps none.
+    # Allowed: 0 to 600. Default: 2.0.
+    history_length: 2.0

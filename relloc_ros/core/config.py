@@ -99,6 +99,7 @@ class EstimatorConfig:
     max_speed: float = 50.0
     max_yaw_rate: float = 20.0
     max_range: float = 1000.0
+    history_length: float = 2.0
     reinit_after_gated: int = 0
 
     def __post_init__(self) -> None:
@@ -123,6 +124,8 @@ class EstimatorConfig:
                                                positive=True))
         for name in ('max_speed', 'max_yaw_rate', 'max_range'):
             coerce(self, name, _number(name, getattr(self, name), positive=True))
+        coerce(self, 'history_length', _number('history_length', self.history_length,
+                                               non_negative=True))
         if isinstance(self.queue_limit, bool) or not isinstance(self.queue_limit,
                                                                 (int, np.integer)):
             raise ConfigError(f'queue_limit: expected an integer, got {self.queue_limit!r}')
@@ -277,6 +280,10 @@ FIELD_DOCS: dict[str, FieldDoc] = {
     'max_yaw_rate': FieldDoc('Odometry with |yaw rate| above this (rad/s) is refused.',
                              (1e-3, 1e6), '> 0'),
     'max_range': FieldDoc('Sightings farther than this (m) are refused.', (1e-3, 1e9), '> 0'),
+    'history_length': FieldDoc(
+        'Seconds of past inputs kept so that a late input (stamped before the filter time) is '
+        'applied at its stamp and the later ones replayed; older ones are refused. 0 keeps none.',
+        (0.0, 600.0), '0 to 600'),
     'sensor_timeout': FieldDoc('Seconds without odometry or sightings before the node warns.',
                                (0.001, 3600.0), '> 0'),
 }
