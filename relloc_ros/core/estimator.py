@@ -12,8 +12,12 @@ Time line
     the last one; :meth:`RelativeEstimator.estimate_at` predicts a copy to any later time (the
     node's tick) without moving the filter, so a sighting that arrives after a tick but is
     stamped before it is still applied in order. An event stamped before the filter's time is
-    late: a late twist takes effect from the filter's time, a late sighting is dropped and
-    counted (``stale_sighting``).
+    late. Within ``history_length`` of the filter's time it is applied where it belongs: the
+    estimator goes back to its state just before the first input stamped after it and
+    processes everything again in stamp order (counted once as ``replayed``; the replayed
+    inputs are neither counted nor reported twice). Older than that, a late twist takes effect
+    from the filter's time (``late_odometry``) and a late sighting is dropped
+    (``stale_sighting``).
 
 Odometry noise
     A twist sample's variance (from the message, else the config's ``*_twist_variance``) is
@@ -121,6 +125,28 @@ def initial_estimate(config: EstimatorConfig, model: MeasurementModel, z: FloatA
 
 _ODOM = 0
 _SIGHTING = 1
+
+
+@dataclasses.dataclass
+class _Checkpoint:
+    """The estimator's state just before processing one input, and the input."""
+
+    stamp: int
+    seq: int
+    kind: int
+    payload: object
+    kalman: RelativeFilter
+    time_ns: int | None
+    u: FloatArray
+    var: FloatArray
+    density: FloatArray
+    period: list[float]
+    seen_period: list[bool]
+    last_odom_ns: list[int | None]
+    started: bool
+    gated_run: int
+
+
 _OdomPayload = tuple[Robot, FloatArray, FloatArray | None]
 _SightingPayload = tuple[MeasurementModel, FloatArray]
 
@@ -154,6 +180,9 @@ class RelativeEstimator:
         self._events: list[tuple[int, int, int, object]] = []
         self._seq = 0
         self._gated_run = 0
+        self._history: list[_Checkpoint] = []
+        self._replay_seqs: set[int] = set()
+        self._replaying = False
 
     @property
     def config(self) -> EstimatorConfig:
@@ -257,15 +286,80 @@ class RelativeEstimator:
         outcomes: list[SightingOutcome] = []
         events = self._events
         while events and events[0][0] <= t_ns:
-            stamp, _, kind, payload = heapq.heappop(events)
+            stamp, seq, kind, payload = heapq.heappop(events)
+            if self._time_ns is not None and stamp < self._time_ns and self._rewind(stamp, seq):
+                heapq.heappush(events, (stamp, seq, kind, payload))
+                continue
+            self._replaying = seq in self._replay_seqs
+            self._replay_seqs.discard(seq)
+            if self._history_ns:
+                self._history.append(self._checkpoint(stamp, seq, kind, payload))
             if kind == _ODOM:
                 robot, twist, variance = cast(_OdomPayload, payload)
                 self._predict_to(stamp)
                 self._set_twist(robot, stamp, twist, variance)
             else:
                 model, z = cast(_SightingPayload, payload)
-                outcomes.append(self._sighting(stamp, model, z))
+                outcome = self._sighting(stamp, model, z)
+                if not self._replaying:
+                    outcomes.append(outcome)
+        self._replaying = False
+        self._prune_history()
         return outcomes
+
+    # --- history: late inputs are applied at their stamp and the later ones replayed ---
+
+    @property
+    def _history_ns(self) -> int:
+        return int(self._config.history_length * 1e9)
+
+    def _checkpoint(self, stamp: int, seq: int, kind: int, payload: object) -> _Checkpoint:
+        """Everything processing an input may change, taken before it, with the input."""
+        return _Checkpoint(stamp, seq, kind, payload, copy.copy(self._filter), self._time_ns,
+                           self._u.copy(), self._var.copy(), self._density.copy(),
+                           list(self._period), list(self._seen_period),
+                           list(self._last_odom_ns), self._started, self._gated_run)
+
+    def _rewind(self, stamp: int, seq: int) -> bool:
+        """Go back to just before the first processed input after (stamp, seq).
+
+        The inputs processed since go back into the queue (marked as replays: not counted or
+        reported twice). Returns False when the history does not reach back that far.
+        """
+        hist = self._history
+        if self._time_ns is None or stamp < self._time_ns - self._history_ns:
+            return False
+        # Pruning keeps every input stamped within the history, so the first one after
+        # (stamp, seq) is here.
+        i = next((k for k, h in enumerate(hist) if (h.stamp, h.seq) > (stamp, seq)), None)
+        if i is None:
+            return False
+        c = hist[i]
+        self._filter, self._time_ns = c.kalman, c.time_ns
+        self._u, self._var, self._density = c.u, c.var, c.density
+        self._period, self._seen_period = c.period, c.seen_period
+        self._last_odom_ns, self._started, self._gated_run = c.last_odom_ns, c.started, \
+            c.gated_run
+        for h in hist[i:]:
+            heapq.heappush(self._events, (h.stamp, h.seq, h.kind, h.payload))
+            self._replay_seqs.add(h.seq)
+        del hist[i:]
+        self.counters['replayed'] += 1
+        return True
+
+    def _prune_history(self) -> None:
+        if self._time_ns is None or not self._history:
+            return
+        oldest = self._time_ns - self._history_ns
+        k = 0
+        while k < len(self._history) and self._history[k].stamp < oldest:
+            k += 1
+        if k:
+            del self._history[:k]
+
+    def _count(self, reason: str) -> None:
+        if not self._replaying:
+            self.counters[reason] += 1
 
     def _push(self, stamp_ns: int, kind: int, payload: object) -> None:
         heapq.heappush(self._events, (int(stamp_ns), self._seq, kind, payload))
@@ -290,7 +384,7 @@ class RelativeEstimator:
             self._started = True
             self._time_ns = stamp_ns
         if self._time_ns is not None and stamp_ns < self._time_ns:
-            self.counters['late_odometry'] += 1
+            self._count('late_odometry')
         k = int(robot)
         last = self._last_odom_ns[k]
         if last is not None and stamp_ns > last:
@@ -312,7 +406,7 @@ class RelativeEstimator:
                   z: FloatArray) -> SightingOutcome:
         z = np.asarray(z, dtype=np.float64)
         if z.shape != (3,) or not np.all(np.isfinite(z)):
-            self.counters['invalid_sighting'] += 1
+            self._count('invalid_sighting')
             return SightingOutcome(stamp_ns, SightingStatus.INVALID, None, model)
         if not self._started and not self._config.init_from_first_sighting:
             self._started = True
@@ -320,21 +414,21 @@ class RelativeEstimator:
         if not self._started:
             if model is MeasurementModel.RECIPROCAL:
                 # Without the heading the target's sighting says nothing about p.
-                self.counters['reciprocal_before_start'] += 1
+                self._count('reciprocal_before_start')
                 return SightingOutcome(stamp_ns, SightingStatus.STALE, None, model)
             return self._initialize(stamp_ns, model, z)
         assert self._time_ns is not None
         if stamp_ns < self._time_ns:
-            self.counters['stale_sighting'] += 1
+            self._count('stale_sighting')
             return SightingOutcome(stamp_ns, SightingStatus.STALE, None, model)
         self._predict_to(stamp_ns)
         try:
             result = self._filter.update(model, z)
         except MeasurementError:
-            self.counters['invalid_sighting'] += 1
+            self._count('invalid_sighting')
             return SightingOutcome(stamp_ns, SightingStatus.INVALID, None, model)
         if not result.accepted:
-            self.counters['gated_sighting'] += 1
+            self._count('gated_sighting')
             if model is not MeasurementModel.RECIPROCAL:
                 self._gated_run += 1
                 limit = self._config.reinit_after_gated
@@ -343,21 +437,21 @@ class RelativeEstimator:
                     self._filter.reset(*initial_estimate(
                         self._config, model, z, float(self._filter.state[models.ITHETA])))
                     self._gated_run = 0
-                    self.counters['reinitialized'] += 1
+                    self._count('reinitialized')
                     return SightingOutcome(stamp_ns, SightingStatus.INITIALIZED, result, model)
             return SightingOutcome(stamp_ns, SightingStatus.GATED, result, model)
         if model is not MeasurementModel.RECIPROCAL:
             self._gated_run = 0
-        self.counters['accepted_sighting'] += 1
+        self._count('accepted_sighting')
         return SightingOutcome(stamp_ns, SightingStatus.ACCEPTED, result, model)
 
     def _initialize(self, stamp_ns: int, model: MeasurementModel,
                     z: FloatArray) -> SightingOutcome:
         if model is MeasurementModel.RANGE_BEARING and z[models.IRANGE] <= 0.0:
-            self.counters['invalid_sighting'] += 1
+            self._count('invalid_sighting')
             return SightingOutcome(stamp_ns, SightingStatus.INVALID, None, model)
         self._filter.reset(*initial_estimate(self._config, model, z))
         self._started = True
         self._time_ns = stamp_ns
-        self.counters['initialized'] += 1
+        self._count('initialized')
         return SightingOutcome(stamp_ns, SightingStatus.INITIALIZED, None, model)

@@ -84,7 +84,7 @@ def test_initialization_from_first_range_bearing_sighting() -> None:
 
 
 def test_late_and_bad_sightings_are_counted_not_applied() -> None:
-    est = RelativeEstimator(EstimatorConfig(measurement_model='position'))
+    est = RelativeEstimator(EstimatorConfig(measurement_model='position', history_length=0.0))
     est.add_sighting(100 * MS, np.array([2.0, 0.0, 0.0]))
     est.add_odometry(Robot.LOCAL, 200 * MS, np.zeros(4))
     est.advance(200 * MS)
@@ -112,3 +112,68 @@ def test_odometry_density_uses_the_robots_period() -> None:
     # period is known, counts with DEFAULT_ODOM_PERIOD in place of one period
     expected = 0.04 * 0.01 * (99 * 0.01 + DEFAULT_ODOM_PERIOD)
     assert est.kalman.covariance[3, 3] == pytest.approx(expected, rel=1e-9)
+
+
+def _feed_run(est: RelativeEstimator, order: list[int], events: list[tuple], step_ms: int,
+              t_end: int) -> None:
+    """Push events in the given order, advancing to each arrival time as the node would."""
+    for idx in order:
+        kind, stamp, value = events[idx]
+        if kind == 'local':
+            est.add_odometry(Robot.LOCAL, stamp, value)
+        elif kind == 'target':
+            est.add_odometry(Robot.TARGET, stamp, value)
+        else:
+            est.add_sighting(stamp, value)
+        est.advance(stamp + step_ms * MS)
+    est.advance(t_end)
+
+
+def _events() -> list[tuple]:
+    rng = np.random.default_rng(5)
+    out: list[tuple] = []
+    for k in range(200):
+        t = T0 + k * 10 * MS
+        out.append(('local', t, np.array([0.5, 0.0, 0.0, -0.5])))
+        out.append(('target', t + 3 * MS, np.array([0.5, 0.0, 0.0, 0.5])))
+        if k % 5 == 2:
+            out.append(('rb', t + 5 * MS, np.array([2.0 + 0.1 * rng.normal(),
+                                                    0.3 + 0.05 * rng.normal(), 0.0])))
+    return out
+
+
+def test_delayed_sightings_within_history_give_the_in_order_result() -> None:
+    events = _events()
+    t_end = T0 + 2_100 * MS
+    in_order = RelativeEstimator(EstimatorConfig(init_from_first_sighting=False))
+    _feed_run(in_order, list(range(len(events))), events, 0, t_end)
+    # each sighting arrives 150 ms late, after later odometry was processed
+    delayed = RelativeEstimator(EstimatorConfig(init_from_first_sighting=False,
+                                                history_length=1.0))
+    arrival = [e[1] + (150 * MS if e[0] == 'rb' else 0) for e in events]
+    order = sorted(range(len(events)), key=lambda i: arrival[i])
+    for idx in order:
+        kind, stamp, value = events[idx]
+        if kind == 'rb':
+            delayed.add_sighting(stamp, value)
+        else:
+            delayed.add_odometry(Robot.LOCAL if kind == 'local' else Robot.TARGET, stamp, value)
+        delayed.advance(arrival[idx])
+    delayed.advance(t_end)
+    a, b = in_order.estimate(), delayed.estimate()
+    assert a is not None and b is not None and a.stamp_ns == b.stamp_ns
+    np.testing.assert_allclose(b.state, a.state, atol=1e-9)
+    np.testing.assert_allclose(b.covariance, a.covariance, atol=1e-12)
+    assert delayed.counters['replayed'] == 40
+    assert delayed.counters['accepted_sighting'] == in_order.counters['accepted_sighting'] == 40
+    assert delayed.counters['stale_sighting'] == 0
+
+
+def test_sightings_older_than_the_history_are_refused() -> None:
+    est = RelativeEstimator(EstimatorConfig(init_from_first_sighting=False, history_length=0.1))
+    for k in range(50):
+        est.add_odometry(Robot.LOCAL, T0 + k * 10 * MS, np.zeros(4))
+    est.advance(T0 + 500 * MS)
+    est.add_sighting(T0 + 300 * MS, np.array([2.0, 0.1, 0.0]))  # 190 ms old > 100 ms
+    (out,) = est.advance(T0 + 500 * MS)
+    assert out.status is SightingStatus.STALE and est.counters['stale_sighting'] == 1
