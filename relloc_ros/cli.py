@@ -9,6 +9,7 @@ Subcommands
     record      record live topics into a bag.
     mrclam      convert one ordered robot pair of a UTIAS MRCLAM dataset into a bag.
     mrclam-report  every ordered pair of an MRCLAM dataset through the filters, tables, plots.
+    bench       performance benchmarks against baselines measured in the same run (issue 6).
 """
 from __future__ import annotations
 
@@ -271,6 +272,18 @@ def cmd_mrclam_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    """Run ``relloc bench``."""
+    from relloc_ros.eval.bench import format_report, run_benchmarks
+
+    def progress(name: str) -> None:
+        if sys.stderr.isatty():
+            print(f'relloc bench: {name} ...', file=sys.stderr, flush=True)
+    report = run_benchmarks(args.only, smoke=args.smoke, progress=progress)
+    print(json.dumps(report.as_dict(), indent=2) if args.json else format_report(report))
+    return 0
+
+
 def _positive_int(text: str) -> int:
     value = int(text)
     if value < 1:
@@ -382,6 +395,15 @@ def build_parser() -> argparse.ArgumentParser:
                      help='also the variants worth comparing (reciprocal off, direct, ekf, ...)')
     mrr.add_argument('--full', action='store_true', help='print the per-pair tables too')
     mrr.set_defaults(func=cmd_mrclam_report)
+
+    from relloc_ros.eval.bench import BENCHMARK_NAMES
+    be = sub.add_parser('bench', help='performance benchmarks against side-by-side baselines')
+    be.add_argument('--smoke', action='store_true',
+                    help='tiny inputs, only to check that the benchmarks run')
+    be.add_argument('--json', action='store_true', help='print one JSON object')
+    be.add_argument('--only', nargs='+', choices=BENCHMARK_NAMES, metavar='NAME',
+                    help='run only these: ' + ', '.join(BENCHMARK_NAMES))
+    be.set_defaults(func=cmd_bench)
     return parser
 
 

@@ -1,0 +1,683 @@
+"""``relloc bench``: the performance benchmarks of issue 6, each against a baseline run beside it.
+
+This machine is noisy, so every figure comes with the absolute numbers and, where a baseline
+exists, the ratio against it, measured in the same process and interleaved with it (best of
+several repeats). Nothing here asserts a speed: the only checks are of correctness (our EKF
+equals filterpy's to 1e-9 after every step), and a failed one raises BenchmarkCheckError.
+
+Benchmarks (``--only NAME``)
+    filter_step      microseconds per predict + update of our EKF and IEKF (position and
+                     range-bearing), against filterpy's ExtendedKalmanFilter set up as our EKF
+                     (models.propagate as predict_x, F = models.J_propagate_x, Q as the EKF's
+                     discrete process noise, HJacobian / Hx / a residual wrapping the angles).
+                     Ratio: filterpy / ours (target >= 10).
+    batch_mc         ``relloc mc``'s study path (montecarlo.run_study), ekf and iekf, position
+                     sightings, 30 s at 100 Hz odometry; seconds per 1000 runs, extrapolated
+                     linearly from the runs measured (target <= 2 s).
+    eval_throughput  a simulated bag (about 1 M messages; smoke 20 k): rosbags' raw iteration
+                     over every message against ``relloc eval``'s path (bag_eval.evaluate, one
+                     filter), messages/s (target ratio >= 0.8); and the split decode (load_bag)
+                     against filter (run_on_bag).
+    mrclam_report    ``relloc mrclam-report`` (mrclam_report.run_report) on Dataset 6 with
+                     config/mrclam.yaml (target <= 10 s); skipped when the data are absent.
+    scaling          cost per input sample of N independent RelativeEstimators fed the same
+                     inputs (N = 1 .. 16), and eval time against bag length: linear fits.
+
+Smoke mode (``--smoke``) runs every benchmark on small inputs so that CI keeps them working;
+its figures are not meant to be read (extrapolations say so).
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Sequence
+import contextlib
+import dataclasses
+import datetime
+import math
+import os
+from pathlib import Path
+import platform
+import tempfile
+import time
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from relloc_ros.core.config import EstimatorConfig, MeasurementModel
+from relloc_ros.core.errors import RellocError
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Tolerance of the filterpy equivalence check (states and covariances, absolute).
+FILTERPY_TOLERANCE = 1e-9
+
+
+class BenchmarkCheckError(RellocError):
+    """A benchmark's correctness check failed (e.g. our EKF and filterpy's disagree)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Row:
+    """One line of the table.
+
+    Attributes:
+        benchmark: the benchmark's name (what ``--only`` takes).
+        case: which variant (filter, model, ...).
+        figure: the measured figure, in ``unit``.
+        unit: its unit.
+        baseline: the baseline's figure measured beside it (same unit), None without one.
+        baseline_label: what the baseline is.
+        ratio: the ratio the target is stated on (``ratio_label`` says which way), or None.
+        ratio_label: e.g. 'filterpy/ours'.
+        target: the issue's target, as text.
+        met: whether the target is met (None: no target for this row, or skipped).
+        note: how the figure was obtained (extrapolations, skips).
+        details: further absolute numbers.
+    """
+
+    benchmark: str
+    case: str
+    figure: float
+    unit: str
+    baseline: float | None = None
+    baseline_label: str = ''
+    ratio: float | None = None
+    ratio_label: str = ''
+    target: str = ''
+    met: bool | None = None
+    note: str = ''
+    details: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+
+@dataclasses.dataclass(frozen=True)
+class Machine:
+    """Where and when the benchmarks ran."""
+
+    cpu: str
+    cores: int
+    python: str
+    numpy: str
+    date: str
+
+    @classmethod
+    def current(cls) -> Machine:
+        """Describe this machine (CPU model from /proc/cpuinfo) and the time now (UTC)."""
+        cpu = platform.processor() or platform.machine()
+        with contextlib.suppress(OSError):
+            with open('/proc/cpuinfo', encoding='utf-8') as f:
+                for line in f:
+                    if line.startswith('model name'):
+                        cpu = line.split(':', 1)[1].strip()
+                        break
+        return cls(cpu, os.cpu_count() or 1, platform.python_version(), np.__version__,
+                   datetime.datetime.now(datetime.timezone.utc).strftime('%Y-%m-%d %H:%M UTC'))
+
+
+@dataclasses.dataclass(frozen=True)
+class Report:
+    """The rows of one ``relloc bench`` run, with the machine and the mode."""
+
+    machine: Machine
+    smoke: bool
+    rows: list[Row]
+    seconds: float
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain values for JSON; every row carries the machine and the date."""
+        machine = dataclasses.asdict(self.machine)
+        return {'machine': machine, 'smoke': self.smoke, 'seconds': self.seconds,
+                'rows': [{**dataclasses.asdict(r), 'machine': f'{self.machine.cpu}, '
+                          f'{self.machine.cores} cores', 'date': self.machine.date}
+                         for r in self.rows]}
+
+
+def _best(fn: Callable[[], object], repeats: int) -> float:
+    """Return the shortest of ``repeats`` wall-clock timings of fn() (s)."""
+    best = math.inf
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def _side_by_side(ours: Callable[[], object], baseline: Callable[[], object],
+                  repeats: int) -> tuple[float, float]:
+    """Time ours and the baseline alternately, ``repeats`` times each; return both minima."""
+    t_ours = t_base = math.inf
+    for _ in range(repeats):
+        t_ours = min(t_ours, _best(ours, 1))
+        t_base = min(t_base, _best(baseline, 1))
+    return t_ours, t_base
+
+
+def linear_fit(x: Sequence[float], y: Sequence[float]) -> tuple[float, float, float]:
+    """Least-squares line ``y = slope x + intercept``; return (slope, intercept, R^2)."""
+    xa, ya = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    slope, intercept = (float(v) for v in np.polyfit(xa, ya, 1))
+    resid = ya - (slope * xa + intercept)
+    total = float(np.sum((ya - ya.mean()) ** 2))
+    r2 = 1.0 - float(np.sum(resid ** 2)) / total if total > 0.0 else 1.0
+    return slope, intercept, r2
+
+
+# --- 1. filter step -----------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class Steps:
+    """Inputs of a sequence of predict + update steps: dt (s), twists u (8,), sightings z (3,)."""
+
+    dt: list[float]
+    u: list[FloatArray]
+    position: list[FloatArray]
+    range_bearing: list[FloatArray]
+    initial_state: tuple[float, ...]
+
+    def sightings(self, model: MeasurementModel) -> list[FloatArray]:
+        """Return the sightings of one model."""
+        return self.position if model is MeasurementModel.POSITION else self.range_bearing
+
+
+def simulated_steps(duration_s: float, seed: int = 0) -> Steps:
+    """Simulate a run (permanent trajectory) with odometry and sightings both at 100 Hz.
+
+    Step k predicts from sighting k-1 (or the first odometry stamp) to sighting k with both
+    robots' twists of that interval (their odometry stamps coincide), then fuses sighting k.
+    The filters start 0.3 m and 0.2 rad off the truth.
+    """
+    from relloc_ros.sim import SimConfig, simulate, VelocitySchedule
+    sim = simulate(VelocitySchedule.permanent(),
+                   SimConfig(duration_s=duration_s, odom_rate_hz=100.0, sighting_rate_hz=100.0),
+                   np.random.default_rng(seed))
+    lo, to = sim.local_odom, sim.target_odom
+    stamps = np.concatenate([lo.stamps_ns[:1], sim.sighting_stamps_ns])
+    rows = np.searchsorted(lo.stamps_ns, stamps[:-1], side='right') - 1
+    u = np.hstack([lo.twist[rows], to.twist[rows]])
+    x0 = np.asarray(sim.truth[0], dtype=np.float64) + np.array([0.3, -0.2, 0.1, 0.2])
+    return Steps([float(d) for d in np.diff(stamps) * 1e-9], list(u), list(sim.position),
+                 list(sim.range_bearing), tuple(float(v) for v in x0))
+
+
+def step_config(filter_name: str, model: MeasurementModel, steps: Steps,
+                form: str = 'converted') -> EstimatorConfig:
+    """Return the filters' config for the step benchmark: fixed process noise, no gate."""
+    return EstimatorConfig.from_mapping({
+        'filter': filter_name, 'measurement_model': model.value, 'process_noise_mode': 'fixed',
+        'range_bearing_form': form, 'initial_state': steps.initial_state})
+
+
+def _run_ours(config: EstimatorConfig, steps: Steps) -> None:
+    from relloc_ros.core.estimator import make_filter
+    f = make_filter(config)
+    model = config.measurement_model
+    for dt, u, z in zip(steps.dt, steps.u, steps.sightings(model)):
+        f.predict(dt, u)
+        f.update(model, z)
+
+
+def _filterpy_ekf(config: EstimatorConfig) -> Any:
+    """Build filterpy's ExtendedKalmanFilter set up as our EKF (module docstring)."""
+    from filterpy.kalman import ExtendedKalmanFilter
+    from relloc_ros.core import models
+
+    class PropagatingEKF(ExtendedKalmanFilter):  # type: ignore[misc]
+        """filterpy's EKF with the exact propagation as its state prediction."""
+
+        x: FloatArray  # (4, 1) column, as filterpy keeps it
+
+        def predict_x(self, u: tuple[FloatArray, float] = (np.zeros(8), 0.0)) -> None:
+            twists, dt = u
+            self.x = models.propagate(self.x[:, 0], twists, dt).reshape(4, 1)
+
+    kf = PropagatingEKF(dim_x=4, dim_z=3)
+    kf.x = np.array(config.initial_state, dtype=np.float64).reshape(4, 1)
+    kf.P = np.diag(config.initial_covariance).astype(np.float64)
+    kf.R = (config.position_noise_matrix() if config.measurement_model is
+            MeasurementModel.POSITION else config.range_bearing_noise_matrix())
+    return kf
+
+
+def _filterpy_functions(model: MeasurementModel) -> tuple[Callable[[FloatArray], FloatArray],
+                                                          Callable[[FloatArray], FloatArray],
+                                                          Callable[[FloatArray, FloatArray],
+                                                                   FloatArray]]:
+    """HJacobian, Hx and residual of one sensor, on filterpy's (4, 1) column states."""
+    from relloc_ros.core import models
+    from relloc_ros.core.geometry import wrap_angle
+    if model is MeasurementModel.POSITION:
+        h_pos = np.hstack([np.eye(3), np.zeros((3, 1))])
+
+        def jac_pos(x: FloatArray) -> FloatArray:
+            return h_pos
+
+        def hx_pos(x: FloatArray) -> FloatArray:
+            return x[:3]
+
+        def sub(a: FloatArray, b: FloatArray) -> FloatArray:
+            return a - b
+        return jac_pos, hx_pos, sub
+
+    def jac_rb(x: FloatArray) -> FloatArray:
+        h = np.zeros((3, 4))
+        h[:, :3] = models.J_rb_p(x[:3, 0])
+        return h
+
+    def hx_rb(x: FloatArray) -> FloatArray:
+        return models.range_bearing(x[:3, 0]).reshape(3, 1)
+
+    def wrapped(a: FloatArray, b: FloatArray) -> FloatArray:
+        y = a - b
+        y[models.IAZIMUTH, 0] = wrap_angle(float(y[models.IAZIMUTH, 0]))
+        y[models.IELEVATION, 0] = wrap_angle(float(y[models.IELEVATION, 0]))
+        return y
+    return jac_rb, hx_rb, wrapped
+
+
+def _run_filterpy(config: EstimatorConfig, steps: Steps,
+                  check: Callable[[int, Any], None] | None = None,
+                  q_scale: float = 1.0) -> None:
+    """Run filterpy's EKF over the steps; ``check(k, kf)`` after each (when given)."""
+    from relloc_ros.core import models
+    from relloc_ros.core.kalman import heading_frame
+    kf = _filterpy_ekf(config)
+    jac, hx, residual = _filterpy_functions(config.measurement_model)
+    q = np.diag(config.process_noise) * q_scale
+    zs = [z.reshape(3, 1) for z in steps.sightings(config.measurement_model)]
+    for k, (dt, u, z) in enumerate(zip(steps.dt, steps.u, zs)):
+        x = kf.x[:, 0]
+        # the same F and Qd = M Q M^T dt (M = diag(R(theta_hat), 1)) as EKF.predict
+        kf.F = models.J_propagate_x(x, u, dt)
+        m = heading_frame(float(x[models.ITHETA]))
+        kf.Q = m @ q @ m.T * dt
+        kf.predict(u=(u, dt))
+        kf.update(z, jac, hx, residual=residual)
+        if check is not None:
+            check(k, kf)
+
+
+def compare_with_filterpy(config: EstimatorConfig, steps: Steps,
+                          q_scale: float = 1.0) -> dict[str, float]:
+    """Run our EKF and filterpy's side by side; check states and covariances after every step.
+
+    Both use the Joseph form ``(I - K H) P (I - K H)^T + K R K^T``; ours also symmetrizes and
+    wraps the heading, so headings are compared wrapped. ``q_scale`` perturbs filterpy's
+    process noise (to show that the check catches a difference).
+
+    Returns:
+        max_state_diff, max_covariance_diff over all steps, and the number of steps checked.
+
+    Raises:
+        BenchmarkCheckError: a state or covariance differs by more than FILTERPY_TOLERANCE.
+    """
+    from relloc_ros.core import models
+    from relloc_ros.core.estimator import make_filter
+    from relloc_ros.core.geometry import wrap_angle
+    ours = make_filter(config)
+    model = config.measurement_model
+    zs = steps.sightings(model)
+    worst = {'max_state_diff': 0.0, 'max_covariance_diff': 0.0, 'steps': 0.0}
+
+    def check(k: int, kf: Any) -> None:
+        ours.predict(steps.dt[k], steps.u[k])
+        ours.update(model, zs[k])
+        dx = ours.state - kf.x[:, 0]
+        dx[models.ITHETA] = wrap_angle(float(dx[models.ITHETA]))
+        sx = float(np.max(np.abs(dx)))
+        sp = float(np.max(np.abs(ours.covariance - kf.P)))
+        worst['max_state_diff'] = max(worst['max_state_diff'], sx)
+        worst['max_covariance_diff'] = max(worst['max_covariance_diff'], sp)
+        worst['steps'] = k + 1.0
+        if not (sx <= FILTERPY_TOLERANCE and sp <= FILTERPY_TOLERANCE):
+            raise BenchmarkCheckError(
+                f'{config.filter.value} {model.value}: ours and filterpy differ at step {k}: '
+                f'state by {sx:.3g}, covariance by {sp:.3g} (tolerance {FILTERPY_TOLERANCE:g})')
+
+    _run_filterpy(config, steps, check, q_scale)
+    return worst
+
+
+def bench_filter_step(smoke: bool, workdir: Path) -> list[Row]:
+    """Microseconds per predict + update, ours against filterpy's EKF (module docstring)."""
+    del workdir
+    steps = simulated_steps(2.0 if smoke else 30.0)
+    repeats = 2 if smoke else 7
+    n = len(steps.dt)
+    rows = []
+    for model in (MeasurementModel.POSITION, MeasurementModel.RANGE_BEARING):
+        reference = step_config('ekf', model, steps)
+        try:
+            checked: dict[str, float] | None = compare_with_filterpy(reference, steps)
+        except ImportError:
+            checked = None
+        cases = [('ekf', 'converted'), ('iekf', 'converted')]
+        if model is MeasurementModel.RANGE_BEARING:
+            cases.append(('iekf', 'direct'))
+        for name, form in cases:
+            cfg = step_config(name, model, steps, form)
+            label = f'{name} {model.value}' + (f' ({form})' if name == 'iekf' and
+                                               model is MeasurementModel.RANGE_BEARING else '')
+            if checked is None:
+                t = _best(lambda: _run_ours(cfg, steps), repeats)
+                rows.append(Row('filter_step', label, t / n * 1e6, 'us/step',
+                                target='filterpy/ours >= 10',
+                                note='filterpy not installed: no baseline'))
+                continue
+            t_ours, t_fp = _side_by_side(lambda: _run_ours(cfg, steps),
+                                         lambda: _run_filterpy(reference, steps), repeats)
+            ratio = t_fp / t_ours
+            note = ('equal to filterpy to 1e-9 after every step (checked)' if name == 'ekf'
+                    else "baseline: filterpy's EKF on the same model (no IEKF in filterpy)")
+            rows.append(Row('filter_step', label, t_ours / n * 1e6, 'us/step',
+                            t_fp / n * 1e6, 'filterpy ExtendedKalmanFilter', ratio,
+                            'filterpy/ours', '>= 10', ratio >= 10.0, note,
+                            {'steps': n, 'repeats': repeats,
+                             **({'filterpy_check': checked} if name == 'ekf' else {})}))
+    return rows
+
+
+# --- 2. batch Monte Carlo -----------------------------------------------------------------------
+
+def mc_filters() -> list[tuple[str, EstimatorConfig]]:
+    """``relloc mc --filter ekf iekf --model position``'s configurations."""
+    return [(name, EstimatorConfig.from_mapping({
+        'filter': name, 'measurement_model': 'position', 'process_noise_mode': 'fixed',
+        **({'range_bearing_form': 'converted'} if name == 'iekf' else {})}))
+        for name in ('ekf', 'iekf')]
+
+
+def bench_batch_mc(smoke: bool, workdir: Path) -> list[Row]:
+    """Seconds of ``relloc mc``'s study path per 1000 runs x 30 s x 100 Hz, both filters."""
+    del workdir
+    from relloc_ros.eval.montecarlo import run_study
+    from relloc_ros.sim import SimConfig, simulate, VelocitySchedule
+    runs, duration = (2, 5.0) if smoke else (20, 30.0)
+    schedule = VelocitySchedule.permanent()
+    sim_config = SimConfig(duration_s=duration, odom_rate_hz=100.0, sighting_rate_hz=20.0)
+    start = time.perf_counter()
+    run_study(mc_filters(), schedule, sim_config, runs, 'random', seed=0)
+    seconds = time.perf_counter() - start
+    t_sim = _best(lambda: [simulate(schedule, sim_config, np.random.default_rng([0, r]))
+                           for r in range(runs)], 1)
+    scale = 1000.0 / runs * 30.0 / duration
+    per_1000 = seconds * scale
+    note = (f'measured {runs} runs x {duration:g} s, extrapolated linearly to 1000 runs x 30 s'
+            '; no vectorized-over-runs path exists yet')
+    return [Row('batch_mc', 'ekf + iekf, position, 30 s, 100 Hz', per_1000, 's/1000 runs',
+                target='<= 2 s', met=per_1000 <= 2.0, ratio=per_1000 / 2.0,
+                ratio_label='over target', note=note,
+                details={'runs': runs, 'duration_s': duration, 'seconds': seconds,
+                         'simulate_seconds': t_sim, 'per_run_s': seconds / runs})]
+
+
+# --- 3. offline evaluation throughput -----------------------------------------------------------
+
+#: Messages per simulated second of a bag written by write_sim_bag (100 Hz odometry of both
+#: robots and truth, 20 Hz range-bearing and position sightings).
+_SIM_BAG_RATE = 340.0
+
+
+def write_long_bag(path: Path, messages: int, seed: int = 0) -> int:
+    """Write a simulated bag of about ``messages`` messages (permanent trajectory).
+
+    Returns:
+        The number of messages written.
+    """
+    from relloc_ros.eval.bags import write_sim_bag
+    from relloc_ros.sim import SimConfig, simulate, VelocitySchedule
+    duration = max(2.0, round(messages / _SIM_BAG_RATE))
+    sim = simulate(VelocitySchedule.permanent(), SimConfig(duration_s=duration),
+                   np.random.default_rng(seed))
+    return write_sim_bag(path, sim)
+
+
+def raw_iteration(path: Path, topics: Sequence[str] | None = None) -> tuple[int, int]:
+    """Iterate over a bag's serialized messages with rosbags; return (messages, bytes)."""
+    from relloc_ros.eval.bags import BagReader
+    count = size = 0
+    with BagReader(path) as reader:
+        for _, _, _, data in reader.raw(topics):
+            count += 1
+            size += len(data)
+    return count, size
+
+
+def bench_eval_throughput(smoke: bool, workdir: Path) -> list[Row]:
+    """Messages/s of ``relloc eval`` against rosbags' raw iteration over the same bag."""
+    from relloc_ros.eval.bag_eval import evaluate, load_bag, run_on_bag
+    path = workdir / 'eval_throughput'
+    target_messages = 20_000 if smoke else 1_000_000
+    t0 = time.perf_counter()
+    written = write_long_bag(path, target_messages)
+    t_write = time.perf_counter() - t0
+    config = EstimatorConfig()  # iekf, range-bearing: `relloc eval --filter iekf`
+    t_raw = _best(lambda: raw_iteration(path), 2)
+    start = time.perf_counter()
+    result = evaluate(path, {'iekf': config})
+    t_eval = time.perf_counter() - start
+    t_raw_used = _best(lambda: raw_iteration(path, ['/local/odom', '/target/odom',
+                                                    '/range_bearing',
+                                                    '/ground_truth/relative_pose']), 1)
+    start = time.perf_counter()
+    data = load_bag(path, config.measurement_model)
+    t_decode = time.perf_counter() - start
+    start = time.perf_counter()
+    run_on_bag(data, config)
+    t_filter = time.perf_counter() - start
+    read = int(result['messages'])
+    raw_rate, eval_rate = written / t_raw, read / t_eval
+    ratio = eval_rate / raw_rate
+    common = {'bag_messages': written, 'eval_messages': read, 'write_seconds': t_write}
+    return [
+        Row('eval_throughput', 'relloc eval (iekf) vs raw rosbags', eval_rate, 'msg/s',
+            raw_rate, 'rosbags raw iteration, all messages', ratio, 'eval/raw', '>= 0.8',
+            ratio >= 0.8,
+            f'{written} messages in the bag; eval reads {read} (its topics) in {t_eval:.2f} s,'
+            f' raw iterates all in {t_raw:.2f} s',
+            {**common, 'eval_seconds': t_eval, 'raw_seconds': t_raw,
+             'raw_used_topics_msg_per_s': read / t_raw_used}),
+        Row('eval_throughput', 'split: decode (load_bag) vs filter (run_on_bag)', t_decode, 's',
+            t_filter, 'filter s', t_decode / (t_decode + t_filter), 'decode share',
+            note=f'decode {read / t_decode:,.0f} msg/s, filter {read / t_filter:,.0f} msg/s',
+            details={**common, 'decode_seconds': t_decode, 'filter_seconds': t_filter}),
+    ]
+
+
+# --- 4. MRCLAM report ---------------------------------------------------------------------------
+
+def mrclam_dataset_path() -> Path:
+    """Return shared/data/mrclam/MRCLAM_Dataset6 beside the repository holding this package."""
+    return Path(__file__).resolve().parents[3] / 'shared' / 'data' / 'mrclam' / 'MRCLAM_Dataset6'
+
+
+def mrclam_config_path() -> Path:
+    """config/mrclam.yaml of the repository holding this package (else the installed share)."""
+    local = Path(__file__).resolve().parents[2] / 'config' / 'mrclam.yaml'
+    if local.exists():
+        return local
+    from relloc_ros.ros.paths import share_file
+    return Path(share_file('config/mrclam.yaml'))
+
+
+def bench_mrclam_report(smoke: bool, workdir: Path) -> list[Row]:
+    """Seconds of ``relloc mrclam-report`` on Dataset 6 (smoke: 2 pairs, extrapolated)."""
+    del workdir
+    from relloc_ros.eval.mrclam import load_dataset, pair
+    from relloc_ros.eval.mrclam_report import evaluate_pair, run_report
+    from relloc_ros.eval.paramsfile import node_parameters, without_ros_parameters
+    path = mrclam_dataset_path()
+    case = 'Dataset 6, config/mrclam.yaml, 20 pairs'
+    if not path.is_dir():
+        return [Row('mrclam_report', case, math.nan, 's', target='<= 10 s',
+                    note=f'skipped: {path} not found')]
+    config = EstimatorConfig.from_mapping(
+        without_ros_parameters(node_parameters(mrclam_config_path())))
+    start = time.perf_counter()
+    dataset = load_dataset(path)
+    t_load = time.perf_counter() - start
+    start = time.perf_counter()
+    if smoke:
+        for a, b in ((1, 2), (2, 1)):
+            evaluate_pair(pair(dataset, a, b), config)
+        seconds = (time.perf_counter() - start) * 10.0
+        note = 'smoke: 2 pairs measured, x10 for 20 pairs'
+    else:
+        run_report(dataset, {'default (mrclam.yaml)': config})
+        seconds = time.perf_counter() - start
+        note = 'run_report over the 20 ordered pairs (dataset loading not included)'
+    return [Row('mrclam_report', case, seconds, 's', target='<= 10 s', met=seconds <= 10.0,
+                ratio=seconds / 10.0, ratio_label='of target', note=note,
+                details={'load_seconds': t_load})]
+
+
+# --- 5. scaling ---------------------------------------------------------------------------------
+
+def scaling_inputs(duration_s: float, seed: int = 0) -> list[tuple[int, Any, int, FloatArray]]:
+    """Simulate inputs (kind, robot, stamp_ns, values), range-bearing sightings at 20 Hz."""
+    from relloc_ros.core.estimator import Robot
+    from relloc_ros.eval.montecarlo import sim_inputs
+    from relloc_ros.eval.replay import ODOMETRY
+    from relloc_ros.sim import SimConfig, simulate, VelocitySchedule
+    sim = simulate(VelocitySchedule.permanent(), SimConfig(duration_s=duration_s),
+                   np.random.default_rng(seed))
+    ev = sim_inputs(sim, MeasurementModel.RANGE_BEARING)
+    return [(int(k), Robot(int(r)) if k == ODOMETRY else Robot.LOCAL, int(s), v)
+            for k, r, s, v in zip(ev.kinds, ev.robots, ev.stamps_ns, ev.values)]
+
+
+def feed_estimators(count: int, inputs: Sequence[tuple[int, Any, int, FloatArray]]) -> float:
+    """Feed ``count`` independent RelativeEstimators the same inputs, one by one; return s.
+
+    Each input (odometry of either robot at 100 Hz, range-bearing sightings at 20 Hz) is
+    added to every estimator, which then advances to its stamp, as the node would on a tick
+    per input.
+    """
+    from relloc_ros.core.estimator import RelativeEstimator
+    from relloc_ros.eval.replay import ODOMETRY
+    estimators = [RelativeEstimator(EstimatorConfig()) for _ in range(count)]
+    start = time.perf_counter()
+    for kind, robot, stamp, value in inputs:
+        for est in estimators:
+            if kind == ODOMETRY:
+                est.add_odometry(robot, stamp, value)
+            else:
+                est.add_sighting(stamp, value[:3], MeasurementModel.RANGE_BEARING)
+            est.advance(stamp)
+    return time.perf_counter() - start
+
+
+def bench_scaling(smoke: bool, workdir: Path) -> list[Row]:
+    """Cost per input sample against targets tracked, eval time against bag length."""
+    from relloc_ros.eval.bag_eval import evaluate
+    counts = (1, 2, 4, 8, 16)
+    duration = 1.0 if smoke else 10.0
+    inputs = scaling_inputs(duration)
+    best = dict.fromkeys(counts, math.inf)
+    for _ in range(2 if smoke else 3):  # round robin over N, best of the repeats
+        for n in counts:
+            best[n] = min(best[n], feed_estimators(n, inputs))
+    per_sample = [best[n] / len(inputs) * 1e6 for n in counts]
+    slope, intercept, r2 = linear_fit(counts, per_sample)
+    linear = r2 >= 0.99
+    rows = [Row('scaling', 'targets tracked: 1, 2, 4, 8, 16 estimators', slope,
+                'us/sample per target', per_sample[0], '1 target us/sample',
+                per_sample[-1] / (counts[-1] * per_sample[0]), 't(16) / (16 t(1))',
+                'linear in N (R^2 >= 0.99)', linear,
+                f'fit {slope:.1f} us x N + {intercept:.1f} us, R^2 {r2:.4f}; per N: '
+                + ', '.join(f'{t:.0f}' for t in per_sample) + ' us',
+                {'targets': list(counts), 'us_per_sample': per_sample, 'slope_us': slope,
+                 'intercept_us': intercept, 'r2': r2})]
+    lengths = (5_000, 10_000, 20_000) if smoke else (125_000, 250_000, 500_000)
+    sizes: list[float] = []
+    seconds_eval: list[float] = []
+    for k, n in enumerate(lengths):
+        path = workdir / f'scaling_{k}'
+        write_long_bag(path, n, seed=k)
+        start = time.perf_counter()
+        result = evaluate(path, {'iekf': EstimatorConfig()})
+        seconds_eval.append(time.perf_counter() - start)
+        sizes.append(float(result['messages']))
+    slope, intercept, r2 = linear_fit(sizes, seconds_eval)
+    per_million = slope * 1e6
+    rows.append(Row('scaling', 'eval time vs bag length (3 lengths)', per_million,
+                    's per M messages', seconds_eval[0] / sizes[0] * 1e6,
+                    'shortest bag s per M', seconds_eval[-1] / sizes[-1] * sizes[0]
+                    / seconds_eval[0], 'rate(longest)/rate(shortest)',
+                    'linear in length (R^2 >= 0.99)', r2 >= 0.99,
+                    f'fit {per_million:.1f} s/M x messages + {intercept:.2f} s, R^2 {r2:.4f}; '
+                    + ', '.join(f'{int(m)}: {s:.2f} s' for m, s in zip(sizes, seconds_eval)),
+                    {'messages': sizes, 'seconds': seconds_eval, 'intercept_s': intercept,
+                     'r2': r2}))
+    return rows
+
+
+BENCHMARKS: dict[str, Callable[[bool, Path], list[Row]]] = {
+    'filter_step': bench_filter_step,
+    'batch_mc': bench_batch_mc,
+    'eval_throughput': bench_eval_throughput,
+    'mrclam_report': bench_mrclam_report,
+    'scaling': bench_scaling,
+}
+#: What ``relloc bench --only`` takes.
+BENCHMARK_NAMES = tuple(BENCHMARKS)
+
+
+@contextlib.contextmanager
+def _workdir() -> Iterator[Path]:
+    with tempfile.TemporaryDirectory(prefix='relloc_bench_') as d:
+        yield Path(d)
+
+
+def run_benchmarks(names: Sequence[str] | None = None, smoke: bool = False,
+                   progress: Callable[[str], None] | None = None) -> Report:
+    """Run the named benchmarks (all by default) in order; bags go to a temporary directory.
+
+    Raises:
+        BenchmarkCheckError: a correctness check failed.
+        ValueError: an unknown benchmark name.
+    """
+    chosen = list(BENCHMARK_NAMES) if not names else list(dict.fromkeys(names))
+    unknown = [n for n in chosen if n not in BENCHMARKS]
+    if unknown:
+        raise ValueError(f'unknown benchmark(s) {", ".join(unknown)}; known: '
+                         f'{", ".join(BENCHMARK_NAMES)}')
+    machine = Machine.current()
+    rows: list[Row] = []
+    start = time.perf_counter()
+    with _workdir() as work:
+        for name in chosen:
+            if progress is not None:
+                progress(name)
+            rows.extend(BENCHMARKS[name](smoke, work))
+    return Report(machine, smoke, rows, time.perf_counter() - start)
+
+
+def _number(value: float | None, unit: str = '') -> str:
+    if value is None or not math.isfinite(value):
+        return '-'
+    text = f'{value:,.0f}' if abs(value) >= 1000 else f'{value:.3g}'
+    return f'{text} {unit}'.rstrip()
+
+
+def format_report(report: Report) -> str:
+    """Format the table: one row per benchmark case, then each row's note."""
+    m = report.machine
+    mode = 'SMOKE mode (tiny inputs: figures not meaningful)' if report.smoke else 'full mode'
+    lines = [f'relloc bench, {mode}: {m.cpu}, {m.cores} cores, Python {m.python}, numpy '
+             f'{m.numpy}, {m.date}; {report.seconds:.1f} s']
+    head = ('benchmark', 'case', 'measured', 'baseline', 'ratio', 'target', 'status')
+    table = []
+    for r in report.rows:
+        status = ('skipped' if not math.isfinite(r.figure) else
+                  '-' if r.met is None else 'met' if r.met else 'MISSED')
+        base = _number(r.baseline, r.unit) + (f' ({r.baseline_label})'
+                                              if r.baseline is not None else '')
+        ratio = '-' if r.ratio is None else f'{r.ratio:.3g} {r.ratio_label}'
+        table.append((r.benchmark, r.case, _number(r.figure, r.unit), base, ratio,
+                      r.target or '-', status))
+    widths = [max(len(h), *(len(t[k]) for t in table)) if table else len(h)
+              for k, h in enumerate(head)]
+    fmt = '  '.join(f'{{:<{w}}}' for w in widths)
+    lines += [fmt.format(*head), fmt.format(*('-' * w for w in widths))]
+    lines += [fmt.format(*t) for t in table]
+    lines.append('')
+    lines += [f'{r.benchmark} / {r.case}: {r.note}' for r in report.rows if r.note]
+    return '\n'.join(lines)
