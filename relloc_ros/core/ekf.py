@@ -87,14 +87,15 @@ class EKF(RelativeFilter):
     def _step_noises(self, before: FloatArray, u: FloatArray, u_density: FloatArray | None,
                      dt: FloatArray) -> FloatArray:
         m = segments.heading_frames(before[:, 3])
-        q = np.einsum('kij,jl,kml->kim', m, self._q, m) * dt[:, None, None]
+        mt = np.transpose(m, (0, 2, 1))
+        q = m @ self._q @ mt * dt[:, None, None]
         odo = self._odometry_mask(u_density, dt.size)
         if np.any(odo):
             assert u_density is not None
             g = segments.input_jacobians(before[odo], u[odo])
             mo = m[odo]
-            q[odo] = (np.einsum('kia,ka,kja->kij', g, u_density[odo], g)
-                      + np.einsum('kij,jl,kml->kim', mo, self._q_floor, mo)) \
+            q[odo] = ((g * u_density[odo][:, None, :]) @ np.transpose(g, (0, 2, 1))
+                      + mo @ self._q_floor @ mt[odo]) \
                 * dt[odo, None, None]
         return np.asarray(q, dtype=np.float64)
 

@@ -130,16 +130,16 @@ class IEKF(RelativeFilter):
         odo = self._odometry_mask(u_density, dt.size)
         if np.any(odo):
             assert u_density is not None
-            g = np.einsum('kji,kjl->kil', segments.heading_frames(before[odo, 3]),
-                          segments.input_jacobians(before[odo], u[odo]))
-            q[odo] = (np.einsum('kia,ka,kja->kij', g, u_density[odo], g)
+            g = (np.transpose(segments.heading_frames(before[odo, 3]), (0, 2, 1))
+                 @ segments.input_jacobians(before[odo], u[odo]))
+            q[odo] = ((g * u_density[odo][:, None, :]) @ np.transpose(g, (0, 2, 1))
                       + self._q_floor[None, :, :]) * dt[odo, None, None]
         return q
 
     def local_covariances(self, states: FloatArray, error_covariances: FloatArray) -> FloatArray:
         """Return T P T^T for each row (K, 4, 4), T = diag(R(theta_k), 1)."""
         t = segments.heading_frames(states[:, 3])
-        p = np.einsum('kij,kjl,kml->kim', t, error_covariances, t)
+        p = t @ error_covariances @ np.transpose(t, (0, 2, 1))
         return np.asarray(0.5 * (p + np.transpose(p, (0, 2, 1))))
 
     def linearize(self, model: MeasurementModel, z: FloatArray,

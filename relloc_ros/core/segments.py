@@ -106,10 +106,10 @@ def propagate_covariance(p0: FloatArray, a: FloatArray, c: FloatArray,
     phi_inv[:, :3, :3] = rotations(-a)
     phi_inv[:, :3, 3] = -skew_e3(c)
     phi_inv[:, 3, 3] = 1.0
-    m = np.einsum('kij,kjl,kml->kim', phi_inv, q, phi_inv, optimize=True)
+    m = phi_inv @ q @ np.transpose(phi_inv, (0, 2, 1))
     acc = np.cumsum(m, axis=0) + p0
     phi = transitions(a, c)
-    p = np.einsum('kij,kjl,kml->kim', phi, acc, phi, optimize=True)
+    p = phi @ acc @ np.transpose(phi, (0, 2, 1))
     return np.asarray(0.5 * (p + np.transpose(p, (0, 2, 1))), dtype=np.float64)
 
 
@@ -118,7 +118,7 @@ def transitions(a: FloatArray, c: FloatArray) -> FloatArray:
     phi = np.zeros((a.size, 4, 4))
     r = rotations(a)
     phi[:, :3, :3] = r
-    phi[:, :3, 3] = np.einsum('kij,kj->ki', r, skew_e3(c))
+    phi[:, :3, 3] = (r @ skew_e3(c)[:, :, None])[:, :, 0]
     phi[:, 3, 3] = 1.0
     return phi
 
@@ -126,7 +126,7 @@ def transitions(a: FloatArray, c: FloatArray) -> FloatArray:
 def step_covariance(p: FloatArray, a: FloatArray, c: FloatArray, q: FloatArray) -> FloatArray:
     """One step from each row: Phi P Phi^T + Q, symmetrized (K, 4, 4)."""
     phi = transitions(a, c)
-    out = np.einsum('kij,kjl,kml->kim', phi, p, phi, optimize=True) + q
+    out = phi @ p @ np.transpose(phi, (0, 2, 1)) + q
     return np.asarray(0.5 * (out + np.transpose(out, (0, 2, 1))), dtype=np.float64)
 
 
