@@ -99,3 +99,10 @@ estimator_node:
     # applied at its stamp and the later ones replayed; older ones are refused. 0 keeps none.
     # Allowed: 0 to 600. Default: 2.0.
     history_length: 2.0
+    # Node only: a sighting whose frame_id is empty or not local_frame is ignored (no check),
+    # warned about and used, or rejected; warn and reject count it as frame_id_mismatch.
+    # Allowed: 'ignore', 'warn' or 'reject'. Default: warn.
+    frame_id_policy: warn
+    # Node only: inputs stamped more than this (s) ahead of the node clock are refused
+    # (stamp_in_future). Allowed: 0 to 86400. Default: 0.5.
+    future_tolerance: 0.5

@@ -234,3 +234,36 @@ def clock_msg(t_ns: int, types: MessageTypes | None = None) -> Any:
     """Build a rosgraph_msgs/Clock message."""
     t = types or rclpy_types()
     return t.Clock(clock=ns_to_stamp(t_ns, t))
+
+
+# --- diagnostics (diagnostic_msgs, imported only here and only when used) ---
+
+def diagnostic_array(t_ns: int, name: str, hardware_id: str, level: int, message: str,
+                     values: Any) -> Any:
+    """Build a diagnostic_msgs/DiagnosticArray holding one status.
+
+    Args:
+        t_ns: header stamp (ns).
+        name: the status name, e.g. 'estimator_node: relative localization'.
+        hardware_id: what the status is about (the local frame).
+        level: 0 OK, 1 WARN, 2 ERROR (DiagnosticStatus numbering).
+        message: one-line summary.
+        values: (key, value) string pairs.
+    """
+    import importlib
+    msg = importlib.import_module('diagnostic_msgs.msg')
+    status = msg.DiagnosticStatus(level=bytes([int(level)]), name=name, message=message,
+                                  hardware_id=hardware_id,
+                                  values=[msg.KeyValue(key=k, value=v) for k, v in values])
+    return msg.DiagnosticArray(header=_header(rclpy_types(), t_ns, ''), status=[status])
+
+
+def diagnostic_values(status: Any) -> dict[str, str]:
+    """Read a DiagnosticStatus's key/value pairs as a dict."""
+    return {kv.key: kv.value for kv in status.values}
+
+
+def diagnostic_level(status: Any) -> int:
+    """Read a DiagnosticStatus's level as an int (0 OK, 1 WARN, 2 ERROR, 3 STALE)."""
+    level = status.level
+    return level[0] if isinstance(level, (bytes, bytearray)) else int(level)

@@ -66,6 +66,18 @@ class ProcessNoiseMode(str, Enum):
     AUTO = 'auto'
 
 
+class FrameIdPolicy(str, Enum):
+    """What the node does with a sighting whose frame_id is not local_frame (or is empty).
+
+    IGNORE: no check. WARN: counted (frame_id_mismatch) and warned, still used. REJECT: counted
+    and not used.
+    """
+
+    IGNORE = 'ignore'
+    WARN = 'warn'
+    REJECT = 'reject'
+
+
 #: Variance (rad^2) of a heading that is unknown: uniform on [-pi, pi).
 UNKNOWN_HEADING_VARIANCE = math.pi ** 2 / 3.0
 
@@ -101,6 +113,8 @@ class EstimatorConfig:
     max_range: float = 1000.0
     history_length: float = 2.0
     reinit_after_gated: int = 0
+    frame_id_policy: FrameIdPolicy = FrameIdPolicy.WARN
+    future_tolerance: float = 0.5
 
     def __post_init__(self) -> None:
         """Coerce and validate every field; raise ConfigError naming the first bad one."""
@@ -146,6 +160,10 @@ class EstimatorConfig:
         if not isinstance(self.init_from_first_sighting, bool):
             raise ConfigError('init_from_first_sighting: must be true or false, got '
                               f'{self.init_from_first_sighting!r}')
+        coerce(self, 'frame_id_policy',
+               _choice('frame_id_policy', self.frame_id_policy, FrameIdPolicy))
+        coerce(self, 'future_tolerance',
+               _number('future_tolerance', self.future_tolerance, non_negative=True))
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -286,6 +304,13 @@ FIELD_DOCS: dict[str, FieldDoc] = {
         (0.0, 600.0), '0 to 600'),
     'sensor_timeout': FieldDoc('Seconds without odometry or sightings before the node warns.',
                                (0.001, 3600.0), '> 0'),
+    'frame_id_policy': FieldDoc(
+        'Node only: a sighting whose frame_id is empty or not local_frame is ignored (no '
+        'check), warned about and used, or rejected; warn and reject count it as '
+        'frame_id_mismatch.', constraints="'ignore', 'warn' or 'reject'"),
+    'future_tolerance': FieldDoc(
+        'Node only: inputs stamped more than this (s) ahead of the node clock are refused '
+        '(stamp_in_future).', (0.0, 86400.0), '0 to 86400'),
 }
 
 # (name, length, non-negative, strictly positive)

@@ -228,6 +228,17 @@ class RelativeEstimator:
         f.predict((t_ns - self._time_ns) * 1e-9, self._u, self._density)
         return Estimate(t_ns, f.state, f.covariance)
 
+    def set_state(self, x: FloatArray, covariance_local: FloatArray) -> None:
+        """Restart the filter at x (4,) with a local-frame covariance, at the filter's time.
+
+        The history is cleared, so a late input cannot rewind to before this reset.
+        """
+        self._filter.reset(np.asarray(x, dtype=np.float64),
+                           np.asarray(covariance_local, dtype=np.float64))
+        self._history.clear()
+        self._gated_run = 0
+        self.counters['set_state'] += 1
+
     def add_odometry(self, robot: Robot, stamp_ns: int, twist: FloatArray,
                      variance: FloatArray | None = None) -> str | None:
         """Buffer one odometry sample, unless core.validation refuses it.

@@ -1,14 +1,33 @@
 """estimator_node: the relative pose of a target robot in the local robot's frame, live.
 
-Subscribes (sensor-data QoS: best effort, so reliable and best-effort publishers both match)
+Subscribes (sensor-data QoS: best effort, so reliable and best-effort publishers both match;
+a history of INPUT_DEPTH rather than its 5, so a burst or an executor stall loses nothing)
     local/odom           nav_msgs/Odometry          local robot's body twist
     target/odom          nav_msgs/Odometry          target robot's body twist
     range_bearing        geometry_msgs/Vector3Stamped  (measurement_model = range_bearing)
     relative_position    geometry_msgs/PointStamped    (measurement_model = position)
     target/range_bearing geometry_msgs/Vector3Stamped  the target's sightings of the local
                                                        robot (use_reciprocal)
+    ~/set_pose           geometry_msgs/PoseWithCovarianceStamped (reliable): restart the
+                         filter at this pose and covariance (x, y, z, yaw rows of the 6x6)
 Publishes (reliable)
     relative_pose        geometry_msgs/PoseWithCovarianceStamped, frame_id = local_frame
+    /diagnostics         diagnostic_msgs/DiagnosticArray at 1 Hz (node clock): one status
+                         '<node name>: relative localization', hardware_id = local_frame;
+                         keys, levels and thresholds in relloc_ros.core.health
+Services
+    ~/reset              std_srvs/Trigger: forget the estimate; the next sighting starts it
+
+``~/set_pose`` is a topic, not a service: the available packages (std_srvs, geometry_msgs,
+nav_msgs, diagnostic_msgs) define no service carrying a PoseWithCovarianceStamped, and a
+topic of that type is what RViz's "2D Pose Estimate" and nav2's ``initialpose`` use. The pose
+is applied at the filter's current time (its stamp is not used); before the filter has started
+it is held and applied right after the first sighting starts it. A non-finite or not positive
+definite covariance is refused, logged and counted.
+
+Before the core's checks, each input is screened (relloc_ros.core.health): duplicates,
+stamps more than ``future_tolerance`` ahead of the node clock, and the sightings' frame_id
+(``frame_id_policy``).
 
 Inputs are buffered as they arrive; a timer at ``frequency`` on the node clock (so
 ``use_sim_time`` works) hands them to the core estimator in stamp order and publishes the
@@ -20,25 +39,34 @@ from collections import Counter
 import sys
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
+import numpy as np
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from relloc_ros import conversions
+from relloc_ros.core import health
 from relloc_ros.core.config import MeasurementModel
 from relloc_ros.core.estimator import RelativeEstimator, Robot, SightingStatus
 from relloc_ros.ros.params import estimator_config
 from relloc_ros.ros.run import run_node
+from std_srvs.srv import Trigger
 
 #: Seconds between repeats of the same warning.
 WARN_PERIOD_S = 5.0
+#: History depth of the input subscriptions: 1 s of 100 Hz odometry. The sensor-data
+#: profile's 5 drops samples whenever a callback waits 50 ms behind a busy executor.
+INPUT_DEPTH = 100
+#: Period (s) of /diagnostics.
+DIAGNOSTICS_PERIOD_S = 1.0
 
 
 class EstimatorNode(Node):
-    """Thin shell around :class:`RelativeEstimator`: convert, buffer, tick, publish."""
+    """Thin shell around :class:`RelativeEstimator`: convert, screen, buffer, tick, publish."""
 
     def __init__(self, **kwargs: object) -> None:
-        """Declare parameters, validate them, create subscriptions, publisher and timer.
+        """Declare parameters, validate them, create subscriptions, publishers and timers.
 
         Raises:
             ParameterError: a parameter is invalid (the message names it).
@@ -50,10 +78,14 @@ class EstimatorNode(Node):
         self._reported: Counter[str] = Counter()
         self._warned: dict[str, float] = {}
         self._last_tick_ns: int | None = None
+        self._pending_pose: tuple[np.ndarray, np.ndarray] | None = None
         self.resets = 0
-        self._last_input_ns: dict[str, int | None] = {
-            'local/odom': None, 'target/odom': None, 'sighting': None}
-        sensor = qos_profile_sensor_data
+        sim_time = bool(self.get_parameter('use_sim_time').value)
+        self.health = health.HealthMonitor(self.config, self._now(), sim_time)
+        sensor = QoSProfile(depth=INPUT_DEPTH, reliability=qos_profile_sensor_data.reliability,
+                            durability=qos_profile_sensor_data.durability,
+                            history=qos_profile_sensor_data.history)
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.create_subscription(Odometry, 'local/odom', self._on_local_odom, sensor)
         self.create_subscription(Odometry, 'target/odom', self._on_target_odom, sensor)
         if self._model is MeasurementModel.RANGE_BEARING:
@@ -65,17 +97,24 @@ class EstimatorNode(Node):
         if self.config.use_reciprocal:
             self.create_subscription(Vector3Stamped, 'target/range_bearing',
                                      self._on_reciprocal, sensor)
-        self._pub = self.create_publisher(
-            PoseWithCovarianceStamped, 'relative_pose',
-            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self.create_subscription(PoseWithCovarianceStamped, '~/set_pose', self._on_set_pose,
+                                 reliable)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self._pub = self.create_publisher(PoseWithCovarianceStamped, 'relative_pose', reliable)
+        self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', reliable)
+        self._status_name = f'{self.get_name()}: relative localization'
         self._timer = self.create_timer(1.0 / self.config.frequency, self._on_tick)
+        self._diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD_S, self._on_diagnostics)
         self.get_logger().info(
             f'{self.config.filter.value} filter, {self._model.value} sightings, '
             f'{self.config.frequency:g} Hz, process noise {self.config.process_noise_mode.value}'
             + (f', range-bearing form {self.config.range_bearing_form.value}'
                if self._model is MeasurementModel.RANGE_BEARING else ''))
 
-    # --- inputs: convert and buffer ---
+    def _now(self) -> int:
+        return int(self.get_clock().now().nanoseconds)
+
+    # --- inputs: convert, screen and buffer ---
 
     def _on_local_odom(self, msg: Odometry) -> None:
         self._odom(Robot.LOCAL, 'local/odom', msg)
@@ -85,69 +124,117 @@ class EstimatorNode(Node):
 
     def _odom(self, robot: Robot, topic: str, msg: Odometry) -> None:
         stamp, twist, var = conversions.odometry_twist(msg)
-        self.estimator.add_odometry(robot, stamp, twist, var)
-        self._last_input_ns[topic] = self.get_clock().now().nanoseconds
+        now = self._now()
+        key = health.input_key(stamp, twist, var)
+        if self.health.screen(topic, key, stamp, now) is None and \
+                self.estimator.add_odometry(robot, stamp, twist, var) is None:
+            self.health.arrived(topic, now)
 
     def _on_range_bearing(self, msg: Vector3Stamped) -> None:
-        stamp, z, _ = conversions.range_bearing(msg)
-        self._sighting(stamp, z)
+        self._sighting('range_bearing', *conversions.range_bearing(msg), self._model)
 
     def _on_position(self, msg: PointStamped) -> None:
-        stamp, z, _ = conversions.relative_position(msg)
-        self._sighting(stamp, z)
+        self._sighting('relative_position', *conversions.relative_position(msg), self._model)
 
     def _on_reciprocal(self, msg: Vector3Stamped) -> None:
         stamp, z, _ = conversions.range_bearing(msg)
-        self.estimator.add_sighting(stamp, z, MeasurementModel.RECIPROCAL)
+        # The target's own frame: not checked against local_frame.
+        self._sighting('target/range_bearing', stamp, z, None, MeasurementModel.RECIPROCAL)
 
-    def _sighting(self, stamp: int, z: object) -> None:
-        self.estimator.add_sighting(stamp, z, self._model)  # type: ignore[arg-type]
-        self._last_input_ns['sighting'] = self.get_clock().now().nanoseconds
+    def _sighting(self, topic: str, stamp: int, z: np.ndarray, frame_id: str | None,
+                  model: MeasurementModel) -> None:
+        now = self._now()
+        key = health.input_key(stamp, z, frame_id=frame_id or '')
+        if self.health.screen(topic, key, stamp, now, frame_id) is None and \
+                self.estimator.add_sighting(stamp, z, model) is None:
+            self.health.arrived(health.SIGHTINGS, now)
+
+    # --- commands ---
+
+    def _on_reset(self, request: Trigger.Request,
+                  response: Trigger.Response) -> Trigger.Response:
+        self._reset('reset requested (~/reset)')
+        response.success = True
+        response.message = 'estimator reset; the next sighting starts it again'
+        return response
+
+    def _reset(self, why: str) -> None:
+        self.get_logger().warning(f'{why}: filter and buffered inputs reset')
+        self.estimator.reset()
+        self.health.restart(self._now())
+        self._pending_pose = None
+        self.resets += 1
+
+    def _on_set_pose(self, msg: PoseWithCovarianceStamped) -> None:
+        _, x = conversions.pose_from_msg(msg)
+        cov = conversions.covariance_from_msg(msg)
+        refusal = health.pose_reset_refusal(x, cov)
+        if refusal is not None:
+            self.health.refuse(refusal)
+            self._warn(refusal, f'~/set_pose refused: {refusal}')
+            return
+        self._pending_pose = (x, 0.5 * (cov + cov.T))
+        if self.estimator.started:
+            self._apply_pose()
+        else:
+            self.get_logger().info('~/set_pose held until the first sighting starts the filter')
+
+    def _apply_pose(self) -> None:
+        if self._pending_pose is None:
+            return
+        x, cov = self._pending_pose
+        self._pending_pose = None
+        self.estimator.set_state(x, cov)
+        self.get_logger().info(f'filter set to x={x[0]:.3f} y={x[1]:.3f} z={x[2]:.3f} '
+                               f'theta={x[3]:.3f} (~/set_pose)')
 
     # --- the tick: process in stamp order, publish ---
 
     def _on_tick(self) -> None:
-        now = self.get_clock().now().nanoseconds
+        now = self._now()
+        if self.health.tick(time.monotonic_ns()):
+            self._warn('missed_tick', f'tick late: {self.health.missed_ticks} missed so far')
         if self._last_tick_ns is not None and now < self._last_tick_ns:
             # The clock went back (a bag loop, a restarted simulation): everything buffered
             # and estimated belongs to the old time line.
-            self.get_logger().warning(
-                f'clock jumped back by {(self._last_tick_ns - now) * 1e-9:.3f} s: filter and '
-                'buffered inputs reset')
-            self.estimator.reset()
-            self._last_input_ns = dict.fromkeys(self._last_input_ns)
-            self.resets += 1
+            self._reset(f'clock jumped back by {(self._last_tick_ns - now) * 1e-9:.3f} s')
         self._last_tick_ns = now
         for out in self.estimator.advance(now):
+            if out.result is not None:
+                self.health.last_nis = health.finite_or_none(out.result.nis)
             if out.status is SightingStatus.INITIALIZED:
                 self.get_logger().info('initialized from the first sighting')
+                self._apply_pose()
             elif out.status is not SightingStatus.ACCEPTED:
                 self._warn(out.status.name.lower(),
                            f'sighting stamped {out.stamp_ns * 1e-9:.3f} s rejected: '
                            f'{out.status.name.lower()}'
                            + (f' (NIS {out.result.nis:.1f})' if out.result else ''))
         self._report_counters()
-        self._check_timeouts(now)
         estimate = self.estimator.estimate_at(now)
         if estimate is not None:
             self._pub.publish(conversions.pose_with_covariance(estimate,
                                                                self.config.local_frame))
 
+    def _on_diagnostics(self) -> None:
+        now = self._now()
+        cov = self.estimator.kalman.covariance if self.estimator.started else None
+        report = self.health.report(now, self.estimator.counters, cov)
+        if report.level is not health.Level.OK:
+            self._warn(f'diagnostics:{report.level.name}',
+                       f'{report.level.name}: {report.message}')
+        self._diagnostics.publish(conversions.diagnostic_array(
+            now, self._status_name, self.config.local_frame, report.level, report.message,
+            report.values))
+
     def _report_counters(self) -> None:
-        for reason, count in self.estimator.counters.items():
-            if reason in ('accepted_sighting', 'initialized'):
+        counts = self.estimator.counters + self.health.refusals
+        for reason, count in counts.items():
+            if reason in health.NOT_REFUSALS:
                 continue
             if count > self._reported[reason]:
                 self._warn(f'count:{reason}', f'{reason}: {count} so far')
                 self._reported[reason] = count
-
-    def _check_timeouts(self, now: int) -> None:
-        timeout_ns = int(self.config.sensor_timeout * 1e9)
-        for topic, last in self._last_input_ns.items():
-            if last is not None and now - last > timeout_ns:
-                self._warn(f'timeout:{topic}',
-                           f'no {topic} for {(now - last) * 1e-9:.1f} s '
-                           f'(sensor_timeout {self.config.sensor_timeout:g} s)')
 
     def _warn(self, key: str, text: str) -> None:
         # Throttled per key (rclpy's own throttle is per call site, which would let one

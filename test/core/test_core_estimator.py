@@ -177,3 +177,17 @@ def test_sightings_older_than_the_history_are_refused() -> None:
     est.add_sighting(T0 + 300 * MS, np.array([2.0, 0.1, 0.0]))  # 190 ms old > 100 ms
     (out,) = est.advance(T0 + 500 * MS)
     assert out.status is SightingStatus.STALE and est.counters['stale_sighting'] == 1
+
+
+def test_set_state_is_not_undone_by_a_late_input() -> None:
+    est = RelativeEstimator(EstimatorConfig(init_from_first_sighting=False, history_length=1.0))
+    for k in range(20):
+        est.add_odometry(Robot.LOCAL, T0 + k * 10 * MS, np.zeros(4))
+    est.advance(T0 + 200 * MS)
+    est.set_state(np.array([5.0, 1.0, 0.0, 0.3]), np.eye(4) * 0.01)
+    est.add_odometry(Robot.TARGET, T0 + 50 * MS, np.zeros(4))  # late, within the history
+    est.advance(T0 + 300 * MS)
+    e = est.estimate()
+    assert e is not None
+    np.testing.assert_allclose(e.state, [5.0, 1.0, 0.0, 0.3], atol=1e-12)
+    assert est.counters['replayed'] == 0 and est.counters['late_odometry'] == 1

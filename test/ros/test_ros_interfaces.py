@@ -22,7 +22,10 @@ INPUTS = {
     'position': {'/local/odom': ODOMETRY, '/target/odom': ODOMETRY,
                  '/relative_position': 'geometry_msgs/msg/PointStamped'},
 }
-ESTIMATE = {'/relative_pose': 'geometry_msgs/msg/PoseWithCovarianceStamped'}
+ESTIMATE = {'/relative_pose': 'geometry_msgs/msg/PoseWithCovarianceStamped',
+            '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray'}
+#: The estimator's command topic (a pose reset, see relloc_ros.ros.estimator_node).
+SET_POSE = {'/estimator_node/set_pose': 'geometry_msgs/msg/PoseWithCovarianceStamped'}
 SIM_OUTPUTS = {'/local/odom': ODOMETRY, '/target/odom': ODOMETRY,
                '/range_bearing': 'geometry_msgs/msg/Vector3Stamped',
                '/relative_position': 'geometry_msgs/msg/PointStamped',
@@ -72,15 +75,16 @@ def _by_node(client, query, node_name, expected, timeout=15.0):
 @pytest.mark.parametrize('model', ['range_bearing', 'position'])
 def test_estimator_topics_and_types(model, ros_client, ros_process):
     ros_process('estimator_node', '-p', f'measurement_model:={model}')
-    expected = {**INPUTS[model], **ESTIMATE}
+    expected = {**INPUTS[model], **ESTIMATE, **SET_POSE}
     assert _graph(ros_client, expected) == {**expected, **STANDARD}
 
     node = ros_client.node
     publishes = {**ESTIMATE, **STANDARD}
     assert _by_node(ros_client, node.get_publisher_names_and_types_by_node, 'estimator_node',
                     publishes) == publishes
+    subscribes = {**INPUTS[model], **SET_POSE}
     assert _by_node(ros_client, node.get_subscriber_names_and_types_by_node, 'estimator_node',
-                    INPUTS[model]) == INPUTS[model]
+                    subscribes) == subscribes
 
 
 @pytest.mark.ros
