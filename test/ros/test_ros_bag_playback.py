@@ -14,9 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 import json
-import os
 from pathlib import Path
-import signal
 import subprocess
 import sys
 import time
@@ -28,68 +26,22 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from relloc_ros.eval.bag_eval import score
 from relloc_ros.eval.bags import BagReader
 from relloc_ros.ros import conversions
+from ros_processes import RosProcess
 from std_msgs.msg import String
 
 ROOT = Path(__file__).resolve().parents[2]
 PERMANENT = ROOT / 'bags' / 'permanent'
-#: Seconds a relloc process gets to exit after SIGINT, then after SIGTERM.
-STOP_TIMEOUT_S = 10.0
 #: Wall seconds to wait for discovery (matched endpoints).
 DISCOVERY_TIMEOUT_S = 20.0
 
 
-def _env(domain_id: int) -> dict[str, str]:
-    env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
-    env.pop('ROS_STATIC_PEERS', None)
-    env.pop('ROS_LOCALHOST_ONLY', None)
-    return env
-
-
-class RellocProcess:
+class RellocProcess(RosProcess):
     """One ``python -m relloc_ros.cli ARGS`` process on the test's domain, output in files."""
 
     def __init__(self, args: list[str], domain_id: int, log_dir: Path, name: str) -> None:
         """Start the process."""
-        self.name = name
-        self.stdout_path = log_dir / f'{name}.stdout.log'
-        self.stderr_path = log_dir / f'{name}.stderr.log'
-        self.command = [sys.executable, '-m', 'relloc_ros.cli', *args]
-        with open(self.stdout_path, 'wb') as out, open(self.stderr_path, 'wb') as err:
-            self.popen = subprocess.Popen(self.command, env=_env(domain_id), cwd=ROOT,
-                                          stdin=subprocess.DEVNULL, stdout=out, stderr=err)
-
-    @property
-    def returncode(self) -> int | None:
-        """Exit code, None while it runs."""
-        return self.popen.poll()
-
-    def output(self) -> str:
-        """Return everything it wrote so far, stdout then stderr."""
-        return (self.stdout_path.read_text(errors='replace')
-                + self.stderr_path.read_text(errors='replace'))
-
-    def wait(self, timeout: float) -> int:
-        """Wait for it to exit by itself; return its code (TimeoutExpired after timeout)."""
-        return self.popen.wait(timeout=timeout)
-
-    def stop(self) -> int | None:
-        """Stop it with SIGINT, then SIGTERM; return the exit code (None if it still runs)."""
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            if self.popen.poll() is not None:
-                break
-            self.popen.send_signal(sig)
-            try:
-                self.popen.wait(timeout=STOP_TIMEOUT_S)
-            except subprocess.TimeoutExpired:
-                continue
-        return self.popen.poll()
-
-    def report(self) -> str:
-        """Describe it for a failure message: command, exit code, output."""
-        return (f'$ {" ".join(self.command)}\n(exit code {self.returncode})\n'
-                f'{self.output()}')
+        super().__init__(name, domain_id, log_dir, name=name,
+                         command=[sys.executable, '-m', 'relloc_ros.cli', *args], cwd=ROOT)
 
 
 @pytest.fixture
