@@ -62,8 +62,8 @@ class EKF(RelativeFilter):
             return
         x = self._x
         m = heading_frame(float(x[models.ITHETA]))
-        # (1) F at the estimate before the step
-        f = models.J_propagate_x(x, u, dt)
+        # (1) F at the estimate before the step, (2) x_hat <- propagate(x_hat, u, dt)
+        x_next, f = models.propagate_with_jacobian(x, u, dt)
         # (3) process noise, linearized at the same point
         if self._use_odometry_noise(u_density):
             assert u_density is not None
@@ -71,8 +71,7 @@ class EKF(RelativeFilter):
             qd = (g * u_density) @ g.T * dt + m @ self._q_floor @ m.T * dt
         else:
             qd = m @ self._q @ m.T * dt
-        # (2) x_hat <- propagate(x_hat, u, dt)
-        self._x = models.propagate(x, u, dt)
+        self._x = x_next
         # (4) P <- F P F^T + Qd
         self._set_covariance(f @ self._p @ f.T + qd)
 

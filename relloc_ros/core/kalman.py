@@ -161,15 +161,19 @@ class RelativeFilter(abc.ABC):
         # (1) S = H P H^T + N
         ph_t = self._p @ h.T
         s = h @ ph_t + n
-        # (2) NIS = nu^T S^-1 nu, gate
-        s_inv_nu = np.linalg.solve(s, nu)
-        nis = float(nu @ s_inv_nu)
+        # (2) NIS = nu^T S^-1 nu, gate; one solve gives S^-1 nu and S^-1 H P (for step 3)
+        m = nu.shape[0]
+        rhs = np.empty((m, 5))
+        rhs[:, 0] = nu
+        rhs[:, 1:] = ph_t.T
+        sol = np.linalg.solve(s, rhs)
+        nis = float(nu @ sol[:, 0])
         if not math.isfinite(nis):
             raise MeasurementError('innovation covariance is singular')
         if self._gate > 0.0 and nis > self._gate:
             return UpdateResult(False, nu, s, nis, np.zeros((4, nu.shape[0])))
         # (3) K = P H^T S^-1  (S symmetric: K^T = S^-1 H P)
-        k = np.asarray(np.linalg.solve(s, ph_t.T).T, dtype=np.float64)
+        k = np.asarray(sol[:, 1:].T, dtype=np.float64)
         # (4) d = K nu, applied on the estimate by the subclass
         self._correct(k @ nu)
         # (5) Joseph form, then symmetrize

@@ -114,10 +114,21 @@ def propagate(x: FloatArray, u: FloatArray, dt: float) -> FloatArray:
     Returns:
         (4,) state after dt, heading wrapped.
     """
+    return propagate_with_jacobian(x, u, dt)[0]
+
+
+def propagate_with_jacobian(x: FloatArray, u: FloatArray,
+                            dt: float) -> tuple[FloatArray, FloatArray]:
+    """Return :func:`propagate` and :func:`J_propagate_x` together (the arcs computed once)."""
     d_l, psi_l = arc_increment(u[0:4], dt)
     d_i, psi_i = arc_increment(u[4:8], dt)
-    p = rot_z(-psi_l) @ (x[:3] + rot_z(float(x[ITHETA])) @ d_i - d_l)
-    return np.array([p[0], p[1], p[2], wrap_angle(float(x[ITHETA]) + psi_i - psi_l)])
+    r_l = rot_z(-psi_l)
+    r_d_i = rot_z(float(x[ITHETA])) @ d_i
+    p = r_l @ (x[:3] + r_d_i - d_l)
+    f = np.eye(4)
+    f[:3, :3] = r_l
+    f[:3, ITHETA] = r_l @ (S_E3 @ r_d_i)
+    return np.array([p[0], p[1], p[2], wrap_angle(float(x[ITHETA]) + psi_i - psi_l)]), f
 
 
 def J_propagate_x(x: FloatArray, u: FloatArray, dt: float) -> FloatArray:
@@ -129,14 +140,7 @@ def J_propagate_x(x: FloatArray, u: FloatArray, dt: float) -> FloatArray:
     Returns:
         (4, 4) matrix.
     """
-    d_l, psi_l = arc_increment(u[0:4], dt)
-    d_i, _ = arc_increment(u[4:8], dt)
-    del d_l
-    r_l = rot_z(-psi_l)
-    f = np.eye(4)
-    f[:3, :3] = r_l
-    f[:3, ITHETA] = r_l @ (S_E3 @ (rot_z(float(x[ITHETA])) @ d_i))
-    return f
+    return propagate_with_jacobian(x, u, dt)[1]
 
 
 def range_bearing(p: FloatArray) -> FloatArray:
