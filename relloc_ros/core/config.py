@@ -112,6 +112,7 @@ class EstimatorConfig:
     max_yaw_rate: float = 20.0
     max_range: float = 1000.0
     history_length: float = 2.0
+    max_time_jump: float = 10.0
     reinit_after_gated: int = 0
     frame_id_policy: FrameIdPolicy = FrameIdPolicy.WARN
     future_tolerance: float = 0.5
@@ -140,6 +141,8 @@ class EstimatorConfig:
             coerce(self, name, _number(name, getattr(self, name), positive=True))
         coerce(self, 'history_length', _number('history_length', self.history_length,
                                                non_negative=True))
+        coerce(self, 'max_time_jump', _number('max_time_jump', self.max_time_jump,
+                                              positive=True))
         if isinstance(self.queue_limit, bool) or not isinstance(self.queue_limit,
                                                                 (int, np.integer)):
             raise ConfigError(f'queue_limit: expected an integer, got {self.queue_limit!r}')
@@ -302,6 +305,10 @@ FIELD_DOCS: dict[str, FieldDoc] = {
         'Seconds of past inputs kept so that a late input (stamped before the filter time) is '
         'applied at its stamp and the later ones replayed; older ones are refused. 0 keeps none.',
         (0.0, 600.0), '0 to 600'),
+    'max_time_jump': FieldDoc(
+        'A node tick more than this many seconds after the previous one (the clock jumped '
+        'forward) resets the estimator instead of predicting across the gap.',
+        (0.01, 1e6), '> 0'),
     'sensor_timeout': FieldDoc('Seconds without odometry or sightings before the node warns.',
                                (0.001, 3600.0), '> 0'),
     'frame_id_policy': FieldDoc(

@@ -198,6 +198,12 @@ class EstimatorNode(Node):
             # The clock went back (a bag loop, a restarted simulation): everything buffered
             # and estimated belongs to the old time line.
             self._reset(f'clock jumped back by {(self._last_tick_ns - now) * 1e-9:.3f} s')
+        elif self._last_tick_ns is not None and \
+                now - self._last_tick_ns > int(self.config.max_time_jump * 1e9):
+            # A jump forward (a bag skipped ahead, a suspended process): predicting across it
+            # would extrapolate the old twists for that long; start again from the next sighting.
+            self._reset(f'clock jumped forward by {(now - self._last_tick_ns) * 1e-9:.3f} s '
+                        f'(max_time_jump {self.config.max_time_jump:g} s)')
         self._last_tick_ns = now
         for out in self.estimator.advance(now):
             if out.result is not None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from geometry_msgs.msg import PoseWithCovarianceStamped
+import numpy as np
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from relloc_ros.ros import conversions
@@ -87,3 +88,35 @@ def test_estimates_follow_the_published_clock(ros_client, ros_process, estimator
     ros_client.spin_until(lambda: len(arrivals) > before + 10, 10.0, 'estimates after the pause')
     assert all(stamp > held_ns for stamp, _ in arrivals[before:])
     ros_client.node.destroy_timer(clock.timer)
+
+
+@pytest.mark.ros
+def test_a_forward_clock_jump_resets_and_the_estimate_returns(
+        ros_client, ros_process, estimator_inputs):
+    """Beyond max_time_jump the node restarts from the next sighting instead of extrapolating."""
+    node = ros_process('estimator_node', '-p', 'use_sim_time:=true',
+                       '-p', 'measurement_model:=position', '-p', 'max_time_jump:=2.0')
+    feed = estimator_inputs()
+    clock = SimClock(ros_client, feed)
+    stamps = []
+    sub = ros_client.node.create_subscription(
+        PoseWithCovarianceStamped, 'relative_pose',
+        lambda m: stamps.append((conversions.stamp_to_ns(m.header.stamp),
+                                 conversions.pose_from_msg(m)[1])),
+        QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    feed.wait_matched()
+    ros_client.spin_until(lambda: clock.pub.get_subscription_count() > 0, 15.0,
+                          "the estimator's /clock subscription")
+    ros_client.spin_until(lambda: sub.get_publisher_count() > 0, 15.0, 'relative_pose')
+    clock.running = True
+    ros_client.spin_until(lambda: len(stamps) > 20, 20.0, 'estimates before the jump')
+    jump_ns = 30_000_000_000
+    clock.now_ns += jump_ns
+    before = clock.now_ns
+    ros_client.spin_until(lambda: any(s >= before for s, _ in stamps), 20.0,
+                          'estimates after the jump')
+    ros_client.spin_until(lambda: 'clock jumped forward' in node.output(), 10.0,
+                          'the reset message')
+    after = [x for s, x in stamps if s >= before]
+    assert after, 'no estimate after the jump'
+    np.testing.assert_allclose(after[-1][:3], TARGET, atol=0.1)
