@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import struct
 import time
 from typing import Any
 
@@ -24,7 +25,7 @@ from relloc_ros import conversions
 from relloc_ros.core.config import EstimatorConfig, MeasurementModel
 from relloc_ros.core.errors import BagError
 from relloc_ros.core.estimator import Robot
-from relloc_ros.eval import metrics
+from relloc_ros.eval import cdr, metrics
 from relloc_ros.eval.bags import BagReader, TOPIC_TYPES
 from relloc_ros.eval.replay import (InputEvents, ODOMETRY, RECIPROCAL, replay, RunTrace,
                                     scored_trace, SIGHTING, Trace)
@@ -83,34 +84,35 @@ def load_bag(path: str | os.PathLike[str], model: MeasurementModel) -> BagData:
                                f'{TOPIC_TYPES[topic]}')
             if topic not in used:
                 ignored[topic] = n
-        for topic, t, msg in reader.messages(used):
+        # The needed fields are read from the serialized bytes (eval.cdr): the layouts are
+        # the contract's, checked above; full deserialization would cost more than the filter.
+        nan4 = [math.nan] * 4
+        robot_of = {'/local/odom': int(Robot.LOCAL), '/target/odom': int(Robot.TARGET)}
+        for topic, _, t, data in reader.raw(used):
             count += 1
-            if topic == TRUTH_TOPIC:
-                s, x = conversions.pose_from_msg(msg)
-                truth_ns.append(s)
-                truth.append(x)
-                continue
+            try:
+                if topic == TRUTH_TOPIC:
+                    s, pose = cdr.pose_stamped(data)
+                    truth_ns.append(s)
+                    truth.append([pose[0], pose[1], pose[2],
+                                  conversions.quaternion_to_yaw(*pose[3:7])])
+                    continue
+                if topic in robot_of:
+                    s, tw, var = cdr.odometry(data)
+                    kinds.append(ODOMETRY)
+                    robots.append(robot_of[topic])
+                    values.append(tw)
+                    variances.append(var if any(v != 0.0 for v in var) else nan4)
+                else:
+                    s, z = cdr.vector3_stamped(data)
+                    kinds.append(RECIPROCAL if topic == RECIPROCAL_TOPIC else SIGHTING)
+                    robots.append(-1)
+                    values.append((z[0], z[1], z[2], 0.0))
+                    variances.append(nan4)
+            except (cdr.CdrError, struct.error) as err:
+                raise BagError(f'{path}: cannot decode a message on {topic} at {t} ns: '
+                               f'{err}') from err
             log.append(t)
-            if topic == RECIPROCAL_TOPIC:
-                s, z, _ = conversions.range_bearing(msg)
-                kinds.append(RECIPROCAL)
-                robots.append(-1)
-                values.append([z[0], z[1], z[2], 0.0])
-                variances.append([math.nan] * 4)
-            elif topic == sighting_topic:
-                read = (conversions.range_bearing if model is MeasurementModel.RANGE_BEARING
-                        else conversions.relative_position)
-                s, z, _ = read(msg)
-                kinds.append(SIGHTING)
-                robots.append(-1)
-                values.append([z[0], z[1], z[2], 0.0])
-                variances.append([math.nan] * 4)
-            else:
-                s, tw, var = conversions.odometry_twist(msg)
-                kinds.append(ODOMETRY)
-                robots.append(int(Robot.LOCAL if topic == '/local/odom' else Robot.TARGET))
-                values.append(tw)
-                variances.append(var if var is not None else [math.nan] * 4)
             stamps.append(s)
     if not any(k == ODOMETRY for k in kinds):
         raise BagError(f'{path}: no odometry on /local/odom or /target/odom')
