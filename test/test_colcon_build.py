@@ -12,12 +12,10 @@ import json
 import os
 from pathlib import Path
 import shutil
-import signal
 import subprocess
 import sys
-import threading
-import time
 
+from node_runs import run_until_line_then_interrupt
 import pytest
 
 pytestmark = pytest.mark.colcon
@@ -156,39 +154,6 @@ def test_installed_estimator_rejects_a_bad_parameter(workspace):
 def test_installed_estimator_runs_until_interrupted(workspace):
     ws, env = workspace
     # exec: the node is the process itself, so the SIGINT reaches it, not bash.
-    proc = subprocess.Popen(sourced(f'install/{PACKAGE}/lib/{PACKAGE}/estimator_node'),
-                            cwd=ws, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
-    lines = []
-    seen = threading.Event()
-
-    def read():
-        for line in proc.stdout:
-            lines.append(line)
-            if STARTUP_LINE in line:
-                seen.set()
-
-    reader = threading.Thread(target=read, daemon=True)
-    reader.start()
-    try:
-        deadline = time.monotonic() + 20.0
-        while not seen.is_set() and proc.poll() is None and time.monotonic() < deadline:
-            seen.wait(0.05)
-        still_up = False
-        if seen.is_set():
-            time.sleep(2.0)
-            still_up = proc.poll() is None
-    finally:
-        for sig in (signal.SIGINT, signal.SIGTERM):  # never SIGKILL
-            if proc.poll() is None:
-                proc.send_signal(sig)
-                try:
-                    proc.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    pass
-        rc = proc.wait(timeout=10)
-        reader.join(timeout=5)
-    output = ''.join(lines)
-    assert seen.is_set(), f'no startup line (exit {rc}):\n{output}'
-    assert still_up, f'exited early (exit {rc}):\n{output}'
+    rc, output = run_until_line_then_interrupt(
+        sourced(f'install/{PACKAGE}/lib/{PACKAGE}/estimator_node'), env, STARTUP_LINE, cwd=ws)
     assert rc == 0, output

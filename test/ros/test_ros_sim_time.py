@@ -43,20 +43,26 @@ class SimClock:
         self.pub.publish(Clock(clock=conversions.ns_to_stamp(self.now_ns)))
 
 
+def connect(ros_client, feed, clock, on_estimate):
+    """Subscribe to relative_pose and wait until inputs, /clock and the output are matched."""
+    sub = ros_client.node.create_subscription(
+        PoseWithCovarianceStamped, 'relative_pose', on_estimate,
+        QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    feed.wait_matched()
+    ros_client.spin_until(lambda: clock.pub.get_subscription_count() > 0, 15.0,
+                          "the estimator's /clock subscription")
+    ros_client.spin_until(lambda: sub.get_publisher_count() > 0, 15.0, 'relative_pose')
+    return sub
+
+
 @pytest.mark.ros
 def test_estimates_follow_the_published_clock(ros_client, ros_process, estimator_inputs):
     ros_process('estimator_node', '-p', 'use_sim_time:=true', '-p', 'measurement_model:=position')
     feed = estimator_inputs()
     clock = SimClock(ros_client, feed)
     arrivals = []  # (estimate stamp, latest published clock when it arrived), ns
-    sub = ros_client.node.create_subscription(
-        PoseWithCovarianceStamped, 'relative_pose',
-        lambda m: arrivals.append((conversions.stamp_to_ns(m.header.stamp), clock.now_ns)),
-        QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
-    feed.wait_matched()
-    ros_client.spin_until(lambda: clock.pub.get_subscription_count() > 0, 15.0,
-                          "the estimator's /clock subscription")
-    ros_client.spin_until(lambda: sub.get_publisher_count() > 0, 15.0, 'relative_pose')
+    connect(ros_client, feed, clock, lambda m: arrivals.append(
+        (conversions.stamp_to_ns(m.header.stamp), clock.now_ns)))
 
     # Running: estimates stamped with the clock, at most a timer period and delivery behind.
     clock.running = True
@@ -99,15 +105,8 @@ def test_a_forward_clock_jump_resets_and_the_estimate_returns(
     feed = estimator_inputs()
     clock = SimClock(ros_client, feed)
     stamps = []
-    sub = ros_client.node.create_subscription(
-        PoseWithCovarianceStamped, 'relative_pose',
-        lambda m: stamps.append((conversions.stamp_to_ns(m.header.stamp),
-                                 conversions.pose_from_msg(m)[1])),
-        QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
-    feed.wait_matched()
-    ros_client.spin_until(lambda: clock.pub.get_subscription_count() > 0, 15.0,
-                          "the estimator's /clock subscription")
-    ros_client.spin_until(lambda: sub.get_publisher_count() > 0, 15.0, 'relative_pose')
+    connect(ros_client, feed, clock, lambda m: stamps.append(
+        (conversions.stamp_to_ns(m.header.stamp), conversions.pose_from_msg(m)[1])))
     clock.running = True
     ros_client.spin_until(lambda: len(stamps) > 20, 20.0, 'estimates before the jump')
     jump_ns = 30_000_000_000
