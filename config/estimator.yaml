@@ -67,9 +67,15 @@ estimator_node:
     # is the 99.9% quantile); 0 disables the gate.
     # Allowed: >= 0. Default: 0.0.
     gate_threshold: 0.0
-    # Seconds without odometry or sightings before the node warns.
+    # Seconds without odometry or sightings before the node warns; a robot whose odometry has
+    # been silent this long is then taken as stopped with an unknown twist (next key).
     # Allowed: > 0. Default: 1.0.
     sensor_timeout: 1.0
+    # Variances (vx, vy, vz, wz; (m/s)^2, (rad/s)^2) of a robot's unknown twist during an
+    # odometry dropout, added to the square of its last twist; the covariance then grows with
+    # the square of the time (README "Dropouts").
+    # Allowed: 4 values >= 0. Default: [0.25, 0.25, 0.25, 0.25].
+    dropout_twist_variance: [0.25, 0.25, 0.25, 0.25]
     # Most inputs buffered between ticks; beyond it the oldest is dropped and counted.
     # Allowed: 1 to 10000000. Default: 10000.
     queue_limit: 10000

@@ -106,6 +106,7 @@ class EstimatorConfig:
     init_heading_variance: float = UNKNOWN_HEADING_VARIANCE
     gate_threshold: float = 0.0
     sensor_timeout: float = 1.0
+    dropout_twist_variance: tuple[float, ...] = (0.25, 0.25, 0.25, 0.25)
     queue_limit: int = 10000
     use_reciprocal: bool = False
     max_speed: float = 50.0
@@ -309,8 +310,16 @@ FIELD_DOCS: dict[str, FieldDoc] = {
         'A node tick more than this many seconds after the previous one (the clock jumped '
         'forward) resets the estimator instead of predicting across the gap.',
         (0.01, 1e6), '> 0'),
-    'sensor_timeout': FieldDoc('Seconds without odometry or sightings before the node warns.',
-                               (0.001, 3600.0), '> 0'),
+    'sensor_timeout': FieldDoc(
+        'Seconds without odometry or sightings before the node warns; also when a robot whose '
+        'odometry stopped is taken as stopped with an unknown twist (dropout_twist_variance).',
+        (0.001, 3600.0), '> 0'),
+    'dropout_twist_variance': FieldDoc(
+        "Variances (vx, vy, vz, wz; (m/s)^2, (rad/s)^2) of a robot's unknown twist once its "
+        'odometry has been silent for sensor_timeout, added to the square of its last twist: '
+        'the twist is predicted as zero and its error, an unknown constant, makes the '
+        'covariance grow with the square of the time (README "Dropouts").',
+        constraints='4 values >= 0'),
     'frame_id_policy': FieldDoc(
         'Node only: a sighting whose frame_id is empty or not local_frame is ignored (no '
         'check), warned about and used, or rejected; warn and reject count it as '
@@ -329,6 +338,7 @@ _VECTORS: tuple[tuple[str, int, bool, bool], ...] = (
     ('initial_covariance', 4, True, True),
     ('local_twist_variance', 4, True, False),
     ('target_twist_variance', 4, True, False),
+    ('dropout_twist_variance', 4, True, False),
     ('process_noise_floor', 4, True, False),
     ('local_twist_noise_gain', 4, True, False),
     ('target_twist_noise_gain', 4, True, False),

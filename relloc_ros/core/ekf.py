@@ -56,7 +56,8 @@ class EKF(RelativeFilter):
         """Return A = df/dx at (x, u); it depends on the heading estimate."""
         return models.J_f_x(x, u)
 
-    def predict(self, dt: float, u: FloatArray, u_density: FloatArray | None = None) -> None:
+    def predict(self, dt: float, u: FloatArray, u_density: FloatArray | None = None,
+                dropout_density: FloatArray | None = None) -> None:
         """Propagate over dt (s) with the twists u (8,) held; see the module docstring."""
         if dt <= 0.0:
             return
@@ -71,6 +72,7 @@ class EKF(RelativeFilter):
             qd = (g * u_density) @ g.T * dt + m @ self._q_floor @ m.T * dt
         else:
             qd = m @ self._q @ m.T * dt
+        qd = qd + self._dropout_noise(x, u, dropout_density, dt)
         self._x = x_next
         # (4) P <- F P F^T + Qd
         self._set_covariance(f @ self._p @ f.T + qd)
@@ -82,6 +84,9 @@ class EKF(RelativeFilter):
         del psi_i
         theta0 = np.broadcast_to(np.asarray(x0)[..., models.ITHETA], psi_l.shape)
         return -psi_l, segments.rotate(theta0, d_i)
+
+    def _input_jacobians(self, x: FloatArray, u: FloatArray) -> FloatArray:
+        return segments.input_jacobians(x, u)
 
     def _step_noises(self, before: FloatArray, u: FloatArray, u_density: FloatArray | None,
                      dt: FloatArray) -> FloatArray:

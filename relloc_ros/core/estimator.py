@@ -27,6 +27,11 @@ Odometry noise
     ``gain * |twist|`` to the density, noise that grows with the distance travelled and the
     angle turned (wheel slip, a wrong wheel base) rather than with time.
 
+Dropout
+    From ``sensor_timeout`` after a robot's last odometry sample (or after the start, before its
+    first one) its twist is unknown: predicted as zero with a variance that grows with the
+    square of the time (core.dropout, ``dropout_twist_variance``), until its next sample.
+
 Start
     With ``init_from_first_sighting`` the filter starts at the first sighting: position from
     it (covariance R, or J R J^T for range-bearing), heading ``initial_state[3]`` with
@@ -47,7 +52,7 @@ from typing import cast
 import numpy as np
 import numpy.typing as npt
 
-from relloc_ros.core import models, validation
+from relloc_ros.core import dropout, models, validation
 from relloc_ros.core.config import EstimatorConfig, FilterKind, MeasurementModel
 from relloc_ros.core.ekf import EKF
 from relloc_ros.core.errors import MeasurementError
@@ -143,6 +148,7 @@ class _Checkpoint:
     period: list[float]
     seen_period: list[bool]
     last_odom_ns: list[int | None]
+    start_ns: int | None
     started: bool
     gated_run: int
 
@@ -162,6 +168,8 @@ class RelativeEstimator:
                                    np.array(config.target_twist_variance))
         self._noise_gain = (np.array(config.local_twist_noise_gain),
                             np.array(config.target_twist_noise_gain))
+        self._dropout_variance = np.array(config.dropout_twist_variance)
+        self._timeout_ns = int(round(config.sensor_timeout * 1e9))
         self.counters: Counter[str] = Counter()
         self.reset()
 
@@ -177,6 +185,7 @@ class RelativeEstimator:
         self._period = [DEFAULT_ODOM_PERIOD, DEFAULT_ODOM_PERIOD]
         self._seen_period = [False, False]
         self._last_odom_ns: list[int | None] = [None, None]
+        self._start_ns: int | None = None
         self._events: list[tuple[int, int, int, object]] = []
         self._seq = 0
         self._gated_run = 0
@@ -225,8 +234,32 @@ class RelativeEstimator:
         if t_ns <= self._time_ns:
             return self.estimate()
         f = copy.copy(self._filter)
-        f.predict((t_ns - self._time_ns) * 1e-9, self._u, self._density)
+        self._predict(f, self._time_ns, t_ns)
         return Estimate(t_ns, f.state, f.covariance)
+
+    def dropout_onsets_ns(self) -> tuple[int | None, int | None]:
+        """Return when each robot's twist is (or will be) unknown (core.dropout), in ns.
+
+        None for a robot before the start when it has sent no odometry.
+        """
+        out: list[int | None] = []
+        for last in self._last_odom_ns:
+            ref = last if last is not None else self._start_ns
+            out.append(None if ref is None else ref + self._timeout_ns)
+        return out[0], out[1]
+
+    def _predict(self, f: RelativeFilter, t0_ns: int, t1_ns: int) -> None:
+        """Predict f from t0 to t1 with the held twists, cut where a dropout starts."""
+        big = np.iinfo(np.int64).max
+        onset = np.array([[big if o is None else o for o in self.dropout_onsets_ns()]],
+                         dtype=np.int64)
+        a, b = np.array([t0_ns], dtype=np.int64), np.array([t1_ns], dtype=np.int64)
+        if not dropout.needs_cut(a, b, onset):
+            f.predict((t1_ns - t0_ns) * 1e-9, self._u, self._density)
+            return
+        pieces = dropout.substeps(a, b, onset, self._u[None, :], self._dropout_variance)
+        for dt, u, dd in zip(pieces.dt, pieces.u, pieces.dropout_density):
+            f.predict(float(dt), u, self._density, dd)
 
     def set_state(self, x: FloatArray, covariance_local: FloatArray) -> None:
         """Restart the filter at x (4,) with a local-frame covariance, at the filter's time.
@@ -329,7 +362,8 @@ class RelativeEstimator:
         return _Checkpoint(stamp, seq, kind, payload, copy.copy(self._filter), self._time_ns,
                            self._u.copy(), self._var.copy(), self._density.copy(),
                            list(self._period), list(self._seen_period),
-                           list(self._last_odom_ns), self._started, self._gated_run)
+                           list(self._last_odom_ns), self._start_ns, self._started,
+                           self._gated_run)
 
     def _rewind(self, stamp: int, seq: int) -> bool:
         """Go back to just before the first processed input after (stamp, seq).
@@ -351,6 +385,7 @@ class RelativeEstimator:
         self._period, self._seen_period = c.period, c.seen_period
         self._last_odom_ns, self._started, self._gated_run = c.last_odom_ns, c.started, \
             c.gated_run
+        self._start_ns = c.start_ns
         for h in hist[i:]:
             heapq.heappush(self._events, (h.stamp, h.seq, h.kind, h.payload))
             self._replay_seqs.add(h.seq)
@@ -386,14 +421,14 @@ class RelativeEstimator:
             return
         if stamp_ns <= self._time_ns:
             return
-        self._filter.predict((stamp_ns - self._time_ns) * 1e-9, self._u, self._density)
+        self._predict(self._filter, self._time_ns, stamp_ns)
         self._time_ns = stamp_ns
 
     def _set_twist(self, robot: Robot, stamp_ns: int, twist: FloatArray,
                    variance: FloatArray | None) -> None:
         if not self._started and not self._config.init_from_first_sighting:
             self._started = True
-            self._time_ns = stamp_ns
+            self._time_ns = self._start_ns = stamp_ns
         if self._time_ns is not None and stamp_ns < self._time_ns:
             self._count('late_odometry')
         k = int(robot)
@@ -421,7 +456,7 @@ class RelativeEstimator:
             return SightingOutcome(stamp_ns, SightingStatus.INVALID, None, model)
         if not self._started and not self._config.init_from_first_sighting:
             self._started = True
-            self._time_ns = stamp_ns
+            self._time_ns = self._start_ns = stamp_ns
         if not self._started:
             if model is MeasurementModel.RECIPROCAL:
                 # Without the heading the target's sighting says nothing about p.
@@ -463,6 +498,6 @@ class RelativeEstimator:
             return SightingOutcome(stamp_ns, SightingStatus.INVALID, None, model)
         self._filter.reset(*initial_estimate(self._config, model, z))
         self._started = True
-        self._time_ns = stamp_ns
+        self._time_ns = self._start_ns = stamp_ns
         self._count('initialized')
         return SightingOutcome(stamp_ns, SightingStatus.INITIALIZED, None, model)

@@ -100,7 +100,8 @@ class IEKF(RelativeFilter):
         phi[:3, models.ITHETA] = r @ (S_E3 @ d_i)
         return phi
 
-    def predict(self, dt: float, u: FloatArray, u_density: FloatArray | None = None) -> None:
+    def predict(self, dt: float, u: FloatArray, u_density: FloatArray | None = None,
+                dropout_density: FloatArray | None = None) -> None:
         """Propagate over dt (s) with the twists u (8,) held; see the module docstring."""
         if dt <= 0.0:
             return
@@ -114,6 +115,8 @@ class IEKF(RelativeFilter):
             qd = (g * u_density) @ g.T * dt + self._q_floor * dt
         else:
             qd = self._q * dt
+        # (3') the twists that are not measured (dropout), in every mode
+        qd = qd + self._dropout_noise(x, u, dropout_density, dt)
         # (2) x_hat <- propagate(x_hat, u, dt)
         self._x = models.propagate(x, u, dt)
         # (4) P <- Phi P Phi^T + Qd
@@ -123,6 +126,10 @@ class IEKF(RelativeFilter):
                               psi_i: FloatArray) -> tuple[FloatArray, FloatArray]:
         # Phi(k, 0) = [[R(-psi_i), R(-psi_i) S(e3) d_i], [0, 1]]: the target's composite only.
         return -psi_i, d_i
+
+    def _input_jacobians(self, x: FloatArray, u: FloatArray) -> FloatArray:
+        return np.asarray(np.transpose(segments.heading_frames(x[:, 3]), (0, 2, 1))
+                          @ segments.input_jacobians(x, u), dtype=np.float64)
 
     def _step_noises(self, before: FloatArray, u: FloatArray, u_density: FloatArray | None,
                      dt: FloatArray) -> FloatArray:

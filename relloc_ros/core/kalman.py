@@ -108,7 +108,8 @@ class RelativeFilter(abc.ABC):
         """(4, 4) continuous-time A of the linearized error dynamics at (x, u)."""
 
     @abc.abstractmethod
-    def predict(self, dt: float, u: FloatArray, u_density: FloatArray | None = None) -> None:
+    def predict(self, dt: float, u: FloatArray, u_density: FloatArray | None = None,
+                dropout_density: FloatArray | None = None) -> None:
         """Propagate over dt seconds with the twists u (8,) held constant.
 
         Args:
@@ -116,6 +117,9 @@ class RelativeFilter(abc.ABC):
             u: (8,) [v_l, w_l, v_i, w_i] (m/s, rad/s), each robot's body frame.
             u_density: (8,) noise density of u (variance of a twist sample times the sample
                 period, (m/s)^2 s and (rad/s)^2 s), or None when the twists carry none.
+            dropout_density: (8,) noise density of twists that are not measured at all (a
+                robot whose odometry stopped, core.estimator), or None. Unlike u_density it
+                enters in every process_noise_mode: ``Qd += G diag(dropout_density) G^T dt``.
         """
 
     @abc.abstractmethod
@@ -183,14 +187,15 @@ class RelativeFilter(abc.ABC):
         self._gain = k
         return UpdateResult(True, nu, s, nis, k)
 
-    def predict_many(self, dt: FloatArray, u: FloatArray,
-                     u_density: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
+    def predict_many(self, dt: FloatArray, u: FloatArray, u_density: FloatArray | None = None,
+                     dropout_density: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
         """Run K predict steps at once (core.segments); equal to K calls of predict.
 
         Args:
             dt: (K,) step durations (s), >= 0.
             u: (K, 8) inputs held over each step.
             u_density: (K, 8) their noise densities, or None.
+            dropout_density: (K, 8) densities of unmeasured twists (see predict), or None.
 
         Returns:
             (states (K, 4), error covariances (K, 4, 4)) after each step, in the filter's own
@@ -202,6 +207,7 @@ class RelativeFilter(abc.ABC):
         states = segments.composite_states(x0, dl, psil, di, psii)
         before = np.vstack([x0[None, :], states[:-1]])
         q = self._step_noises(before, u, u_density, dt)
+        self._add_dropout_noises(q, before, u, dropout_density, dt)
         a, c = self._composite_transition(x0, psil, di, psii)
         p = segments.propagate_covariance(self._p, a, c, q)
         self._x = states[-1].copy()
@@ -209,12 +215,13 @@ class RelativeFilter(abc.ABC):
         return states, p
 
     def predict_rows(self, x: FloatArray, p: FloatArray, dt: FloatArray, u: FloatArray,
-                     u_density: FloatArray | None) -> tuple[FloatArray, FloatArray]:
+                     u_density: FloatArray | None,
+                     dropout_density: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
         """One predict step from each of S starting points, without touching the filter.
 
         Args:
             x: (S, 4) states; p: (S, 4, 4) error covariances; dt: (S,) durations;
-            u: (S, 8) inputs; u_density: (S, 8) or None.
+            u: (S, 8) inputs; u_density, dropout_density: (S, 8) or None.
 
         Returns:
             (states (S, 4), error covariances (S, 4, 4)) after the step; equal to copying the
@@ -224,8 +231,37 @@ class RelativeFilter(abc.ABC):
         di, psii = segments.arcs(u[:, 4:8], dt)
         states = segments.composite_states(x, dl, psil, di, psii)
         q = self._step_noises(x, u, u_density, dt)
+        self._add_dropout_noises(q, x, u, dropout_density, dt)
         a, c = self._composite_transition(x, psil, di, psii)
         return states, segments.step_covariance(p, a, c, q)
+
+    def _add_dropout_noises(self, q: FloatArray, before: FloatArray, u: FloatArray,
+                            dropout_density: FloatArray | None, dt: FloatArray) -> None:
+        """Add ``G diag(dropout_density) G^T dt`` to each step's noise q (K, 4, 4) in place.
+
+        G = d(error)/du at the step's start: the filter's input Jacobians (_input_jacobians).
+        """
+        if dropout_density is None:
+            return
+        rows = np.flatnonzero(np.any(dropout_density > 0.0, axis=1))
+        if rows.size:
+            g = self._input_jacobians(before[rows], u[rows])
+            q[rows] += ((g * dropout_density[rows][:, None, :]) @ np.transpose(g, (0, 2, 1))
+                        * dt[rows, None, None])
+
+    def _dropout_noise(self, x: FloatArray, u: FloatArray,
+                       dropout_density: FloatArray | None, dt: float) -> FloatArray | float:
+        """One step's ``G diag(dropout_density) G^T dt``, or 0.0 when there is none."""
+        if dropout_density is None or not np.any(dropout_density > 0.0):
+            return 0.0
+        q = np.zeros((1, 4, 4))
+        self._add_dropout_noises(q, x[None, :], u[None, :], dropout_density[None, :],
+                                 np.array([dt]))
+        return np.asarray(q[0], dtype=np.float64)
+
+    @abc.abstractmethod
+    def _input_jacobians(self, x: FloatArray, u: FloatArray) -> FloatArray:
+        """(K, 4, 8) Jacobians of the filter's error coordinates after a step w.r.t. u."""
 
     @abc.abstractmethod
     def _composite_transition(self, x0: FloatArray, psi_l: FloatArray, d_i: FloatArray,

@@ -275,7 +275,7 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
     """
     from relloc_ros.core.errors import MeasurementError
     from relloc_ros.core.estimator import initial_estimate, make_filter
-    from relloc_ros.core import validation
+    from relloc_ros.core import dropout, validation
     keep = events.kinds != RECIPROCAL if not config.use_reciprocal else \
         np.ones(events.count, dtype=bool)
     # The estimator's add_* refusals (core.validation), counted, and never buffered.
@@ -325,6 +325,7 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
         u_after[:, 4 * r:4 * r + 4] = _held(values, mine, np.zeros(4))
         dens_after[:, 4 * r:4 * r + 4] = _held(density, mine, np.zeros(4))
     sighting = ~odo
+    dropout_variance = np.array(config.dropout_twist_variance)
     valid = sighting & np.all(np.isfinite(values[:, :3]), axis=1)
     if config.init_from_first_sighting:
         can_start = valid & (kinds == SIGHTING)
@@ -354,6 +355,24 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
             else:
                 rejected += 1
     filt = make_filter(config)
+    # Each robot's dropout onset as seen after each input (core.dropout): its last odometry
+    # stamp so far (the start stamp before its first) plus sensor_timeout.
+    onset = np.zeros((n, 2), dtype=np.int64)
+    timeout_ns = int(round(config.sensor_timeout * 1e9))
+    for r in (0, 1):
+        seen = np.maximum.accumulate(np.where(odo & (robots == r), np.arange(n), -1))
+        ref = np.where(seen >= 0, stamps[np.maximum(seen, 0)], stamps[min(first, n - 1)])
+        onset[:, r] = ref + timeout_ns
+
+    def predict_steps(steps: IntArray) -> tuple[FloatArray, FloatArray]:
+        a, b, on = stamps[steps], stamps[steps + 1], onset[steps]
+        if not dropout.needs_cut(a, b, on):
+            return filt.predict_many((b - a) * 1e-9, u_after[steps], dens_after[steps])
+        pieces = dropout.substeps(a, b, on, u_after[steps], dropout_variance)
+        x_run, p_run = filt.predict_many(pieces.dt, pieces.u, dens_after[steps][pieces.owner],
+                                         pieces.dropout_density)
+        return x_run[pieces.last], p_run[pieces.last]
+
     if starts.size:
         if config.init_from_first_sighting:
             filt.reset(*initial_estimate(config, events.model, values[first, :3]))
@@ -369,9 +388,7 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
             targets.append(m - 1)  # predict on to the last processed input
         for j in targets:
             if j > last:
-                steps = np.arange(last, j)
-                x_run, p_run = filt.predict_many((stamps[steps + 1] - stamps[steps]) * 1e-9,
-                                                 u_after[steps], dens_after[steps])
+                x_run, p_run = predict_steps(np.arange(last, j))
                 xs[last + 1:j + 1] = x_run
                 ps[last + 1:j + 1] = p_run
                 last = j
@@ -429,8 +446,21 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
     p_out = ps[ei].copy()
     stamp_out = np.where(ahead, t_samples, stamps[ei])
     if np.any(ahead):
-        xa, pa_ = filt.predict_rows(xs[ei[ahead]], ps[ei[ahead]], dt[ahead], u_after[ei[ahead]],
-                                    dens_after[ei[ahead]])
+        ea = ei[ahead]
+        a, b, on = stamps[ea], t_samples[ahead], onset[ea]
+        if not dropout.needs_cut(a, b, on):
+            xa, pa_ = filt.predict_rows(xs[ea], ps[ea], dt[ahead], u_after[ea], dens_after[ea])
+        else:
+            # estimate_at's pieces, one pass per piece rank (at most 3 per row)
+            pieces = dropout.substeps(a, b, on, u_after[ea], dropout_variance)
+            rank = np.arange(pieces.owner.size) - np.searchsorted(pieces.owner, pieces.owner)
+            xa, pa_ = xs[ea].copy(), ps[ea].copy()
+            for k in range(int(rank.max()) + 1):
+                sel = rank == k
+                own = pieces.owner[sel]
+                xa[own], pa_[own] = filt.predict_rows(xa[own], pa_[own], pieces.dt[sel],
+                                                      pieces.u[sel], dens_after[ea][own],
+                                                      pieces.dropout_density[sel])
         x_out[ahead] = xa
         p_out[ahead] = pa_
     cov_out = filt.local_covariances(x_out, p_out) if rows.size else np.zeros((0, 4, 4))

@@ -191,3 +191,48 @@ def test_set_state_is_not_undone_by_a_late_input() -> None:
     assert e is not None
     np.testing.assert_allclose(e.state, [5.0, 1.0, 0.0, 0.3], atol=1e-12)
     assert est.counters['replayed'] == 0 and est.counters['late_odometry'] == 1
+
+
+@pytest.mark.parametrize('name', ['iekf', 'ekf'])
+def test_odometry_dropout_covariance_grows_with_the_square_of_the_time(name: str) -> None:
+    """Target odometry stops: after sensor_timeout its twist is zero with Sigma tau^2 growth.
+
+    The local robot stands still and the fixed process noise is zero, so the covariance changes
+    only through the dropout: position block R(theta) diag(Sigma'_vx, Sigma'_vy) R^T tau^2,
+    z Sigma'_vz tau^2, heading Sigma'_wz tau^2, Sigma' = dropout_twist_variance + u_last^2.
+    """
+    sigma = np.array([0.25, 0.1, 0.05, 0.3])
+    last = np.array([0.4, 0.0, 0.0, 0.2])
+    cfg = EstimatorConfig(filter=name, init_from_first_sighting=False, process_noise_mode='fixed',
+                          process_noise=(0.0, 0.0, 0.0, 0.0), initial_state=(2.0, 1.0, 0.0, 0.7),
+                          initial_covariance=(1e-12, 1e-12, 1e-12, 1e-12), sensor_timeout=1.0,
+                          dropout_twist_variance=tuple(sigma))
+    est = RelativeEstimator(cfg)
+    est.add_odometry(Robot.TARGET, T0, last)
+    for k in range(0, 301):
+        est.add_odometry(Robot.LOCAL, T0 + k * 10 * MS, np.zeros(4))
+    est.advance(T0)
+    assert est.dropout_onsets_ns()[Robot.TARGET] == T0 + 1000 * MS
+    theta = 0.7 + 0.2 * 1.0  # the last twist is held until the onset, then zero
+    full = sigma + last ** 2
+    for t_ms in (1000, 1005, 1500, 2400, 3000, 3700):
+        est.advance(T0 + t_ms * MS)
+        e = est.estimate_at(T0 + t_ms * MS)
+        assert e is not None
+        tau = max(0.0, (t_ms - 1000) * 1e-3)
+        r = models.rot_z(theta)
+        want = np.zeros((4, 4))
+        want[:3, :3] = r @ np.diag(full[:3]) @ r.T * tau ** 2
+        want[3, 3] = full[3] * tau ** 2
+        np.testing.assert_allclose(e.covariance, want, atol=1e-9)
+        np.testing.assert_allclose(e.state[models.ITHETA], theta, atol=1e-12)
+    # the target's odometry returns: the twist is used again and the variance stops growing
+    est.add_odometry(Robot.TARGET, T0 + 3000 * MS, np.zeros(4))
+    for k in range(301, 500):
+        est.add_odometry(Robot.LOCAL, T0 + k * 10 * MS, np.zeros(4))
+        est.add_odometry(Robot.TARGET, T0 + k * 10 * MS, np.zeros(4))
+    est.advance(T0 + 5000 * MS)
+    at_return = est.estimate_at(T0 + 3000 * MS)
+    later = est.estimate_at(T0 + 4990 * MS)
+    assert at_return is not None and later is not None
+    np.testing.assert_allclose(later.covariance, at_return.covariance, atol=1e-12)

@@ -101,3 +101,64 @@ def test_fast_replay_equals_stepwise_on_real_data(reciprocal: bool, reinit: int)
     assert_same(replay_stepwise(events, cfg, samples), fast)
     if reinit:
         assert fast.counters.get('reinitialized', 0) > 0  # the case is exercised
+
+
+@pytest.mark.parametrize('name', ['iekf', 'ekf'])
+@pytest.mark.parametrize('mode', ['fixed', 'odometry'])
+def test_predict_many_with_dropout_noise_equals_predict_steps(name: str, mode: str) -> None:
+    rng = np.random.default_rng(3)
+    k = 200
+    dt = rng.uniform(0.0, 0.03, k)
+    u = rng.normal(0.0, 0.5, (k, 8))
+    density = np.abs(rng.normal(0.0, 0.01, (k, 8)))
+    unknown = np.zeros((k, 8))
+    unknown[50:120, 4:8] = np.abs(rng.normal(0.0, 0.3, (70, 4)))
+    unknown[90:150, 0:4] = np.abs(rng.normal(0.0, 0.3, (60, 4)))
+    f = make_filter(EstimatorConfig(filter=name, process_noise_mode=mode))
+    f.reset(np.array([2.0, 1.0, 0.3, 0.5]), np.diag([0.1, 0.2, 0.3, 0.4]))
+    g, h = copy.copy(f), copy.copy(f)
+    states, covs = g.predict_many(dt, u, density, unknown)
+    without, _ = h.predict_many(dt, u, density)
+    for j in range(k):
+        f.predict(dt[j], u[j], density[j], unknown[j])
+        np.testing.assert_allclose(states[j], f.state, atol=1e-12)
+        np.testing.assert_allclose(covs[j], f.error_covariance, atol=1e-12)
+    np.testing.assert_allclose(states, without, atol=1e-12)  # noise only, the mean is the same
+    assert np.trace(g.covariance) > np.trace(h.covariance) + 0.1
+    rows_x, rows_p = make_filter(f.config).predict_rows(states[:-1], covs[:-1], dt[1:], u[1:],
+                                                        density[1:], unknown[1:])
+    np.testing.assert_allclose(rows_x, states[1:], atol=1e-12)
+    np.testing.assert_allclose(rows_p, covs[1:], atol=1e-12)
+
+
+@pytest.mark.parametrize('name', ['iekf', 'ekf'])
+@pytest.mark.parametrize('mode', ['fixed', 'odometry'])
+def test_fast_replay_equals_stepwise_through_odometry_dropouts(name: str, mode: str) -> None:
+    """The target's odometry stops for 3 s, the local one ends 1.5 s before the samples do."""
+    import dataclasses
+    from relloc_ros.eval.replay import ODOMETRY
+    sim = simulate(VelocitySchedule.non_permanent(9.0),
+                   SimConfig(duration_s=9.0, local_odom_noise=(1e-3, 0, 0, 1e-3),
+                             target_odom_noise=(1e-3, 0, 0, 1e-3)), np.random.default_rng(4))
+    cfg = EstimatorConfig(filter=name, process_noise_mode=mode, gate_threshold=16.0,
+                          local_twist_variance=(0.01, 0.001, 0.0, 0.01),
+                          target_twist_variance=(0.01, 0.001, 0.0, 0.01),
+                          sensor_timeout=0.5, dropout_twist_variance=(0.3, 0.1, 0.0, 0.2))
+    events = sim_inputs(sim, cfg.measurement_model)
+    t = (events.stamps_ns - events.stamps_ns[0]) * 1e-9
+    odo = events.kinds == ODOMETRY
+    lost = odo & (((events.robots == 1) & (t > 3.0) & (t < 6.0))
+                  | ((events.robots == 0) & (t > 7.5)))
+    keep = ~lost
+    events = dataclasses.replace(events, **{f.name: getattr(events, f.name)[keep]
+                                            for f in dataclasses.fields(events)
+                                            if f.name != 'model'})
+    samples = np.arange(sim.truth_stamps_ns[0], sim.truth_stamps_ns[-1], 7_000_000)
+    fast = replay_fast(events, cfg, samples)
+    assert fast is not None
+    stepwise = replay_stepwise(events, cfg, samples)
+    assert_same(stepwise, fast)
+    # the dropouts are exercised: the position variance grows during them
+    trace = np.trace(fast.covariance[:, :3, :3], axis1=1, axis2=2)
+    ts = (fast.stamps_ns - events.stamps_ns[0]) * 1e-9
+    assert trace[np.searchsorted(ts, 5.9)] > 5.0 * trace[np.searchsorted(ts, 2.9)]
