@@ -473,13 +473,13 @@ class Fuzzer:
                 if next_at - time.monotonic() > 0.0005:
                     time.sleep(0.0002)
 
-    def clean(self, seconds: float) -> None:
-        """Publish clean data: odometry at 50 Hz, sightings at 25 Hz."""
+    def clean(self, seconds: float, skip: tuple[str, ...] = ()) -> None:
+        """Publish clean data: odometry at 50 Hz, sightings at 25 Hz (not the topics skipped)."""
         end = time.monotonic() + seconds
         k = 0
         while time.monotonic() < end:
             now = self.client.now_ns()
-            topics = TOPICS if k % 2 == 0 else TOPICS[:2]
+            topics = [t for t in (TOPICS if k % 2 == 0 else TOPICS[:2]) if t not in skip]
             for topic in sorted(topics, key=lambda t: t != SIGHTINGS):  # sighting first
                 msg = self.valid(topic, now)
                 self.pubs[topic].publish(msg)
@@ -573,3 +573,62 @@ def test_fuzz_malformed_inputs(model, ros_client, ros_process):
     assert 'Traceback' not in estimator.output()
     assert final_pos < max(2.0 * clean_pos, 0.05)
     assert final_head < max(2.0 * clean_head, 0.05)
+
+
+# --- dropouts ---
+
+#: Seconds each input stream is withheld, and the sensor_timeout of the dropout tests.
+DROPOUT_S = 4.0
+DROPOUT_TIMEOUT = 'sensor_timeout:=0.3'
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('lost', ['target/odom', SIGHTINGS])
+def test_dropout_warns_keeps_publishing_and_recovers(lost, ros_client, ros_process):
+    """One input stream stops for 4 s on the moving target, then comes back.
+
+    During the gap: a WARN naming it, estimates at the timer rate, finite and SPD, with the
+    covariance growing (heading without the target's twist, position without sightings).
+    Within 2 s of its return the position error is back at the clean level and the status OK.
+    """
+    estimates = ros_client.collect(PoseWithCovarianceStamped, 'relative_pose')
+    diag = Diagnostics(ros_client)
+    start_estimator(ros_process, DROPOUT_TIMEOUT)
+    fuzzer = Fuzzer(ros_client, 'position')
+    ros_client.spin_until(
+        lambda: all(p.get_subscription_count() > 0 for p in fuzzer.pubs.values()), 15.0,
+        'the estimator subscribed')
+    ros_client.wait_publisher(diag.arrays)
+    fuzzer.clean(5.0)
+    clean_pos, _ = errors_since(fuzzer, estimates, ros_client.now_ns() - 2 * S)
+    cov_before = conversions.covariance_from_msg(estimates[-1])
+
+    first, statuses = len(estimates), len(diag.arrays)
+    gap_start = time.monotonic()
+    fuzzer.clean(DROPOUT_S, skip=(lost,))
+    gap_s = time.monotonic() - gap_start
+    during = estimates[first:]
+    check_estimates(during)
+    assert len(during) > 0.8 * 50.0 * gap_s  # the 50 Hz timer goes on
+    cov_after = conversions.covariance_from_msg(during[-1])
+    if lost == 'target/odom':
+        assert cov_after[3, 3] > 10.0 * cov_before[3, 3]  # heading: unobservable without it
+        warning = 'no target/odom'
+    else:
+        assert np.trace(cov_after[:3, :3]) > 3.0 * np.trace(cov_before[:3, :3])
+        warning = 'no sighting'
+    warned = [st_ for arr in diag.arrays[statuses:] for st_ in arr.status
+              if st_.name == STATUS_NAME and level(st_) == 1 and warning in st_.message]
+    assert warned, [st_.message for arr in diag.arrays[statuses:] for st_ in arr.status]
+
+    back = ros_client.now_ns()
+    fuzzer.clean(5.0)
+    recovered_pos, _ = errors_since(fuzzer, estimates, back + 2 * S)
+    print(f'dropout of {lost} for {gap_s:.1f} s: {len(during)} estimates, covariance '
+          f'{np.diag(cov_before)} -> {np.diag(cov_after)}; position RMSE clean '
+          f'{clean_pos:.4f} m, from 2 s after the return {recovered_pos:.4f} m')
+    assert recovered_pos <= max(1.5 * clean_pos, clean_pos + 0.02), (clean_pos, recovered_pos)
+    check_estimates(estimates[first:])
+    status = diag.wait(lambda s: True, 3.0, 'a status after the return',
+                       during=lambda: fuzzer.clean(0.1))
+    assert level(status) == 0, status.message
