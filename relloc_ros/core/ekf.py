@@ -28,16 +28,17 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from relloc_ros.core import models, segments
-from relloc_ros.core.config import MeasurementModel
+from relloc_ros.core import kernels, models, segments
 from relloc_ros.core.geometry import wrap_angle
-from relloc_ros.core.kalman import heading_frame, RelativeFilter, wrap_bearings
+from relloc_ros.core.kalman import RelativeFilter
 
 FloatArray = npt.NDArray[np.float64]
 
 
 class EKF(RelativeFilter):
     """The paper's EKF (section II-B); see the module docstring for the equations."""
+
+    _KIND = kernels.EKF_KIND
 
     @property
     def covariance(self) -> FloatArray:
@@ -55,27 +56,6 @@ class EKF(RelativeFilter):
     def system_matrix(x: FloatArray, u: FloatArray) -> FloatArray:
         """Return A = df/dx at (x, u); it depends on the heading estimate."""
         return models.J_f_x(x, u)
-
-    def predict(self, dt: float, u: FloatArray, u_density: FloatArray | None = None,
-                dropout_density: FloatArray | None = None) -> None:
-        """Propagate over dt (s) with the twists u (8,) held; see the module docstring."""
-        if dt <= 0.0:
-            return
-        x = self._x
-        m = heading_frame(float(x[models.ITHETA]))
-        # (1) F at the estimate before the step, (2) x_hat <- propagate(x_hat, u, dt)
-        x_next, f = models.propagate_with_jacobian(x, u, dt)
-        # (3) process noise, linearized at the same point
-        if self._use_odometry_noise(u_density):
-            assert u_density is not None
-            g = models.J_f_u(x, u)
-            qd = (g * u_density) @ g.T * dt + m @ self._q_floor @ m.T * dt
-        else:
-            qd = m @ self._q @ m.T * dt
-        qd = qd + self._dropout_noise(x, u, dropout_density, dt)
-        self._x = x_next
-        # (4) P <- F P F^T + Qd
-        self._set_covariance(f @ self._p @ f.T + qd)
 
     def _composite_transition(self, x0: FloatArray, psi_l: FloatArray, d_i: FloatArray,
                               psi_i: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -107,22 +87,3 @@ class EKF(RelativeFilter):
         """Return the covariances as they are: the EKF's error is already local."""
         del states
         return error_covariances
-
-    def linearize(self, model: MeasurementModel, z: FloatArray,
-                  noise: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        p_hat = self._x[:3]
-        h = np.zeros((3, 4))
-        if model is MeasurementModel.POSITION:
-            h[:, :3] = np.eye(3)
-            return z - p_hat, h, noise
-        if model is MeasurementModel.RECIPROCAL:
-            q = models.reciprocal_position(self._x)
-            h = models.J_rb_p(q) @ models.J_q_x(self._x)
-            return wrap_bearings(z - models.range_bearing(q)), h, noise
-        h[:, :3] = models.J_rb_p(p_hat)
-        return wrap_bearings(z - models.range_bearing(p_hat)), h, noise
-
-    def _correct(self, d: FloatArray) -> None:
-        x = self._x + d
-        x[models.ITHETA] = wrap_angle(float(x[models.ITHETA]))
-        self._x = x

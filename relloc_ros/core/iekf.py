@@ -50,16 +50,18 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from relloc_ros.core import models, segments
-from relloc_ros.core.config import EstimatorConfig, MeasurementModel, RangeBearingForm
+from relloc_ros.core import kernels, models, segments
+from relloc_ros.core.config import EstimatorConfig, RangeBearingForm
 from relloc_ros.core.geometry import arc_increment, rot_z, S_E3, wrap_angle
-from relloc_ros.core.kalman import heading_frame, RelativeFilter, wrap_bearings
+from relloc_ros.core.kalman import heading_frame, RelativeFilter
 
 FloatArray = npt.NDArray[np.float64]
 
 
 class IEKF(RelativeFilter):
     """The paper's invariant EKF (section III); see the module docstring for the equations."""
+
+    _KIND = kernels.IEKF_KIND
 
     def __init__(self, config: EstimatorConfig) -> None:
         """Create the filter; the range-bearing form comes from the config."""
@@ -100,28 +102,6 @@ class IEKF(RelativeFilter):
         phi[:3, models.ITHETA] = r @ (S_E3 @ d_i)
         return phi
 
-    def predict(self, dt: float, u: FloatArray, u_density: FloatArray | None = None,
-                dropout_density: FloatArray | None = None) -> None:
-        """Propagate over dt (s) with the twists u (8,) held; see the module docstring."""
-        if dt <= 0.0:
-            return
-        x = self._x
-        # (1) Phi: the target's arc only
-        phi = self.transition_matrix(u, dt)
-        # (3) process noise in the invariant frame
-        if self._use_odometry_noise(u_density):
-            assert u_density is not None
-            g = heading_frame(float(x[models.ITHETA])).T @ models.J_f_u(x, u)
-            qd = (g * u_density) @ g.T * dt + self._q_floor * dt
-        else:
-            qd = self._q * dt
-        # (3') the twists that are not measured (dropout), in every mode
-        qd = qd + self._dropout_noise(x, u, dropout_density, dt)
-        # (2) x_hat <- propagate(x_hat, u, dt)
-        self._x = models.propagate(x, u, dt)
-        # (4) P <- Phi P Phi^T + Qd
-        self._set_covariance(phi @ self._p @ phi.T + qd)
-
     def _composite_transition(self, x0: FloatArray, psi_l: FloatArray, d_i: FloatArray,
                               psi_i: FloatArray) -> tuple[FloatArray, FloatArray]:
         # Phi(k, 0) = [[R(-psi_i), R(-psi_i) S(e3) d_i], [0, 1]]: the target's composite only.
@@ -148,27 +128,3 @@ class IEKF(RelativeFilter):
         t = segments.heading_frames(states[:, 3])
         p = t @ error_covariances @ np.transpose(t, (0, 2, 1))
         return np.asarray(0.5 * (p + np.transpose(p, (0, 2, 1))))
-
-    def linearize(self, model: MeasurementModel, z: FloatArray,
-                  noise: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        p_hat = self._x[:3]
-        r_hat = rot_z(float(self._x[models.ITHETA]))
-        h = np.zeros((3, 4))
-        if model is MeasurementModel.RECIPROCAL:
-            q_hat = models.reciprocal_position(self._x)
-            h[:, :3] = -np.eye(3)
-            h[:, models.ITHETA] = -(S_E3 @ q_hat)
-            return (wrap_bearings(z - models.range_bearing(q_hat)), models.J_rb_p(q_hat) @ h,
-                    noise)
-        if model is MeasurementModel.RANGE_BEARING and self._direct:
-            h[:, :3] = models.J_rb_p(p_hat) @ r_hat
-            return wrap_bearings(z - models.range_bearing(p_hat)), h, noise
-        if model is MeasurementModel.RANGE_BEARING:
-            z, noise = models.converted_position(z, noise)
-        h[:, :3] = np.eye(3)
-        return r_hat.T @ (z - p_hat), h, r_hat.T @ noise @ r_hat
-
-    def _correct(self, d: FloatArray) -> None:
-        x = self._x
-        p = x[:3] + rot_z(float(x[models.ITHETA])) @ d[:3]
-        self._x = np.array([p[0], p[1], p[2], wrap_angle(float(x[models.ITHETA]) + d[3])])

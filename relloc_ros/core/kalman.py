@@ -4,7 +4,9 @@ Both filters keep a state estimate ``x_hat`` (4,) = [x, y, z, theta] and a covar
 (4, 4) of their own error coordinates (linear error for the EKF, invariant error for the IEKF;
 each module says which). A subclass supplies the linearization of each measurement in its
 error coordinates, ``(nu, H, N)`` with ``nu ~ H xi + noise``, ``noise ~ N(0, N)``, and how a
-correction ``d = K nu`` moves the estimate. The update is then the same for both::
+correction ``d = K nu`` moves the estimate. The update is then the same for both (written
+out in core.kernels, compiled, as is the single prediction step; the many-step and batched
+predictions stay in numpy, core.segments, and a test holds the two to 1e-12)::
 
     (1) S   = H P H^T + N                        innovation covariance
     (2) NIS = nu^T S^-1 nu                       gate: reject when NIS > threshold
@@ -15,24 +17,29 @@ correction ``d = K nu`` moves the estimate. The update is then the same for both
 from __future__ import annotations
 
 import abc
-import dataclasses
-import math
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 
-from relloc_ros.core import models, segments
+from relloc_ros.core import kernels, models, segments
 from relloc_ros.core.config import EstimatorConfig, MeasurementModel, ProcessNoiseMode
 from relloc_ros.core.errors import MeasurementError
 from relloc_ros.core.geometry import rot_z, wrap_angle
 
 FloatArray = npt.NDArray[np.float64]
 
-_I4 = np.eye(4)
+#: Passed for a density that is absent (writable: numba dispatches read-only arrays slower;
+#: the kernels never write it).
+_ZERO8 = np.zeros(8)
+_MODE_CODES = {ProcessNoiseMode.FIXED: kernels.FIXED, ProcessNoiseMode.ODOMETRY: kernels.ODOMETRY,
+               ProcessNoiseMode.AUTO: kernels.AUTO}
+_MODEL_CODES = {MeasurementModel.POSITION: kernels.POSITION,
+                MeasurementModel.RANGE_BEARING: kernels.RANGE_BEARING,
+                MeasurementModel.RECIPROCAL: kernels.RECIPROCAL}
 
 
-@dataclasses.dataclass(frozen=True)
-class UpdateResult:
+class UpdateResult(NamedTuple):
     """What one measurement update did.
 
     Attributes:
@@ -54,9 +61,14 @@ class UpdateResult:
 class RelativeFilter(abc.ABC):
     """Common interface of the EKF and the IEKF; construct with a validated config.
 
-    Steps replace the state and covariance arrays rather than writing into them, so a shallow
-    ``copy.copy`` of a filter is an independent filter.
+    Steps write into the state and covariance arrays; ``copy.copy`` of a filter copies them,
+    so the copy is an independent filter.
     """
+
+    #: kernels.IEKF_KIND or kernels.EKF_KIND.
+    _KIND: int
+    #: Whether range-bearing sightings are linearized directly (the IEKF's option).
+    _direct = False
 
     def __init__(self, config: EstimatorConfig) -> None:
         """Create the filter at ``config.initial_state`` with ``config.initial_covariance``."""
@@ -67,6 +79,7 @@ class RelativeFilter(abc.ABC):
         self._r_range_bearing = config.range_bearing_noise_matrix()
         self._gate = config.gate_threshold
         self._mode = config.process_noise_mode
+        self._mode_code = _MODE_CODES[config.process_noise_mode]
         self._x = np.array(config.initial_state, dtype=np.float64)
         self._x[models.ITHETA] = wrap_angle(float(self._x[models.ITHETA]))
         self._p = np.zeros((4, 4))
@@ -107,10 +120,18 @@ class RelativeFilter(abc.ABC):
     def system_matrix(x: FloatArray, u: FloatArray) -> FloatArray:
         """(4, 4) continuous-time A of the linearized error dynamics at (x, u)."""
 
-    @abc.abstractmethod
+    def __copy__(self) -> RelativeFilter:
+        """Return an independent filter in the same state (the arrays copied)."""
+        other = object.__new__(type(self))
+        other.__dict__.update(self.__dict__)
+        other._x, other._p, other._gain = self._x.copy(), self._p.copy(), self._gain.copy()
+        return other
+
     def predict(self, dt: float, u: FloatArray, u_density: FloatArray | None = None,
                 dropout_density: FloatArray | None = None) -> None:
         """Propagate over dt seconds with the twists u (8,) held constant.
+
+        The subclass's module docstring gives the steps; core.kernels.predict computes them.
 
         Args:
             dt: duration (s), >= 0.
@@ -121,11 +142,22 @@ class RelativeFilter(abc.ABC):
                 robot whose odometry stopped, core.estimator), or None. Unlike u_density it
                 enters in every process_noise_mode: ``Qd += G diag(dropout_density) G^T dt``.
         """
+        if dt <= 0.0:
+            return
+        kernels.predict(self._KIND, self._x, self._p, np.asarray(u, dtype=np.float64),
+                        float(dt), self._q, self._q_floor, self._mode_code,
+                        _ZERO8 if u_density is None else np.asarray(u_density, np.float64),
+                        u_density is not None,
+                        _ZERO8 if dropout_density is None
+                        else np.asarray(dropout_density, np.float64),
+                        dropout_density is not None)
 
-    @abc.abstractmethod
     def linearize(self, model: MeasurementModel, z: FloatArray,
                   noise: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Linearize a measurement at the current estimate, in the filter's error coordinates.
+
+        The subclass's module docstring gives (nu, H, N) per model; core.kernels.linearize
+        computes them.
 
         Args:
             model: the sensor.
@@ -135,11 +167,16 @@ class RelativeFilter(abc.ABC):
         Returns:
             (nu, H, N): innovation (3,), Jacobian (3, 4) of the innovation with respect to
             the error, and the innovation's noise covariance (3, 3).
-        """
 
-    @abc.abstractmethod
-    def _correct(self, d: FloatArray) -> None:
-        """Move the estimate by the correction d (4,) given in error coordinates."""
+        Raises:
+            MeasurementError: the model is undefined at the estimate (target overhead).
+        """
+        nu, h, n = np.empty(3), np.empty((3, 4)), np.empty((3, 3))
+        if not kernels.linearize(self._KIND, self._x, _MODEL_CODES[model], self._direct,
+                                 np.asarray(z, dtype=np.float64),
+                                 np.asarray(noise, dtype=np.float64), nu, h, n):
+            raise MeasurementError('range-bearing undefined at the estimate (target overhead)')
+        return nu, h, n
 
     def update(self, model: MeasurementModel, z: FloatArray,
                noise: FloatArray | None = None) -> UpdateResult:
@@ -156,36 +193,26 @@ class RelativeFilter(abc.ABC):
             MeasurementError: z is not a finite 3-vector, or the model is undefined there.
         """
         z = np.asarray(z, dtype=np.float64)
-        if z.shape != (3,) or not np.all(np.isfinite(z)):
+        if z.shape != (3,):
             raise MeasurementError(f'a sighting must be 3 finite numbers, got {z!r}')
         if noise is None:
             noise = (self._r_position if model is MeasurementModel.POSITION
                      else self._r_range_bearing)
-        nu, h, n = self.linearize(model, z, noise)
-        # (1) S = H P H^T + N
-        ph_t = self._p @ h.T
-        s = h @ ph_t + n
-        # (2) NIS = nu^T S^-1 nu, gate; one solve gives S^-1 nu and S^-1 H P (for step 3)
-        m = nu.shape[0]
-        rhs = np.empty((m, 5))
-        rhs[:, 0] = nu
-        rhs[:, 1:] = ph_t.T
-        sol = np.linalg.solve(s, rhs)
-        nis = float(nu @ sol[:, 0])
-        if not math.isfinite(nis):
+        # (1)-(5) in core.kernels.update; x and P change only when accepted
+        nu, sm, k = np.empty(3), np.empty((3, 3)), np.zeros((4, 3))
+        outcome, nis = kernels.update(self._KIND, self._x, self._p, _MODEL_CODES[model],
+                                      self._direct, z, np.asarray(noise, dtype=np.float64),
+                                      self._gate, nu, sm, k)
+        if outcome == kernels.NON_FINITE:
+            raise MeasurementError(f'a sighting must be 3 finite numbers, got {z!r}')
+        if outcome == kernels.UNDEFINED:
+            raise MeasurementError('range-bearing undefined at the estimate (target overhead)')
+        if outcome == kernels.SINGULAR:
             raise MeasurementError('innovation covariance is singular')
-        if self._gate > 0.0 and nis > self._gate:
-            return UpdateResult(False, nu, s, nis, np.zeros((4, nu.shape[0])))
-        # (3) K = P H^T S^-1  (S symmetric: K^T = S^-1 H P)
-        k = np.asarray(sol[:, 1:].T, dtype=np.float64)
-        # (4) d = K nu, applied on the estimate by the subclass
-        self._correct(k @ nu)
-        # (5) Joseph form, then symmetrize
-        i_kh = _I4 - k @ h
-        p = i_kh @ self._p @ i_kh.T + k @ n @ k.T
-        self._set_covariance(p)
-        self._gain = k
-        return UpdateResult(True, nu, s, nis, k)
+        if outcome == kernels.GATED:
+            return UpdateResult(False, nu, sm, nis, k)
+        self._gain = k  # a new array each update: sharing it with the result is safe
+        return UpdateResult(True, nu, sm, nis, k)
 
     def predict_many(self, dt: FloatArray, u: FloatArray, u_density: FloatArray | None = None,
                      dropout_density: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
@@ -249,16 +276,6 @@ class RelativeFilter(abc.ABC):
             q[rows] += ((g * dropout_density[rows][:, None, :]) @ np.transpose(g, (0, 2, 1))
                         * dt[rows, None, None])
 
-    def _dropout_noise(self, x: FloatArray, u: FloatArray,
-                       dropout_density: FloatArray | None, dt: float) -> FloatArray | float:
-        """One step's ``G diag(dropout_density) G^T dt``, or 0.0 when there is none."""
-        if dropout_density is None or not np.any(dropout_density > 0.0):
-            return 0.0
-        q = np.zeros((1, 4, 4))
-        self._add_dropout_noises(q, x[None, :], u[None, :], dropout_density[None, :],
-                                 np.array([dt]))
-        return np.asarray(q[0], dtype=np.float64)
-
     @abc.abstractmethod
     def _input_jacobians(self, x: FloatArray, u: FloatArray) -> FloatArray:
         """(K, 4, 8) Jacobians of the filter's error coordinates after a step w.r.t. u."""
@@ -285,14 +302,6 @@ class RelativeFilter(abc.ABC):
             return np.ones(k, dtype=bool)
         return np.asarray(np.any(u_density[:, 0:4] > 0.0, axis=1)
                           & np.any(u_density[:, 4:8] > 0.0, axis=1))
-
-    def _use_odometry_noise(self, u_density: FloatArray | None) -> bool:
-        """Whether this step's process noise comes from the twists' variances."""
-        if self._mode is ProcessNoiseMode.FIXED or u_density is None:
-            return False
-        if self._mode is ProcessNoiseMode.ODOMETRY:
-            return True
-        return bool(np.any(u_density[0:4] > 0.0) and np.any(u_density[4:8] > 0.0))
 
     def _set_covariance(self, p: FloatArray) -> None:
         self._p = 0.5 * (p + p.T)

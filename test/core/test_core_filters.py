@@ -238,3 +238,43 @@ def test_fixed_noise_is_target_frame(cls: type[RelativeFilter]) -> None:
     f.predict(1e-4, np.zeros(8))
     p = f.covariance
     assert p[1, 1] == pytest.approx(1e-4, rel=1e-6) and p[0, 0] == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize('name', ['iekf', 'ekf'])
+@pytest.mark.parametrize('mode', ['fixed', 'odometry', 'auto'])
+def test_compiled_predict_equals_the_numpy_models(name: str, mode: str) -> None:
+    """core.kernels.predict against models.propagate, J_propagate_x / Phi and J_f_u in numpy."""
+    from relloc_ros.core.estimator import make_filter
+    from relloc_ros.core.kalman import heading_frame
+    rng = np.random.default_rng(11)
+    floor = np.array([1e-3, 2e-4, 3e-5, 4e-3])
+    q = np.array([5e-3, 1e-3, 1e-5, 2e-2])
+    f = make_filter(EstimatorConfig(filter=name, process_noise_mode=mode, process_noise=q,
+                                    process_noise_floor=floor))
+    for _ in range(50):
+        x = np.array([*rng.normal(0.0, 3.0, 3), rng.uniform(-np.pi, np.pi)])
+        a = rng.normal(size=(4, 4))
+        p0 = a @ a.T + 0.1 * np.eye(4)
+        u = rng.normal(0.0, 0.7, 8)
+        dt = float(rng.uniform(1e-4, 0.2))
+        dens = np.abs(rng.normal(0.0, 0.05, 8))
+        if rng.uniform() < 0.3:
+            dens[4:8] = 0.0  # auto then uses the fixed density
+        drop = np.abs(rng.normal(0.0, 0.2, 8)) * (rng.uniform() < 0.5)
+        f.reset(x, p0)
+        p_err = f.error_covariance
+        f.predict(dt, u, dens, drop)
+        np.testing.assert_allclose(f.state, models.propagate(x, u, dt), atol=1e-12)
+        use_odo = mode == 'odometry' or (mode == 'auto' and dens[:4].any() and dens[4:].any())
+        g = models.J_f_u(x, u)
+        m = heading_frame(float(x[3]))
+        if name == 'ekf':
+            phi = models.J_propagate_x(x, u, dt)
+        else:
+            phi = IEKF.transition_matrix(u, dt)
+            g = m.T @ g
+            m = np.eye(4)
+        qd = (g * drop) @ g.T * dt
+        qd += ((g * dens) @ g.T + m @ np.diag(floor) @ m.T) * dt if use_odo \
+            else m @ np.diag(q) @ m.T * dt
+        np.testing.assert_allclose(f.error_covariance, phi @ p_err @ phi.T + qd, atol=1e-12)
