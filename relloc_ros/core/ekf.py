@@ -65,9 +65,6 @@ class EKF(RelativeFilter):
         theta0 = np.broadcast_to(np.asarray(x0)[..., models.ITHETA], psi_l.shape)
         return -psi_l, segments.rotate(theta0, d_i)
 
-    def _input_jacobians(self, x: FloatArray, u: FloatArray) -> FloatArray:
-        return segments.input_jacobians(x, u)
-
     def _step_noises(self, before: FloatArray, u: FloatArray, u_density: FloatArray | None,
                      dt: FloatArray) -> FloatArray:
         m = segments.heading_frames(before[:, 3])

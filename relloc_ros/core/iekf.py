@@ -107,10 +107,6 @@ class IEKF(RelativeFilter):
         # Phi(k, 0) = [[R(-psi_i), R(-psi_i) S(e3) d_i], [0, 1]]: the target's composite only.
         return -psi_i, d_i
 
-    def _input_jacobians(self, x: FloatArray, u: FloatArray) -> FloatArray:
-        return np.asarray(np.transpose(segments.heading_frames(x[:, 3]), (0, 2, 1))
-                          @ segments.input_jacobians(x, u), dtype=np.float64)
-
     def _step_noises(self, before: FloatArray, u: FloatArray, u_density: FloatArray | None,
                      dt: FloatArray) -> FloatArray:
         q = self._q[None, :, :] * dt[:, None, None]

@@ -22,7 +22,7 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from relloc_ros.core import kernels, models, segments
+from relloc_ros.core import kernels, models
 from relloc_ros.core.config import EstimatorConfig, MeasurementModel, ProcessNoiseMode
 from relloc_ros.core.errors import MeasurementError
 from relloc_ros.core.geometry import rot_z, wrap_angle
@@ -34,6 +34,9 @@ FloatArray = npt.NDArray[np.float64]
 _ZERO8 = np.zeros(8)
 _MODE_CODES = {ProcessNoiseMode.FIXED: kernels.FIXED, ProcessNoiseMode.ODOMETRY: kernels.ODOMETRY,
                ProcessNoiseMode.AUTO: kernels.AUTO}
+#: (dt, u, q, q_floor, mode, density, has_density, dropout, has_dropout) of the kernels.
+_KernelRows = tuple[FloatArray, FloatArray, FloatArray, FloatArray, int, FloatArray, bool,
+                    FloatArray, bool]
 _MODEL_CODES = {MeasurementModel.POSITION: kernels.POSITION,
                 MeasurementModel.RANGE_BEARING: kernels.RANGE_BEARING,
                 MeasurementModel.RECIPROCAL: kernels.RECIPROCAL}
@@ -216,7 +219,7 @@ class RelativeFilter(abc.ABC):
 
     def predict_many(self, dt: FloatArray, u: FloatArray, u_density: FloatArray | None = None,
                      dropout_density: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
-        """Run K predict steps at once (core.segments); equal to K calls of predict.
+        """Run K predict steps in one call (core.kernels.predict_steps): K calls of predict.
 
         Args:
             dt: (K,) step durations (s), >= 0.
@@ -228,18 +231,11 @@ class RelativeFilter(abc.ABC):
             (states (K, 4), error covariances (K, 4, 4)) after each step, in the filter's own
             error coordinates; the filter is left after the last step.
         """
-        x0 = self._x
-        dl, psil = segments.cumulative(*segments.arcs(u[:, 0:4], dt))
-        di, psii = segments.cumulative(*segments.arcs(u[:, 4:8], dt))
-        states = segments.composite_states(x0, dl, psil, di, psii)
-        before = np.vstack([x0[None, :], states[:-1]])
-        q = self._step_noises(before, u, u_density, dt)
-        self._add_dropout_noises(q, before, u, dropout_density, dt)
-        a, c = self._composite_transition(x0, psil, di, psii)
-        p = segments.propagate_covariance(self._p, a, c, q)
-        self._x = states[-1].copy()
-        self._p = p[-1].copy()
-        return states, p
+        k = int(np.shape(dt)[0])
+        states, covs = np.empty((k, 4)), np.empty((k, 4, 4))
+        args = self._rows(dt, u, u_density, dropout_density)
+        kernels.predict_steps(self._KIND, self._x, self._p, *args, states, covs)
+        return states, covs
 
     def predict_rows(self, x: FloatArray, p: FloatArray, dt: FloatArray, u: FloatArray,
                      u_density: FloatArray | None,
@@ -254,31 +250,25 @@ class RelativeFilter(abc.ABC):
             (states (S, 4), error covariances (S, 4, 4)) after the step; equal to copying the
             filter at each start and calling predict (what estimate_at does).
         """
-        dl, psil = segments.arcs(u[:, 0:4], dt)
-        di, psii = segments.arcs(u[:, 4:8], dt)
-        states = segments.composite_states(x, dl, psil, di, psii)
-        q = self._step_noises(x, u, u_density, dt)
-        self._add_dropout_noises(q, x, u, dropout_density, dt)
-        a, c = self._composite_transition(x, psil, di, psii)
-        return states, segments.step_covariance(p, a, c, q)
+        states = np.array(x, dtype=np.float64, order='C')
+        covs = np.array(p, dtype=np.float64, order='C')
+        kernels.predict_rows(self._KIND, states, covs,
+                             *self._rows(dt, u, u_density, dropout_density))
+        return states, covs
 
-    def _add_dropout_noises(self, q: FloatArray, before: FloatArray, u: FloatArray,
-                            dropout_density: FloatArray | None, dt: FloatArray) -> None:
-        """Add ``G diag(dropout_density) G^T dt`` to each step's noise q (K, 4, 4) in place.
-
-        G = d(error)/du at the step's start: the filter's input Jacobians (_input_jacobians).
-        """
-        if dropout_density is None:
-            return
-        rows = np.flatnonzero(np.any(dropout_density > 0.0, axis=1))
-        if rows.size:
-            g = self._input_jacobians(before[rows], u[rows])
-            q[rows] += ((g * dropout_density[rows][:, None, :]) @ np.transpose(g, (0, 2, 1))
-                        * dt[rows, None, None])
-
-    @abc.abstractmethod
-    def _input_jacobians(self, x: FloatArray, u: FloatArray) -> FloatArray:
-        """(K, 4, 8) Jacobians of the filter's error coordinates after a step w.r.t. u."""
+    def _rows(self, dt: FloatArray, u: FloatArray, u_density: FloatArray | None,
+              dropout_density: FloatArray | None) -> _KernelRows:
+        """Return the many-step kernels' arguments after (x, P), as C-contiguous arrays."""
+        k = int(np.shape(dt)[0])
+        none = np.zeros((k, 8))
+        return (np.ascontiguousarray(dt, dtype=np.float64),
+                np.ascontiguousarray(u, dtype=np.float64), self._q, self._q_floor,
+                self._mode_code,
+                none if u_density is None else np.ascontiguousarray(u_density, np.float64),
+                u_density is not None,
+                none if dropout_density is None
+                else np.ascontiguousarray(dropout_density, np.float64),
+                dropout_density is not None)
 
     @abc.abstractmethod
     def _composite_transition(self, x0: FloatArray, psi_l: FloatArray, d_i: FloatArray,

@@ -139,12 +139,17 @@ def predict(kind: int, x: FloatArray, p: FloatArray, u: FloatArray, dt: float, q
 
     Args:
         kind: IEKF_KIND or EKF_KIND.
-        x, p: state and error covariance, overwritten.
-        u: (8,) twists; dt: seconds (> 0).
-        q, q_floor: (4, 4) fixed density and floor, target frame (diagonal).
+        x: (4,) state, overwritten.
+        p: (4, 4) error covariance, overwritten.
+        u: (8,) twists held over the step.
+        dt: duration (s), > 0.
+        q: (4, 4) fixed density, target frame (diagonal).
+        q_floor: (4, 4) density added to the odometry noise, target frame (diagonal).
         mode: FIXED, ODOMETRY or AUTO (odometry noise when both density blocks are > 0).
-        density: (8,) twist noise density, used when has_density.
-        dropout: (8,) density of unmeasured twists, added in every mode when has_dropout.
+        density: (8,) twist noise density.
+        has_density: whether density is given (else the fixed density in every mode).
+        dropout: (8,) density of unmeasured twists.
+        has_dropout: whether dropout is given; it enters in every mode.
     """
     theta = x[3]
     c, s = math.cos(theta), math.sin(theta)
@@ -415,3 +420,36 @@ def update(kind: int, x: FloatArray, p: FloatArray, model: int, direct: bool, z:
             p[a, b] = joseph[a, b] + acc
             p[b, a] = p[a, b]
     return ACCEPTED, nis
+
+
+@_jit
+def predict_steps(kind: int, x: FloatArray, p: FloatArray, dt: FloatArray, u: FloatArray,
+                  q: FloatArray, q_floor: FloatArray, mode: int, density: FloatArray,
+                  has_density: bool, dropout: FloatArray, has_dropout: bool,
+                  states: FloatArray, covariances: FloatArray) -> None:
+    """K predictions in sequence from (x, P), in place; the state after each into the outputs.
+
+    dt (K,) are the durations (a step with dt <= 0 changes nothing); u, density and dropout
+    are (K, 8), one row per step; states (K, 4) and covariances (K, 4, 4) are written; the
+    other arguments are those of :func:`predict`.
+    """
+    for k in range(dt.shape[0]):
+        if dt[k] > 0.0:
+            predict(kind, x, p, u[k], dt[k], q, q_floor, mode, density[k], has_density,
+                    dropout[k], has_dropout)
+        states[k, :] = x
+        covariances[k, :, :] = p
+
+
+@_jit
+def predict_rows(kind: int, x: FloatArray, p: FloatArray, dt: FloatArray, u: FloatArray,
+                 q: FloatArray, q_floor: FloatArray, mode: int, density: FloatArray,
+                 has_density: bool, dropout: FloatArray, has_dropout: bool) -> None:
+    """One prediction from each of S starts, in place on x (S, 4) and P (S, 4, 4).
+
+    Arguments as :func:`predict_steps`, one row per start.
+    """
+    for k in range(dt.shape[0]):
+        if dt[k] > 0.0:
+            predict(kind, x[k], p[k], u[k], dt[k], q, q_floor, mode, density[k], has_density,
+                    dropout[k], has_dropout)
