@@ -15,7 +15,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import struct
 import time
 from typing import Any
 
@@ -27,8 +26,8 @@ from relloc_ros.core.errors import BagError
 from relloc_ros.core.estimator import Robot
 from relloc_ros.eval import cdr, metrics
 from relloc_ros.eval.bags import BagReader, TOPIC_TYPES
-from relloc_ros.eval.replay import (InputEvents, ODOMETRY, RECIPROCAL, replay, RunTrace,
-                                    scored_trace, SIGHTING, Trace)
+from relloc_ros.eval.replay import (InputEvents, merge_inputs, ODOMETRY, RECIPROCAL, replay,
+                                    RunTrace, scored_trace, SIGHTING, Trace)
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -66,14 +65,9 @@ def load_bag(path: str | os.PathLike[str], model: MeasurementModel) -> BagData:
     """
     sighting_topic = _SIGHTING_TOPICS[model]
     used = {'/local/odom', '/target/odom', sighting_topic, RECIPROCAL_TOPIC, TRUTH_TOPIC}
-    log: list[int] = []
-    kinds: list[int] = []
-    robots: list[int] = []
-    stamps: list[int] = []
-    values: list[Any] = []
-    variances: list[Any] = []
-    truth_ns: list[int] = []
-    truth: list[Any] = []
+    raw: dict[str, list[bytes]] = {t: [] for t in used}
+    log: dict[str, list[int]] = {t: [] for t in used}
+    seq: dict[str, list[int]] = {t: [] for t in used}
     ignored: dict[str, int] = {}
     count = 0
     with BagReader(path) as reader:
@@ -84,50 +78,52 @@ def load_bag(path: str | os.PathLike[str], model: MeasurementModel) -> BagData:
                                f'{TOPIC_TYPES[topic]}')
             if topic not in used:
                 ignored[topic] = n
-        # The needed fields are read from the serialized bytes (eval.cdr): the layouts are
-        # the contract's, checked above; full deserialization would cost more than the filter.
-        nan4 = [math.nan] * 4
-        robot_of = {'/local/odom': int(Robot.LOCAL), '/target/odom': int(Robot.TARGET)}
         for topic, _, t, data in reader.raw(used):
+            raw[topic].append(data)
+            log[topic].append(t)
+            seq[topic].append(count)
             count += 1
-            try:
-                if topic == TRUTH_TOPIC:
-                    s, pose = cdr.pose_stamped(data)
-                    truth_ns.append(s)
-                    truth.append([pose[0], pose[1], pose[2],
-                                  conversions.quaternion_to_yaw(*pose[3:7])])
-                    continue
-                if topic in robot_of:
-                    s, tw, var = cdr.odometry(data)
-                    kinds.append(ODOMETRY)
-                    robots.append(robot_of[topic])
-                    values.append(tw)
-                    variances.append(var if any(v != 0.0 for v in var) else nan4)
-                else:
-                    s, z = cdr.vector3_stamped(data)
-                    kinds.append(RECIPROCAL if topic == RECIPROCAL_TOPIC else SIGHTING)
-                    robots.append(-1)
-                    values.append((z[0], z[1], z[2], 0.0))
-                    variances.append(nan4)
-            except (cdr.CdrError, struct.error) as err:
-                raise BagError(f'{path}: cannot decode a message on {topic} at {t} ns: '
-                               f'{err}') from err
-            log.append(t)
-            stamps.append(s)
-    if not any(k == ODOMETRY for k in kinds):
+    # The needed fields are read from the serialized bytes, all messages of a topic at once
+    # (eval.cdr.columns): the layouts are the contract's, checked above; full deserialization
+    # would cost more than the filter.
+
+    def decode(topic: str, layout: Any) -> tuple[IntArray, FloatArray, IntArray]:
+        try:
+            stamps, values = cdr.columns(raw[topic], layout)
+        except cdr.ColumnError as err:
+            raise BagError(f'{path}: cannot decode a message on {topic} at '
+                           f'{log[topic][err.index]} ns: {err}') from err
+        return stamps, values, np.array(log[topic], dtype=np.int64)
+
+    parts: list[tuple[IntArray, int, int, IntArray, FloatArray, FloatArray]] = []
+    order: list[IntArray] = []
+    for topic, robot in (('/local/odom', Robot.LOCAL), ('/target/odom', Robot.TARGET)):
+        if raw[topic]:
+            stamps, v, t_log = decode(topic, cdr.odometry_layout)
+            var = v[:, 4:8].copy()
+            var[~np.any(var != 0.0, axis=1)] = math.nan  # no variance in the message
+            parts.append((t_log, ODOMETRY, int(robot), stamps, v[:, :4], var))
+            order.append(np.array(seq[topic], dtype=np.int64))
+    for topic, kind in ((sighting_topic, SIGHTING), (RECIPROCAL_TOPIC, RECIPROCAL)):
+        if raw[topic]:
+            stamps, v, t_log = decode(topic, cdr.vector3_stamped_layout)
+            parts.append((t_log, kind, -1, stamps, v,
+                          np.full((stamps.size, 4), math.nan)))
+            order.append(np.array(seq[topic], dtype=np.int64))
+    if not any(k == ODOMETRY for _, k, *_ in parts):
         raise BagError(f'{path}: no odometry on /local/odom or /target/odom')
-    if not any(k == SIGHTING for k in kinds):
+    if not any(k == SIGHTING for _, k, *_ in parts):
         raise BagError(f'{path}: no sightings on {sighting_topic} (measurement_model '
                        f'{model.value})')
-    order = np.argsort(np.array(log, dtype=np.int64), kind='stable')
-    t_order = np.argsort(np.array(truth_ns, dtype=np.int64), kind='stable')
-    inputs = InputEvents(
-        np.array(log, dtype=np.int64)[order], np.array(kinds, dtype=np.int8)[order],
-        np.array(robots, dtype=np.int8)[order], np.array(stamps, dtype=np.int64)[order],
-        np.array(values, dtype=np.float64).reshape(-1, 4)[order],
-        np.array(variances, dtype=np.float64).reshape(-1, 4)[order], model)
-    return BagData(inputs, np.array(truth_ns, dtype=np.int64)[t_order],
-                   np.array(truth, dtype=np.float64).reshape(-1, 4)[t_order], count, ignored)
+    inputs = merge_inputs(parts, model, order)  # the bag's (log-time) order, ties as stored
+    truth_ns, truth = np.zeros(0, dtype=np.int64), np.zeros((0, 4))
+    if raw[TRUTH_TOPIC]:
+        stamps, pose, _ = decode(TRUTH_TOPIC, cdr.pose_stamped_layout)
+        by_stamp = np.argsort(stamps, kind='stable')
+        yaw = np.array([conversions.quaternion_to_yaw(*q) for q in pose[:, 3:7]])
+        truth_ns = stamps[by_stamp]
+        truth = np.column_stack([pose[:, :3], yaw])[by_stamp]
+    return BagData(inputs, truth_ns, truth, count, ignored)
 
 
 def tick_times(data: BagData, frequency: float) -> IntArray:

@@ -214,13 +214,16 @@ def _four_columns(values: FloatArray, n: int) -> FloatArray:
 
 
 def merge_inputs(parts: list[tuple[IntArray, int, int, IntArray, FloatArray, FloatArray]],
-                 model: MeasurementModel) -> InputEvents:
+                 model: MeasurementModel,
+                 sequence: list[IntArray] | None = None) -> InputEvents:
     """Merge input streams into one InputEvents in arrival order (stable for ties).
 
     Args:
         parts: per stream (arrival_ns (n,), kind, robot, stamps_ns (n,), values (n, 4 or 3),
             variances (n, 4), NaN where unknown).
         model: the sensor of the sightings.
+        sequence: per stream, each input's position in the recording (a bag's message order);
+            when given the result follows it instead of sorting by arrival.
     """
     arrival = np.concatenate([p[0] for p in parts]).astype(np.int64)
     kinds = np.concatenate([np.full(p[0].size, p[1], dtype=np.int8) for p in parts])
@@ -229,7 +232,8 @@ def merge_inputs(parts: list[tuple[IntArray, int, int, IntArray, FloatArray, Flo
     values = np.concatenate([_four_columns(p[4], p[0].size) for p in parts])
     variances = np.concatenate([np.asarray(p[5], dtype=np.float64).reshape(-1, 4)
                                 for p in parts])
-    order = np.argsort(arrival, kind='stable')
+    order = (np.argsort(arrival, kind='stable') if sequence is None
+             else np.argsort(np.concatenate(sequence), kind='stable'))
     return InputEvents(arrival[order], kinds[order], robots[order], stamps[order],
                        values[order], variances[order], model)
 

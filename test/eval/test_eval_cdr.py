@@ -60,3 +60,27 @@ def test_bad_bytes_are_refused() -> None:
         cdr.vector3_stamped(b'\x00\x00\x00\x00' + bytes(40))  # big-endian header
     with pytest.raises(cdr.CdrError):
         cdr.vector3_stamped(b'\x00\x01\x00\x00' + bytes(8) + b'\xff\xff\x00\x00' + bytes(30))
+
+
+def test_columns_equal_the_per_message_readers() -> None:
+    """Batches with mixed lengths and frame ids read as each message alone; errors located."""
+    from relloc_ros.eval.bags import typestore
+    store = typestore()
+    types = conversions.typestore_types(store)
+    rng = np.random.default_rng(5)
+    datas = []
+    for k in range(40):
+        child = ['', 'b', 'robot_long/base_link', 'xy'][k % 4]
+        frame = ['odom', 'od'][k % 3 == 0]
+        msg = conversions.odometry(1_000_000_000 * k + 17, rng.normal(size=4),
+                                   np.abs(rng.normal(size=4)), frame, child, types)
+        datas.append(bytes(store.serialize_cdr(msg, 'nav_msgs/msg/Odometry')))
+    stamps, values = cdr.columns(datas, cdr.odometry_layout)
+    for i, data in enumerate(datas):
+        s, tw, var = cdr.odometry(data)
+        assert stamps[i] == s
+        np.testing.assert_array_equal(values[i], [*tw, *var])
+    bad = datas[:5] + [b'\x00\x00\x00\x00' + datas[5][4:]] + datas[6:]
+    with pytest.raises(cdr.ColumnError) as err:
+        cdr.columns(bad, cdr.odometry_layout)
+    assert err.value.index == 5
