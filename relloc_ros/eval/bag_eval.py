@@ -24,7 +24,7 @@ from relloc_ros import conversions
 from relloc_ros.core.config import EstimatorConfig, MeasurementModel
 from relloc_ros.core.errors import BagError
 from relloc_ros.core.estimator import Robot
-from relloc_ros.eval import cdr, metrics
+from relloc_ros.eval import cdr, mcap, metrics
 from relloc_ros.eval.bags import BagReader, TOPIC_TYPES
 from relloc_ros.eval.replay import (InputEvents, merge_inputs, ODOMETRY, RECIPROCAL, replay,
                                     RunTrace, scored_trace, SIGHTING, Trace)
@@ -78,11 +78,21 @@ def load_bag(path: str | os.PathLike[str], model: MeasurementModel) -> BagData:
                                f'{TOPIC_TYPES[topic]}')
             if topic not in used:
                 ignored[topic] = n
-        for topic, _, t, data in reader.raw(used):
-            raw[topic].append(data)
-            log[topic].append(t)
-            seq[topic].append(count)
-            count += 1
+        files = mcap.bag_files(path)
+        try:
+            scanned = None if files is None else mcap.scan(files, used)
+        except (OSError, mcap.McapError) as err:
+            raise BagError(f'{path}: bag is corrupt or truncated: {err}') from err
+        if scanned is None:  # compressed or sqlite3: rosbags reads it
+            for topic, _, t, data in reader.raw(used):
+                raw[topic].append(data)
+                log[topic].append(t)
+                seq[topic].append(count)
+                count += 1
+        else:
+            for topic, msgs in scanned.items():
+                raw[topic], log[topic], seq[topic] = msgs.data, msgs.log_ns, msgs.order
+                count += len(msgs.data)
     # The needed fields are read from the serialized bytes, all messages of a topic at once
     # (eval.cdr.columns): the layouts are the contract's, checked above; full deserialization
     # would cost more than the filter.
@@ -115,12 +125,20 @@ def load_bag(path: str | os.PathLike[str], model: MeasurementModel) -> BagData:
     if not any(k == SIGHTING for _, k, *_ in parts):
         raise BagError(f'{path}: no sightings on {sighting_topic} (measurement_model '
                        f'{model.value})')
-    inputs = merge_inputs(parts, model, order)  # the bag's (log-time) order, ties as stored
+    # the bag's order: by log time, ties in file order (as rosbags reads it)
+    log_all = np.concatenate([p[0] for p in parts])
+    rank = np.empty(log_all.size, dtype=np.int64)
+    rank[np.lexsort((np.concatenate(order), log_all))] = np.arange(log_all.size)
+    bounds = np.cumsum([0] + [p[0].size for p in parts])
+    inputs = merge_inputs(parts, model, [rank[a:b] for a, b in zip(bounds[:-1], bounds[1:])])
     truth_ns, truth = np.zeros(0, dtype=np.int64), np.zeros((0, 4))
     if raw[TRUTH_TOPIC]:
         stamps, pose, _ = decode(TRUTH_TOPIC, cdr.pose_stamped_layout)
         by_stamp = np.argsort(stamps, kind='stable')
-        yaw = np.array([conversions.quaternion_to_yaw(*q) for q in pose[:, 3:7]])
+        qx, qy, qz, qw = pose[:, 3], pose[:, 4], pose[:, 5], pose[:, 6]
+        # conversions.quaternion_to_yaw over the rows (math.atan2: the same to the last bit)
+        yaw = np.array(list(map(math.atan2, (2.0 * (qw * qz + qx * qy)).tolist(),
+                                (1.0 - 2.0 * (qy * qy + qz * qz)).tolist())))
         truth_ns = stamps[by_stamp]
         truth = np.column_stack([pose[:, :3], yaw])[by_stamp]
     return BagData(inputs, truth_ns, truth, count, ignored)

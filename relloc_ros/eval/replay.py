@@ -368,10 +368,14 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
         ref = np.where(seen >= 0, stamps[np.maximum(seen, 0)], stamps[min(first, n - 1)])
         onset[:, r] = ref + timeout_ns
 
+    # steps i -> i + 1 that reach a dropout (dropout.needs_cut), counted for quick checks
+    cuts = np.concatenate([[0], np.cumsum(np.any(onset[:-1] < stamps[1:, None], axis=1))])
+    step_dt = np.diff(stamps) * 1e-9
+
     def predict_steps(steps: IntArray) -> tuple[FloatArray, FloatArray]:
+        if cuts[steps[-1] + 1] == cuts[steps[0]]:
+            return filt.predict_many(step_dt[steps], u_after[steps], dens_after[steps])
         a, b, on = stamps[steps], stamps[steps + 1], onset[steps]
-        if not dropout.needs_cut(a, b, on):
-            return filt.predict_many((b - a) * 1e-9, u_after[steps], dens_after[steps])
         pieces = dropout.substeps(a, b, on, u_after[steps], dropout_variance)
         x_run, p_run = filt.predict_many(pieces.dt, pieces.u, dens_after[steps][pieces.owner],
                                          pieces.dropout_density)
