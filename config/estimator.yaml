@@ -71,6 +71,22 @@ estimator_node:
     # been silent this long is then taken as stopped with an unknown twist (next key).
     # Allowed: > 0. Default: 1.0.
     sensor_timeout: 1.0
+    # Camera range calibration [k0, k2]: a range-bearing sighting's range r becomes
+    # r (1 + k0 + k2 azimuth^2), local and reciprocal sightings (config/mrclam.yaml has one).
+    # Allowed: 2 values. Default: [0.0, 0.0] (no correction).
+    range_correction: [0.0, 0.0]
+    # Range noise growing with range [s0 (m), k]: range variance s0^2 + (k r)^2 instead of
+    # measurement_noise[0].
+    # Allowed: 2 values >= 0. Default: [0.0, 0.0] (measurement_noise).
+    range_noise_model: [0.0, 0.0]
+    # Seconds by which the odometry leads the motion it reports: a twist stamped s holds from
+    # s + odometry_delay (negative: it lags; every sample is then replayed from the history).
+    # Allowed: -2 to 2. Default: 0.0.
+    odometry_delay: 0.0
+    # Odometry calibration [linear, angular]: both robots' velocities and yaw rates are
+    # multiplied by these (their variances by the squares).
+    # Allowed: 2 values > 0. Default: [1.0, 1.0].
+    odometry_scale: [1.0, 1.0]
     # Variances (vx, vy, vz, wz; (m/s)^2, (rad/s)^2) of a robot's unknown twist during an
     # odometry dropout, added to the square of its last twist; the covariance then grows with
     # the square of the time (README "Dropouts").

@@ -1,11 +1,21 @@
 # Estimator parameters tuned on UTIAS MRCLAM Dataset 6 (relloc mrclam-report; see
 # README "Real data"). Only what differs from config/estimator.yaml is set here.
-# Tuned on Dataset 6 only; Dataset 7 is reported untuned.
+# Tuned on Dataset 6 only (calibration against its Vicon truth); Dataset 7 is reported untuned.
 /**:
   ros__parameters:
-    # Camera range and bearing variances: robust sigmas measured against Vicon on D6 are 0.095 m and
-    # 0.0066 rad, with heavy tails; doubled range variance and 4.5x bearing variance hold NEES.
-    measurement_noise: [0.02, 0.0002, 0.0002]
+    # Camera range calibration: the range error depends on where the barcode sits in the image
+    # (+0.11 m near the centre, -0.18 m at +-0.5 rad); r (1 - 0.042 + 0.473 azimuth^2) brings the
+    # range RMS from 0.117 to 0.044 m on D6.
+    range_correction: [-0.042, 0.473]
+    # Range noise after that correction grows with range: sigma^2 = 0.03^2 + (0.013 r)^2.
+    range_noise_model: [0.03, 0.013]
+    # Range variance unused (range_noise_model); bearing robust sigma 0.006 rad, 1e-4 rad^2
+    # covers the tails.
+    measurement_noise: [0.02, 0.0001, 0.0001]
+    # The MRCLAM odometry leads the Vicon motion by about 0.2 s (yaw-rate correlation 0.59 at
+    # no lag, 0.87 at 0.16-0.22 s) and over-reads distance and heading change by about 6%.
+    odometry_delay: 0.2
+    odometry_scale: [0.94, 0.94]
     # The MRCLAM odometry carries no covariance: derive the process noise from the twist variances
     # below (G Q_u G^T).
     process_noise_mode: odometry
@@ -13,10 +23,10 @@
     gate_threshold: 16.27
     # Per-sample twist variances (vx, vy, vz, wz) of the iRobot Create odometry at about 67 Hz
     # ((m/s)^2, (rad/s)^2); vy stands for wheel slip sideways. They stand in for errors that are
-    # correlated over seconds (measured: heading error 0.054 rad after 5 s).
-    local_twist_variance: [0.2, 0.005, 0.0, 0.6]
+    # correlated over seconds (after the calibration above: heading drift 0.05 rad in 5 s).
+    local_twist_variance: [0.1, 0.005, 0.0, 0.1]
     # The same robots.
-    target_twist_variance: [0.2, 0.005, 0.0, 0.6]
+    target_twist_variance: [0.1, 0.005, 0.0, 0.1]
     # Fuse the target's sightings of the local robot (target/range_bearing).
     use_reciprocal: true
     # Restart from the sighting after 3 consecutive gated ones (the filter is lost).

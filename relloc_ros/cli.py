@@ -238,6 +238,9 @@ MRCLAM_VARIANTS: dict[str, dict[str, object]] = {
     'ekf': {'filter': 'ekf'},
     'no gate': {'gate_threshold': 0.0},
     'fixed process noise': {'process_noise_mode': 'fixed'},
+    'no range calibration': {'range_correction': [0.0, 0.0], 'range_noise_model': [0.0, 0.0],
+                             'measurement_noise': [0.02, 2e-4, 2e-4]},
+    'no odometry calibration': {'odometry_delay': 0.0, 'odometry_scale': [1.0, 1.0]},
 }
 
 

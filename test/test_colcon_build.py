@@ -86,6 +86,12 @@ def workspace(tmp_path_factory):
         cwd=ws, env=env, stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=180)
     assert build.returncode == 0, f'colcon build failed:\n{build.stdout}\n{build.stderr}'
     assert f'Finished <<< {PACKAGE}' in build.stdout, build.stdout
+    # The install space holds its own copy of the compiled kernels' source: compile them into
+    # numba's cache once here (what a user's first run after a build does), not inside the
+    # timed runs below.
+    warm = subprocess.run(sourced("python -c 'import relloc_ros.core.kernels'"), cwd=ws, env=env,
+                          stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=300)
+    assert warm.returncode == 0, warm.stderr
     return ws, env
 
 

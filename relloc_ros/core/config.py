@@ -107,6 +107,10 @@ class EstimatorConfig:
     gate_threshold: float = 0.0
     sensor_timeout: float = 1.0
     dropout_twist_variance: tuple[float, ...] = (0.25, 0.25, 0.25, 0.25)
+    range_correction: tuple[float, ...] = (0.0, 0.0)
+    range_noise_model: tuple[float, ...] = (0.0, 0.0)
+    odometry_delay: float = 0.0
+    odometry_scale: tuple[float, ...] = (1.0, 1.0)
     queue_limit: int = 10000
     use_reciprocal: bool = False
     max_speed: float = 50.0
@@ -144,6 +148,9 @@ class EstimatorConfig:
                                                non_negative=True))
         coerce(self, 'max_time_jump', _number('max_time_jump', self.max_time_jump,
                                               positive=True))
+        coerce(self, 'odometry_delay', _number('odometry_delay', self.odometry_delay))
+        if not -2.0 <= self.odometry_delay <= 2.0:
+            raise ConfigError(f'odometry_delay: must be in -2..2 s, got {self.odometry_delay}')
         if isinstance(self.queue_limit, bool) or not isinstance(self.queue_limit,
                                                                 (int, np.integer)):
             raise ConfigError(f'queue_limit: expected an integer, got {self.queue_limit!r}')
@@ -209,8 +216,32 @@ class EstimatorConfig:
         return np.diag(self.position_noise)
 
     def range_bearing_noise_matrix(self) -> FloatArray:
-        """(3, 3) covariance of (range, azimuth, elevation)."""
+        """(3, 3) covariance of (range, azimuth, elevation) (measurement_noise)."""
         return np.diag(self.measurement_noise)
+
+    def range_bearing_sightings(self, z: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Calibrate range-bearing sightings and give each its covariance.
+
+        With ``range_correction`` = [k0, k2] the range becomes ``r' = r (1 + k0 + k2 a^2)``
+        (a the measured azimuth: a camera whose range error depends on where the target sits in
+        the image); with ``range_noise_model`` = [s0, k] (either > 0) the range variance is
+        ``s0^2 + (k r')^2`` instead of measurement_noise[0] (the azimuth and elevation ones stay).
+
+        Args:
+            z: (M, 3) [range (m), azimuth, elevation (rad)].
+
+        Returns:
+            (z' (M, 3), covariances (M, 3, 3)).
+        """
+        z = np.array(z, dtype=np.float64).reshape(-1, 3)
+        k0, k2 = self.range_correction
+        if k0 or k2:
+            z[:, 0] *= 1.0 + k0 + k2 * z[:, 1] ** 2
+        noise = np.repeat(np.diag(self.measurement_noise)[None, :, :], z.shape[0], axis=0)
+        s0, k = self.range_noise_model
+        if s0 or k:
+            noise[:, 0, 0] = s0 * s0 + (k * z[:, 0]) ** 2
+        return z, noise
 
 
 @dataclasses.dataclass(frozen=True)
@@ -314,6 +345,21 @@ FIELD_DOCS: dict[str, FieldDoc] = {
         'Seconds without odometry or sightings before the node warns; also when a robot whose '
         'odometry stopped is taken as stopped with an unknown twist (dropout_twist_variance).',
         (0.001, 3600.0), '> 0'),
+    'range_correction': FieldDoc(
+        "Camera range calibration [k0, k2]: a range-bearing sighting's range r becomes "
+        'r (1 + k0 + k2 azimuth^2), for the local and the reciprocal sightings; [0, 0] leaves it.',
+        constraints='2 values'),
+    'range_noise_model': FieldDoc(
+        'Range noise growing with range [s0 (m), k]: range variance s0^2 + (k r)^2 instead of '
+        'measurement_noise[0]; [0, 0] uses measurement_noise.', constraints='2 values >= 0'),
+    'odometry_delay': FieldDoc(
+        'Seconds by which odometry leads the motion it reports: a twist stamped s holds from '
+        's + odometry_delay (negative: it lags, and every sample is replayed from the history).',
+        (-2.0, 2.0), '-2 to 2'),
+    'odometry_scale': FieldDoc(
+        "Odometry calibration [linear, angular]: both robots' reported velocities and yaw "
+        'rates are multiplied by these (variances by their squares).',
+        constraints='2 values > 0'),
     'dropout_twist_variance': FieldDoc(
         "Variances (vx, vy, vz, wz; (m/s)^2, (rad/s)^2) of a robot's unknown twist once its "
         'odometry has been silent for sensor_timeout, added to the square of its last twist: '
@@ -339,6 +385,9 @@ _VECTORS: tuple[tuple[str, int, bool, bool], ...] = (
     ('local_twist_variance', 4, True, False),
     ('target_twist_variance', 4, True, False),
     ('dropout_twist_variance', 4, True, False),
+    ('range_correction', 2, False, False),
+    ('range_noise_model', 2, True, False),
+    ('odometry_scale', 2, True, True),
     ('process_noise_floor', 4, True, False),
     ('local_twist_noise_gain', 4, True, False),
     ('target_twist_noise_gain', 4, True, False),

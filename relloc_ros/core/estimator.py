@@ -27,6 +27,11 @@ Odometry noise
     ``gain * |twist|`` to the density, noise that grows with the distance travelled and the
     angle turned (wheel slip, a wrong wheel base) rather than with time.
 
+Calibration
+    ``odometry_scale`` multiplies each twist (its variance by the square) and a twist stamped s
+    holds from ``s + odometry_delay``; ``range_correction`` and ``range_noise_model`` calibrate
+    range-bearing sightings (EstimatorConfig.range_bearing_sightings), local and reciprocal.
+
 Dropout
     From ``sensor_timeout`` after a robot's last odometry sample (or after the start, before its
     first one) its twist is unknown: predicted as zero with a variance that grows with the
@@ -109,17 +114,19 @@ def make_filter(config: EstimatorConfig) -> RelativeFilter:
 
 
 def initial_estimate(config: EstimatorConfig, model: MeasurementModel, z: FloatArray,
-                     heading: float | None = None) -> tuple[FloatArray, FloatArray]:
+                     heading: float | None = None,
+                     noise: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
     """Return the start (x0 (4,), P0 (4, 4), local frame) from a first sighting z.
 
-    Position from the sighting (covariance R, or J R J^T for range-bearing), heading
-    ``heading`` (default ``initial_state[3]``) with variance ``init_heading_variance``,
-    uncorrelated.
+    Position from the sighting (covariance R, or J R J^T for range-bearing; noise, when given,
+    replaces the config's R), heading ``heading`` (default ``initial_state[3]``) with variance
+    ``init_heading_variance``, uncorrelated.
     """
     if model is MeasurementModel.POSITION:
-        p, r = z, config.position_noise_matrix()
+        p, r = z, config.position_noise_matrix() if noise is None else noise
     else:
-        p, r = models.converted_position(z, config.range_bearing_noise_matrix())
+        p, r = models.converted_position(
+            z, config.range_bearing_noise_matrix() if noise is None else noise)
     theta = config.initial_state[models.ITHETA] if heading is None else heading
     x0 = np.array([p[0], p[1], p[2], theta])
     p0 = np.zeros((4, 4))
@@ -169,6 +176,10 @@ class RelativeEstimator:
         self._noise_gain = (np.array(config.local_twist_noise_gain),
                             np.array(config.target_twist_noise_gain))
         self._dropout_variance = np.array(config.dropout_twist_variance)
+        self._calibrated = any(config.range_correction) or any(config.range_noise_model)
+        lin, ang = config.odometry_scale
+        self._odometry_scale = np.array([lin, lin, lin, ang])
+        self._odometry_delay_ns = int(round(config.odometry_delay * 1e9))
         self._timeout_ns = int(round(config.sensor_timeout * 1e9))
         self.counters: Counter[str] = Counter()
         self.reset()
@@ -297,7 +308,10 @@ class RelativeEstimator:
             reason = validation.ODOMETRY_REASONS[code]
             self.counters[reason] += 1
             return reason
-        self._push(stamp_ns, _ODOM, (robot, tw[0], None if variance is None else var[0]))
+        # calibration: scale, and the delay by which the odometry leads the motion
+        scale = self._odometry_scale
+        self._push(stamp_ns + self._odometry_delay_ns, _ODOM,
+                   (robot, tw[0] * scale, None if variance is None else var[0] * scale ** 2))
         return None
 
     def add_sighting(self, stamp_ns: int, z: FloatArray,
@@ -457,19 +471,23 @@ class RelativeEstimator:
         if not self._started and not self._config.init_from_first_sighting:
             self._started = True
             self._time_ns = self._start_ns = stamp_ns
+        noise: FloatArray | None = None
+        if self._calibrated and model is not MeasurementModel.POSITION:
+            zs, ns = self._config.range_bearing_sightings(z[None, :])
+            z, noise = zs[0], ns[0]
         if not self._started:
             if model is MeasurementModel.RECIPROCAL:
                 # Without the heading the target's sighting says nothing about p.
                 self._count('reciprocal_before_start')
                 return SightingOutcome(stamp_ns, SightingStatus.STALE, None, model)
-            return self._initialize(stamp_ns, model, z)
+            return self._initialize(stamp_ns, model, z, noise)
         assert self._time_ns is not None
         if stamp_ns < self._time_ns:
             self._count('stale_sighting')
             return SightingOutcome(stamp_ns, SightingStatus.STALE, None, model)
         self._predict_to(stamp_ns)
         try:
-            result = self._filter.update(model, z)
+            result = self._filter.update(model, z, noise)
         except MeasurementError:
             self._count('invalid_sighting')
             return SightingOutcome(stamp_ns, SightingStatus.INVALID, None, model)
@@ -481,7 +499,8 @@ class RelativeEstimator:
                 if limit and self._gated_run >= limit:
                     # Lost: the sightings keep disagreeing with a confident estimate.
                     self._filter.reset(*initial_estimate(
-                        self._config, model, z, float(self._filter.state[models.ITHETA])))
+                        self._config, model, z, float(self._filter.state[models.ITHETA]),
+                        noise))
                     self._gated_run = 0
                     self._count('reinitialized')
                     return SightingOutcome(stamp_ns, SightingStatus.INITIALIZED, result, model)
@@ -491,12 +510,12 @@ class RelativeEstimator:
         self._count('accepted_sighting')
         return SightingOutcome(stamp_ns, SightingStatus.ACCEPTED, result, model)
 
-    def _initialize(self, stamp_ns: int, model: MeasurementModel,
-                    z: FloatArray) -> SightingOutcome:
+    def _initialize(self, stamp_ns: int, model: MeasurementModel, z: FloatArray,
+                    noise: FloatArray | None = None) -> SightingOutcome:
         if model is MeasurementModel.RANGE_BEARING and z[models.IRANGE] <= 0.0:
             self._count('invalid_sighting')
             return SightingOutcome(stamp_ns, SightingStatus.INVALID, None, model)
-        self._filter.reset(*initial_estimate(self._config, model, z))
+        self._filter.reset(*initial_estimate(self._config, model, z, noise=noise))
         self._started = True
         self._time_ns = self._start_ns = stamp_ns
         self._count('initialized')

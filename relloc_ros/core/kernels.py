@@ -453,3 +453,27 @@ def predict_rows(kind: int, x: FloatArray, p: FloatArray, dt: FloatArray, u: Flo
         if dt[k] > 0.0:
             predict(kind, x[k], p[k], u[k], dt[k], q, q_floor, mode, density[k], has_density,
                     dropout[k], has_dropout)
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel for the argument types the filters use.
+
+    Called at import, so that a running node never stalls on a first compilation (several
+    seconds the first time on a machine, then a cache load); ``./dev`` calls it after installing.
+    """
+    x, p, u, z8 = np.zeros(4), np.eye(4), np.zeros(8), np.zeros(8)
+    q = np.eye(4)
+    predict(IEKF_KIND, x, p, u, 0.01, q, q, AUTO, z8, True, z8, True)
+    nu, s, k = np.empty(3), np.empty((3, 3)), np.zeros((4, 3))
+    x[0] = 1.0
+    update(IEKF_KIND, x, p, RANGE_BEARING, False, np.array([1.0, 0.0, 0.0]), np.eye(3), 0.0,
+           nu, s, k)
+    linearize(EKF_KIND, x, POSITION, False, np.ones(3), np.eye(3), nu, np.empty((3, 4)), s)
+    dt, rows = np.full(2, 0.01), np.zeros((2, 8))
+    predict_steps(EKF_KIND, x, p, dt, rows, q, q, FIXED, rows, False, rows, False,
+                  np.empty((2, 4)), np.empty((2, 4, 4)))
+    predict_rows(EKF_KIND, np.zeros((2, 4)), np.zeros((2, 4, 4)), dt, rows, q, q, FIXED, rows,
+                 False, rows, False)
+
+
+warm_up()

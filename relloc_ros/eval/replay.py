@@ -300,13 +300,31 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
                 refused[reasons[code]] += int(count)
     keep &= codes == 0
     arrival, kinds = events.arrival_ns[keep], events.kinds[keep]
-    robots, stamps = events.robots[keep], events.stamps_ns[keep]
-    values, variances = events.values[keep], events.variances[keep]
+    robots, stamps = events.robots[keep], events.stamps_ns[keep].copy()
+    values, variances = events.values[keep].copy(), events.variances[keep].copy()
     n = int(stamps.size)
-    if n == 0 or np.any(np.diff(stamps) < 0) or np.any(np.diff(arrival) < 0):
+    if n == 0 or np.any(np.diff(arrival) < 0):
         return None
+    # The estimator's odometry calibration (add_odometry): scale, and the delay that moves
+    # each twist's stamp.
+    is_odo = kinds == ODOMETRY
+    lin, ang = config.odometry_scale
+    scale = np.array([lin, lin, lin, ang])
+    values[is_odo] *= scale
+    variances[is_odo] *= scale ** 2
+    stamps[is_odo] += int(round(config.odometry_delay * 1e9))
     pa = np.searchsorted(arrival, sample_ns, side='right')
-    prefix = np.minimum(pa, np.searchsorted(stamps, sample_ns, side='right'))
+    if np.any(np.diff(stamps) < 0):
+        if np.any(arrival > stamps):
+            return None
+        # Every input arrives by its stamp: the estimator processes them in stamp order (ties
+        # in arrival order), each once the samples reach its stamp.
+        by_stamp = np.argsort(stamps, kind='stable')
+        kinds, robots, stamps = kinds[by_stamp], robots[by_stamp], stamps[by_stamp]
+        values, variances = values[by_stamp], variances[by_stamp]
+        prefix = np.searchsorted(stamps, sample_ns, side='right')
+    else:
+        prefix = np.minimum(pa, np.searchsorted(stamps, sample_ns, side='right'))
     pending = pa - np.concatenate([[0], prefix[:-1]])
     if np.any(pending > config.queue_limit):
         return None
@@ -330,6 +348,20 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
         dens_after[:, 4 * r:4 * r + 4] = _held(density, mine, np.zeros(4))
     sighting = ~odo
     dropout_variance = np.array(config.dropout_twist_variance)
+    # range-bearing calibration (core.estimator._sighting): corrected values, own noise
+    noise: FloatArray | None = None
+    if (any(config.range_correction) or any(config.range_noise_model)) and np.any(sighting):
+        calibrated = sighting & ((kinds == RECIPROCAL)
+                                 | (events.model is MeasurementModel.RANGE_BEARING))
+        noise = np.repeat(np.diag(config.measurement_noise)[None, :, :], n, axis=0)
+        if np.any(calibrated):
+            values[calibrated, :3], noise[calibrated] = \
+                config.range_bearing_sightings(values[calibrated, :3])
+        if events.model is MeasurementModel.POSITION:
+            noise[sighting & (kinds == SIGHTING)] = config.position_noise_matrix()
+
+    def sighting_noise(j: int) -> FloatArray | None:
+        return None if noise is None else noise[j]
     valid = sighting & np.all(np.isfinite(values[:, :3]), axis=1)
     if config.init_from_first_sighting:
         can_start = valid & (kinds == SIGHTING)
@@ -383,7 +415,8 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
 
     if starts.size:
         if config.init_from_first_sighting:
-            filt.reset(*initial_estimate(config, events.model, values[first, :3]))
+            filt.reset(*initial_estimate(config, events.model, values[first, :3],
+                                         noise=sighting_noise(first)))
             counters['initialized'] += 1
         xs[first] = filt.state
         ps[first] = filt.error_covariance
@@ -409,7 +442,7 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
                 status = SightingStatus.INVALID
             else:
                 try:
-                    res = filt.update(model, values[j, :3])
+                    res = filt.update(model, values[j, :3], sighting_noise(j))
                 except MeasurementError:
                     counters['invalid_sighting'] += 1
                     status = SightingStatus.INVALID
@@ -430,7 +463,7 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
                 gated_run += 1
                 if config.reinit_after_gated and gated_run >= config.reinit_after_gated:
                     filt.reset(*initial_estimate(config, model, values[j, :3],
-                                                 float(filt.state[3])))
+                                                 float(filt.state[3]), sighting_noise(j)))
                     gated_run = 0
                     counters['reinitialized'] += 1
                     status = SightingStatus.INITIALIZED

@@ -70,15 +70,26 @@ def test_fast_replay_equals_stepwise_on_simulated_runs(name: str, model: str, mo
     assert_same(replay_stepwise(events, cfg, samples), fast)
 
 
-def test_fast_replay_declines_out_of_order_inputs() -> None:
+def test_fast_replay_out_of_order_inputs() -> None:
+    """Stamps out of arrival order: equal to stepwise while each input arrives by its stamp.
+
+    Declined when one arrives after it (the estimator would rewind its history).
+    """
+    import dataclasses
     sim = simulate(VelocitySchedule.permanent(), SimConfig(duration_s=2.0),
                    np.random.default_rng(2))
     events = sim_inputs(sim, EstimatorConfig().measurement_model)
     swapped = events.stamps_ns.copy()
     swapped[[10, 11]] = swapped[[11, 10]] + np.array([0, 5_000_000])
-    import dataclasses
-    shuffled = dataclasses.replace(events, stamps_ns=swapped)
-    assert replay_fast(shuffled, EstimatorConfig(), sim.truth_stamps_ns) is None
+    early = dataclasses.replace(events, stamps_ns=swapped)
+    assert np.all(early.arrival_ns <= early.stamps_ns)
+    fast = replay_fast(early, EstimatorConfig(), sim.truth_stamps_ns)
+    assert fast is not None
+    assert_same(replay_stepwise(early, EstimatorConfig(), sim.truth_stamps_ns), fast)
+    late_stamps = events.stamps_ns.copy()
+    late_stamps[40] -= 50_000_000
+    late = dataclasses.replace(events, stamps_ns=late_stamps)
+    assert replay_fast(late, EstimatorConfig(), sim.truth_stamps_ns) is None
 
 
 @pytest.mark.skipif(not MRCLAM6.is_dir(), reason='shared MRCLAM data not present')
@@ -162,3 +173,45 @@ def test_fast_replay_equals_stepwise_through_odometry_dropouts(name: str, mode: 
     trace = np.trace(fast.covariance[:, :3, :3], axis1=1, axis2=2)
     ts = (fast.stamps_ns - events.stamps_ns[0]) * 1e-9
     assert trace[np.searchsorted(ts, 5.9)] > 5.0 * trace[np.searchsorted(ts, 2.9)]
+
+
+@pytest.mark.parametrize('name', ['iekf', 'ekf'])
+@pytest.mark.parametrize('model', ['position', 'range_bearing'])
+def test_fast_replay_equals_stepwise_with_calibration(name: str, model: str) -> None:
+    """Odometry delay and scale, range correction and range noise model, reciprocal on."""
+    sim = simulate(VelocitySchedule.non_permanent(8.0),
+                   SimConfig(duration_s=8.0, local_odom_noise=(1e-3, 0, 0, 1e-3),
+                             target_odom_noise=(1e-3, 0, 0, 1e-3)), np.random.default_rng(6))
+    cfg = EstimatorConfig(filter=name, measurement_model=model, gate_threshold=16.0,
+                          process_noise_mode='odometry',
+                          local_twist_variance=(0.01, 0.001, 0.0, 0.01),
+                          target_twist_variance=(0.01, 0.001, 0.0, 0.01),
+                          odometry_delay=0.13, odometry_scale=(0.95, 1.04),
+                          range_correction=(-0.04, 0.4), range_noise_model=(0.03, 0.02))
+    events = sim_inputs(sim, cfg.measurement_model)
+    samples = np.arange(sim.truth_stamps_ns[0], sim.truth_stamps_ns[-1], 9_000_000)
+    fast = replay_fast(events, cfg, samples)
+    assert fast is not None
+    assert_same(replay_stepwise(events, cfg, samples), fast)
+    plain = replay_fast(events, EstimatorConfig(filter=name, measurement_model=model,
+                                                gate_threshold=16.0), samples)
+    assert plain is not None and not np.allclose(plain.estimate, fast.estimate)
+
+
+@pytest.mark.skipif(not MRCLAM6.is_dir(), reason='shared MRCLAM data not present')
+def test_fast_replay_equals_stepwise_on_real_data_with_calibration() -> None:
+    from relloc_ros.eval.mrclam import load_dataset, pair
+    from relloc_ros.eval.mrclam_report import pair_inputs, sample_times
+    data = pair(load_dataset(MRCLAM6), 2, 4)
+    events = pair_inputs(data)
+    samples = sample_times(data)
+    samples = samples[samples < samples[0] + 200_000_000_000]
+    cfg = EstimatorConfig(measurement_noise=(0.01, 1e-4, 1e-4), process_noise_mode='odometry',
+                          local_twist_variance=(0.1, 0.005, 0.0, 0.1),
+                          target_twist_variance=(0.1, 0.005, 0.0, 0.1), use_reciprocal=True,
+                          gate_threshold=16.27, reinit_after_gated=3, odometry_delay=0.2,
+                          odometry_scale=(0.94, 0.94), range_correction=(-0.042, 0.473),
+                          range_noise_model=(0.03, 0.013))
+    fast = replay_fast(events, cfg, samples)
+    assert fast is not None
+    assert_same(replay_stepwise(events, cfg, samples), fast)
