@@ -17,6 +17,11 @@ The covariance recursion ``P_k = Phi_k P_{k-1} Phi_k^T + Q_k`` then unrolls to
 with ``Phi(j, 0)^-1 = [[R(-a_j), -S(e3) c_j], [0, 1]]``: a cumulative sum. Q_j is each
 filter's step noise at x_{j-1} (the same as its predict), evaluated for all steps at once.
 The result equals the step-by-step predict to rounding (a test checks 1e-9).
+
+Shapes: the step axis is the last axis of angles and durations (K,) and the one before the
+components of vectors (K, 3) and matrices (K, 4, 4); any leading axes (..., K) are independent
+rows (core.batch composes many segments at once that way). The cumulative functions run along
+the step axis.
 """
 from __future__ import annotations
 
@@ -28,63 +33,80 @@ FloatArray = npt.NDArray[np.float64]
 
 
 def arcs(twists: FloatArray, dt: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Vectorized geometry.arc_increment: displacements (K, 3) and yaw changes (K,)."""
-    vx, vy, vz, w = twists[:, 0], twists[:, 1], twists[:, 2], twists[:, 3]
+    """Vectorized geometry.arc_increment: displacements (..., 3) and yaw changes (...,).
+
+    Args:
+        twists: (..., 4) body twists [vx, vy, vz, wz] (m/s, rad/s).
+        dt: (...,) durations (s).
+    """
+    vx, vy, vz, w = twists[..., 0], twists[..., 1], twists[..., 2], twists[..., 3]
     phi = w * dt
     small = np.abs(phi) < 1e-6
     safe = np.where(small, 1.0, phi)
     a = np.where(small, 1.0 - phi * phi / 6.0, np.sin(safe) / safe)
     b = np.where(small, 0.5 * phi - phi ** 3 / 24.0, (1.0 - np.cos(safe)) / safe)
-    d = np.stack([(a * vx - b * vy) * dt, (b * vx + a * vy) * dt, vz * dt], axis=1)
+    d = np.stack([(a * vx - b * vy) * dt, (b * vx + a * vy) * dt, vz * dt], axis=-1)
     return d, phi
 
 
 def cumulative(d: FloatArray, psi: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Compose K step displacements: (D (K, 3), Psi (K,)) with D_k = sum_j R(Psi_{j-1}) d_j."""
-    psi_cum = np.cumsum(psi)
+    """Compose K steps: (D (..., K, 3), Psi (..., K)) with D_k = sum_j R(Psi_{j-1}) d_j."""
+    psi_cum = np.cumsum(psi, axis=-1)
     before = psi_cum - psi
-    c, s = np.cos(before), np.sin(before)
-    rotated = np.stack([c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1], d[:, 2]], axis=1)
-    return np.cumsum(rotated, axis=0), psi_cum
+    return np.cumsum(rotate(before, d), axis=-2), psi_cum
 
 
 def rotate(a: FloatArray, v: FloatArray) -> FloatArray:
-    """Rotate vectors v (K, 3) about z by angles a (K,)."""
+    """Rotate vectors v (..., 3) about z by angles a (...,) (broadcasting)."""
     c, s = np.cos(a), np.sin(a)
-    return np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1], v[:, 2]], axis=1)
+    x, y = v[..., 0], v[..., 1]
+    out = np.empty(np.broadcast_shapes(np.shape(a), v.shape[:-1]) + (3,))
+    out[..., 0] = c * x - s * y
+    out[..., 1] = s * x + c * y
+    out[..., 2] = v[..., 2]
+    return out
 
 
 def skew_e3(v: FloatArray) -> FloatArray:
-    """S(e3) v for vectors v (K, 3): (-v_y, v_x, 0)."""
-    return np.stack([-v[:, 1], v[:, 0], np.zeros(v.shape[0])], axis=1)
+    """S(e3) v for vectors v (..., 3): (-v_y, v_x, 0)."""
+    return np.stack([-v[..., 1], v[..., 0], np.zeros(v.shape[:-1])], axis=-1)
 
 
 def rotations(a: FloatArray) -> FloatArray:
-    """(K, 3, 3) rotations about z by angles a (K,)."""
+    """(..., 3, 3) rotations about z by angles a (...,)."""
     c, s = np.cos(a), np.sin(a)
-    r = np.zeros((a.size, 3, 3))
-    r[:, 0, 0] = c
-    r[:, 0, 1] = -s
-    r[:, 1, 0] = s
-    r[:, 1, 1] = c
-    r[:, 2, 2] = 1.0
+    r = np.zeros(np.shape(a) + (3, 3))
+    r[..., 0, 0] = c
+    r[..., 0, 1] = -s
+    r[..., 1, 0] = s
+    r[..., 1, 1] = c
+    r[..., 2, 2] = 1.0
     return r
 
 
 def composite_states(x0: FloatArray, dl: FloatArray, psil: FloatArray, di: FloatArray,
                      psii: FloatArray) -> FloatArray:
-    """States x_k = D_l(0, k)^-1 x_0 D_i(0, k) for the cumulative displacements (K, 4)."""
+    """States x_k = D_l(0, k)^-1 x_0 D_i(0, k) for the cumulative displacements.
+
+    Args:
+        x0: (..., 4) start states; dl, di: (..., 3) and psil, psii: (...,) the composites
+            (all broadcast together).
+
+    Returns:
+        (..., 4) states, heading wrapped.
+    """
     x0 = np.asarray(x0)
     x, y, z, th = x0[..., 0], x0[..., 1], x0[..., 2], x0[..., 3]
     c0, s0 = np.cos(th), np.sin(th)
-    q = np.empty_like(di)
-    q[:, 0] = x + c0 * di[:, 0] - s0 * di[:, 1] - dl[:, 0]
-    q[:, 1] = y + s0 * di[:, 0] + c0 * di[:, 1] - dl[:, 1]
-    q[:, 2] = z + di[:, 2] - dl[:, 2]
+    shape = np.broadcast_shapes(th.shape, psil.shape, psii.shape, dl.shape[:-1], di.shape[:-1])
+    q = np.empty(shape + (3,))
+    q[..., 0] = x + c0 * di[..., 0] - s0 * di[..., 1] - dl[..., 0]
+    q[..., 1] = y + s0 * di[..., 0] + c0 * di[..., 1] - dl[..., 1]
+    q[..., 2] = z + di[..., 2] - dl[..., 2]
     p = rotate(-psil, q)
-    out = np.empty((psil.size, 4))
-    out[:, :3] = p
-    out[:, 3] = wrap_angles(th + psii - psil)
+    out = np.empty(shape + (4,))
+    out[..., :3] = p
+    out[..., 3] = wrap_angles(th + psii - psil)
     return out
 
 
@@ -101,33 +123,45 @@ def propagate_covariance(p0: FloatArray, a: FloatArray, c: FloatArray,
     Returns:
         (K, 4, 4) covariances after each step, symmetrized.
     """
-    k = a.size
-    phi_inv = np.zeros((k, 4, 4))
-    phi_inv[:, :3, :3] = rotations(-a)
-    phi_inv[:, :3, 3] = -skew_e3(c)
-    phi_inv[:, 3, 3] = 1.0
-    m = phi_inv @ q @ np.transpose(phi_inv, (0, 2, 1))
-    acc = np.cumsum(m, axis=0) + p0
+    acc = accumulated_noise(a, c, q) + p0
     phi = transitions(a, c)
-    p = phi @ acc @ np.transpose(phi, (0, 2, 1))
-    return np.asarray(0.5 * (p + np.transpose(p, (0, 2, 1))), dtype=np.float64)
+    p = phi @ acc @ np.swapaxes(phi, -1, -2)
+    return np.asarray(0.5 * (p + np.swapaxes(p, -1, -2)), dtype=np.float64)
+
+
+def accumulated_noise(a: FloatArray, c: FloatArray, q: FloatArray) -> FloatArray:
+    """``sum_{j<=k} Phi(j, 0)^-1 Q_j Phi(j, 0)^-T`` for every k, along the step axis.
+
+    Args:
+        a: (..., K) rotation angles of Phi(k, 0).
+        c: (..., K, 3) its vectors, Phi(k, 0) = [[R(a), R(a) S(e3) c], [0, 1]].
+        q: (..., K, 4, 4) noise added at each step.
+
+    Returns:
+        (..., K, 4, 4) the cumulative sums; ``P_k = Phi(k, 0) (P_0 + sum) Phi(k, 0)^T``.
+    """
+    phi_inv = inverse_transitions(a, c)
+    m = phi_inv @ q @ np.swapaxes(phi_inv, -1, -2)
+    return np.asarray(np.cumsum(m, axis=-3), dtype=np.float64)
+
+
+def inverse_transitions(a: FloatArray, c: FloatArray) -> FloatArray:
+    """(..., 4, 4) Phi^-1 = [[R(-a), -S(e3) c], [0, 1]] of Phi = [[R(a), R(a) S(e3) c], [0, 1]]."""
+    phi_inv = np.zeros(np.shape(a) + (4, 4))
+    phi_inv[..., :3, :3] = rotations(-a)
+    phi_inv[..., :3, 3] = -skew_e3(c)
+    phi_inv[..., 3, 3] = 1.0
+    return phi_inv
 
 
 def transitions(a: FloatArray, c: FloatArray) -> FloatArray:
-    """(K, 4, 4) Phi = [[R(a), R(a) S(e3) c], [0, 1]]."""
-    phi = np.zeros((a.size, 4, 4))
+    """(..., 4, 4) Phi = [[R(a), R(a) S(e3) c], [0, 1]] for angles a (...,), vectors c (..., 3)."""
+    phi = np.zeros(np.broadcast_shapes(np.shape(a), c.shape[:-1]) + (4, 4))
     r = rotations(a)
-    phi[:, :3, :3] = r
-    phi[:, :3, 3] = (r @ skew_e3(c)[:, :, None])[:, :, 0]
-    phi[:, 3, 3] = 1.0
+    phi[..., :3, :3] = r
+    phi[..., :3, 3] = (r @ skew_e3(c)[..., None])[..., 0]
+    phi[..., 3, 3] = 1.0
     return phi
-
-
-def step_covariance(p: FloatArray, a: FloatArray, c: FloatArray, q: FloatArray) -> FloatArray:
-    """One step from each row: Phi P Phi^T + Q, symmetrized (K, 4, 4)."""
-    phi = transitions(a, c)
-    out = phi @ p @ np.transpose(phi, (0, 2, 1)) + q
-    return np.asarray(0.5 * (out + np.transpose(out, (0, 2, 1))), dtype=np.float64)
 
 
 def input_jacobians(states: FloatArray, u: FloatArray) -> FloatArray:
@@ -144,8 +178,8 @@ def input_jacobians(states: FloatArray, u: FloatArray) -> FloatArray:
 
 
 def heading_frames(theta: FloatArray) -> FloatArray:
-    """(K, 4, 4) T = diag(R(theta), 1)."""
-    t = np.zeros((theta.size, 4, 4))
-    t[:, :3, :3] = rotations(theta)
-    t[:, 3, 3] = 1.0
+    """(..., 4, 4) T = diag(R(theta), 1) for angles theta (...,)."""
+    t = np.zeros(np.shape(theta) + (4, 4))
+    t[..., :3, :3] = rotations(theta)
+    t[..., 3, 3] = 1.0
     return t

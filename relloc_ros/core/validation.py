@@ -72,8 +72,10 @@ def sighting_rejections(stamps_ns: npt.NDArray[np.int64], values: FloatArray,
         config: limit max_range.
     """
     n = stamps_ns.size
-    kinds = [models] * n if isinstance(models, MeasurementModel) else models
-    polar = np.array([m is not MeasurementModel.POSITION for m in kinds], dtype=bool)
+    if isinstance(models, MeasurementModel):
+        polar = np.full(n, models is not MeasurementModel.POSITION)
+    else:
+        polar = np.array([m is not MeasurementModel.POSITION for m in models], dtype=bool)
     v = np.nan_to_num(values, nan=0.0, posinf=0.0, neginf=0.0)
     with np.errstate(over='ignore'):
         rng = np.where(polar, v[:, 0], np.sqrt(np.sum(v ** 2, axis=1)))

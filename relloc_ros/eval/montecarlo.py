@@ -30,7 +30,7 @@ from relloc_ros.core.estimator import Robot
 from relloc_ros.eval import metrics
 from relloc_ros.eval.replay import (InputEvents, merge_inputs, ODOMETRY, replay, RunTrace,
                                     SIGHTING)
-from relloc_ros.sim import SimConfig, SimResult, simulate, VelocitySchedule
+from relloc_ros.sim import SimConfig, SimResult, simulate, simulate_runs, VelocitySchedule
 from scipy.stats import chi2
 
 FloatArray = npt.NDArray[np.float64]
@@ -42,6 +42,8 @@ CONVERGED_POSITION_M = 0.5
 CONVERGED_HEADING_RAD = 0.5
 #: Length (s) of the final window for gain spread and convergence.
 FINAL_WINDOW_S = 5.0
+#: Runs simulated together (sim.simulate_runs), a few at a time to keep the arrays small.
+SIM_CHUNK = 32
 INIT_MODES = ('random', 'truth', 'sighting')
 
 
@@ -72,24 +74,33 @@ def run_filter(sim: SimResult, config: EstimatorConfig) -> RunTrace:
                     tr.nis, tr.rejected)
 
 
-def initial_config(config: EstimatorConfig, sim: SimResult, init: str,
-                   rng: np.random.Generator) -> EstimatorConfig:
-    """Return the config for one run's start.
+def start_state(config: EstimatorConfig, truth0: FloatArray, init: str,
+                rng: np.random.Generator) -> FloatArray | None:
+    """Return one run's initial estimate (4,), or None when it starts from the first sighting.
 
     Args:
-        config: the filter configuration.
-        sim: the run (its true initial state).
-        init: 'random' (the estimate starts at the truth plus a draw from initial_covariance,
-            so the start is consistent), 'truth', or 'sighting' (start from the first sighting).
+        config: the filter configuration (its initial_covariance).
+        truth0: (4,) the run's true initial state.
+        init: 'random' (the truth plus a draw from initial_covariance, so the start is
+            consistent), 'truth', or 'sighting' (start from the first sighting).
         rng: draws the random start.
     """
     if init == 'sighting':
-        return config.replace(init_from_first_sighting=True)
-    x0 = np.array(sim.truth[0], dtype=np.float64)
+        return None
+    x0 = np.array(truth0, dtype=np.float64)
     if init == 'random':
         x0 = x0 + rng.normal(0.0, np.sqrt(np.array(config.initial_covariance)))
     elif init != 'truth':
         raise ValueError(f'init: {init!r} is not one of {INIT_MODES}')
+    return x0
+
+
+def initial_config(config: EstimatorConfig, sim: SimResult, init: str,
+                   rng: np.random.Generator) -> EstimatorConfig:
+    """Return the config for one run's start (see :func:`start_state` for ``init``)."""
+    x0 = start_state(config, sim.truth[0], init, rng)
+    if x0 is None:
+        return config.replace(init_from_first_sighting=True)
     return config.replace(init_from_first_sighting=False, initial_state=tuple(x0.tolist()))
 
 
@@ -155,43 +166,106 @@ def summarize(label: str, traces: Sequence[RunTrace], duration_s: float,
 
 @dataclasses.dataclass(frozen=True)
 class StudyResult:
-    """A Monte Carlo study: a summary per filter, and every run's traces for plots."""
+    """A Monte Carlo study: a summary per filter, and every run's traces for plots.
+
+    ``fallbacks`` names the filters that ran run by run, with the reason the batch path
+    (eval.batch_mc) declined; the others ran batched, and their traces are computed when read.
+    """
 
     summaries: list[FilterSummary]
-    traces: dict[str, list[RunTrace]]
+    traces: dict[str, Sequence[RunTrace]]
     sims: list[SimResult]
+    fallbacks: dict[str, str] = dataclasses.field(default_factory=dict)
 
 
 def run_study(filters: Sequence[tuple[str, EstimatorConfig]], schedule: VelocitySchedule,
               sim_config: SimConfig, runs: int, init: str = 'random', seed: int = 0,
               keep_sims: int = 1,
-              progress: Callable[[int, int], None] | None = None) -> StudyResult:
+              progress: Callable[[int, int], None] | None = None,
+              batch: bool = True) -> StudyResult:
     """Run every filter over the same seeded runs.
+
+    Each filter goes through the batch path (eval.batch_mc: all runs at once, the same numbers
+    to rounding) where it applies and ``batch`` is set, else through :func:`run_filter` run by
+    run; ``StudyResult.fallbacks`` says which and why.
 
     Args:
         filters: (label, config) pairs; each config names its own measurement model.
         schedule: the robots' commanded twists.
         sim_config: the simulation settings.
         runs: number of runs (>= 1).
-        init: start of each run, see :func:`initial_config`.
-        seed: run r uses ``np.random.default_rng([seed, r])`` for the simulation and
+        init: start of each run, see :func:`start_state`.
+        seed: run r uses ``np.random.default_rng([seed, r])`` for the simulation (the runs are
+            simulated SIM_CHUNK at a time, sim.simulate_runs: the same as one by one) and
             ``[seed, r, 1]`` for the random start (the same start for every filter).
         keep_sims: how many simulated runs to keep in the result (for plots).
-        progress: called with (done, total) after each run.
+        progress: called with (done, total) after each run is simulated (and run by the
+            per-run filters).
+        batch: try the batch path.
     """
+    from relloc_ros.eval import batch_mc
     if runs < 1:
         raise ValueError('runs must be >= 1')
-    traces: dict[str, list[RunTrace]] = {label: [] for label, _ in filters}
+    if init not in INIT_MODES:
+        raise ValueError(f'init: {init!r} is not one of {INIT_MODES}')
+
+    def start_config(cfg: EstimatorConfig) -> EstimatorConfig:
+        return cfg.replace(init_from_first_sighting=init == 'sighting')
+
+    why: dict[str, str | None] = {
+        label: batch_mc.config_decline(start_config(cfg)) if batch else 'batch path not asked for'
+        for label, cfg in filters}
+    traces: dict[str, Sequence[RunTrace]] = {}
+    per_run: dict[str, list[RunTrace]] = {label: [] for label, _ in filters
+                                          if why[label] is not None}
+    stack = batch_mc.RunStack(runs) if len(per_run) < len(filters) else None
     sims: list[SimResult] = []
-    for r in range(runs):
-        sim = simulate(schedule, sim_config, np.random.default_rng([seed, r]))
-        if len(sims) < keep_sims:
-            sims.append(sim)
-        for label, cfg in filters:
-            start = initial_config(cfg, sim, init, np.random.default_rng([seed, r, 1]))
-            traces[label].append(run_filter(sim, start))
-        if progress is not None:
-            progress(r + 1, runs)
-    summaries = [summarize(label, traces[label], sim_config.duration_s, sim_config.start_ns)
-                 for label, _ in filters]
-    return StudyResult(summaries, traces, sims)
+
+    def sim_of(r: int) -> SimResult:
+        return simulate(schedule, sim_config, np.random.default_rng([seed, r]))
+
+    def run_per_run(label: str, cfg: EstimatorConfig, r: int, sim: SimResult) -> None:
+        start = initial_config(cfg, sim, init, np.random.default_rng([seed, r, 1]))
+        per_run.setdefault(label, []).append(run_filter(sim, start))
+
+    for first in range(0, runs, SIM_CHUNK):
+        chunk = simulate_runs(schedule, sim_config, [np.random.default_rng([seed, r]) for r in
+                                                     range(first, min(runs, first + SIM_CHUNK))])
+        for r, sim in enumerate(chunk, start=first):
+            if len(sims) < keep_sims:
+                sims.append(sim)
+            if stack is not None:
+                stack.add(sim)
+            for label, cfg in filters:
+                if why[label] is not None:
+                    run_per_run(label, cfg, r, sim)
+            if progress is not None:
+                progress(r + 1, runs)
+    summaries: dict[str, FilterSummary] = {}
+    declined: list[tuple[str, EstimatorConfig]] = []
+    for label, cfg in filters:
+        if why[label] is not None:
+            continue
+        try:
+            assert stack is not None
+            stacked = stack.result()
+            result = batch_mc.run_batch(stacked, start_config(cfg),
+                                        batch_mc.study_starts(stacked, cfg, init, seed), label,
+                                        sim_config.duration_s, sim_config.start_ns)
+        except batch_mc.BatchUnsupported as err:
+            why[label] = str(err)
+            declined.append((label, cfg))
+            continue
+        traces[label] = result.traces
+        summaries[label] = result.summary
+    if declined:  # the batch path declined only once it saw the runs: simulate them again
+        for r in range(runs):
+            sim = sim_of(r)
+            for label, cfg in declined:
+                run_per_run(label, cfg, r, sim)
+    for label, trs in per_run.items():
+        traces[label] = trs
+        summaries[label] = summarize(label, trs, sim_config.duration_s, sim_config.start_ns)
+    return StudyResult([summaries[label] for label, _ in filters],
+                       {label: traces[label] for label, _ in filters}, sims,
+                       {label: w for label, w in why.items() if w is not None})

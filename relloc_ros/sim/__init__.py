@@ -8,7 +8,7 @@ from __future__ import annotations
 from relloc_ros.sim.scenarios import ROW_COLUMNS, SCENARIO_NAMES, VelocitySchedule
 from relloc_ros.sim.simulate import (
     integrate_twist, OdomSeries, range_bearing_of, relative_pose, SimConfig, SimResult,
-    simulate)
+    simulate, simulate_runs)
 
 __all__ = [
     'OdomSeries',
@@ -21,4 +21,5 @@ __all__ = [
     'range_bearing_of',
     'relative_pose',
     'simulate',
+    'simulate_runs',
 ]

@@ -35,6 +35,8 @@ atan2(z, sqrt(x^2 + y^2)))``, the azimuth wrapped to [-pi, pi).
 Random numbers are drawn from the caller's ``numpy.random.Generator`` in a fixed order and
 amount (standard normals scaled by the standard deviations, also when a variance is 0), so a seed
 gives identical results, and changing one noise level does not change the other noise streams.
+:func:`simulate_runs` simulates several runs at once, one generator each, with the same results
+as :func:`simulate` run by run (what differs between runs has a leading run axis).
 """
 from __future__ import annotations
 
@@ -289,17 +291,23 @@ def _stamps(start_ns: int, count: int, rate_hz: float, first: int, offset_s: flo
 
 
 def _integrate(start: FloatArray, twists: FloatArray, dt_s: FloatArray) -> FloatArray:
-    """World poses at every grid point (S,) from grid step twists (S, 4) and lengths (S-1,)."""
-    increments = integrate_twist(np.zeros(4), twists[:-1], dt_s)
-    yaw = start[3] + np.concatenate([[0.0], np.cumsum(twists[:-1, 3] * dt_s)])
-    c = np.cos(yaw[:-1])
-    s = np.sin(yaw[:-1])
-    dxy = np.column_stack([c * increments[:, 0] - s * increments[:, 1],
-                           s * increments[:, 0] + c * increments[:, 1],
-                           increments[:, 2]])
-    poses = np.empty((twists.shape[0], 4))
-    poses[:, :3] = start[:3] + np.concatenate([np.zeros((1, 3)), np.cumsum(dxy, axis=0)])
-    poses[:, 3] = yaw
+    """World poses at every grid point (..., S, 4) from grid step twists (..., S, 4), dt (S-1,).
+
+    Leading axes are independent runs (simulate_runs).
+    """
+    increments = integrate_twist(np.zeros(4), twists[..., :-1, :], dt_s)
+    lead = twists.shape[:-2]
+    yaw = start[3] + np.concatenate([np.zeros(lead + (1,)),
+                                     np.cumsum(twists[..., :-1, 3] * dt_s, axis=-1)], axis=-1)
+    c = np.cos(yaw[..., :-1])
+    s = np.sin(yaw[..., :-1])
+    dxy = np.stack([c * increments[..., 0] - s * increments[..., 1],
+                    s * increments[..., 0] + c * increments[..., 1],
+                    increments[..., 2]], axis=-1)
+    poses = np.empty(twists.shape)
+    poses[..., :3] = start[:3] + np.concatenate([np.zeros(lead + (1, 3)),
+                                                 np.cumsum(dxy, axis=-2)], axis=-2)
+    poses[..., 3] = yaw
     return poses
 
 
@@ -321,7 +329,28 @@ def simulate(schedule: VelocitySchedule, config: SimConfig,
     Returns:
         The odometry, sightings and ground truth (see :class:`SimResult`).
     """
+    return simulate_runs(schedule, config, [rng])[0]
+
+
+def simulate_runs(schedule: VelocitySchedule, config: SimConfig,
+                  rngs: Sequence[np.random.Generator]) -> list[SimResult]:
+    """Simulate several runs at once: run r is exactly ``simulate(schedule, config, rngs[r])``.
+
+    The runs share their stamps, the commanded twists and the local robot's truth; what
+    differs (each generator's draws, taken as simulate takes them, the target's truth, the
+    sightings, the reported twists) is computed with a leading run axis. Arrays shared by the
+    runs are shared by their SimResults (all read-only).
+
+    Args:
+        schedule: the twists both robots are commanded to hold.
+        config: noise levels, rates, duration, initial relative pose, stamps.
+        rngs: one generator per run.
+
+    Returns:
+        One SimResult per generator, in order.
+    """
     cfg = config
+    n = len(rngs)
     start = cfg.start_ns
     n_odom = int(math.floor(cfg.duration_s * cfg.odom_rate_hz + _COUNT_SLACK))
     n_sight = int(math.floor(cfg.duration_s * cfg.sighting_rate_hz + _COUNT_SLACK))
@@ -334,13 +363,16 @@ def simulate(schedule: VelocitySchedule, config: SimConfig,
     local_cmd, _ = schedule.sample((local_ns - start) / _NS_PER_S)
     _, target_cmd = schedule.sample((target_ns - start) / _NS_PER_S)
 
-    # Random numbers, always the same amount in the same order.
+    # Random numbers, always the same amount in the same order, per run.
     q = np.asarray(cfg.process_noise)
-    z_process = rng.standard_normal((grid_ns.size, 4))
-    z_local = rng.standard_normal((local_ns.size, 4))
-    z_target = rng.standard_normal((target_ns.size, 4))
-    z_position = rng.standard_normal((sight_ns.size, 3))
-    z_rb = rng.standard_normal((sight_ns.size, 3))
+    z_process = np.empty((n, grid_ns.size, 4))
+    z_local = np.empty((n, local_ns.size, 4))
+    z_target = np.empty((n, target_ns.size, 4))
+    z_position = np.empty((n, sight_ns.size, 3))
+    z_rb = np.empty((n, sight_ns.size, 3))
+    for r, rng in enumerate(rngs):
+        for z in (z_process, z_local, z_target, z_position, z_rb):
+            rng.standard_normal(out=z[r])
 
     # True twists over each grid step. The last grid point has no next one: its noise is
     # scaled with the nominal period (it only matters for evaluations beyond the last stamp).
@@ -362,37 +394,44 @@ def simulate(schedule: VelocitySchedule, config: SimConfig,
     def poses_at(query_ns: IntArray) -> tuple[FloatArray, FloatArray]:
         j = _held_rows(grid_ns, query_ns)
         tau = (query_ns - grid_ns[j]) / _NS_PER_S
-        return (integrate_twist(local_grid[j], true_local[j], tau),
-                integrate_twist(target_grid[j], true_target[j], tau))
+        local, target = local_grid[j], target_grid[:, j]
+        # at a grid stamp (tau = 0) the arc adds nothing: the grid pose as it is
+        off = np.flatnonzero(tau != 0.0)
+        if off.size:
+            jo = j[off]
+            local[off] = integrate_twist(local[off], true_local[jo], tau[off])
+            target[:, off] = integrate_twist(target[:, off], true_target[:, jo], tau[off])
+        return local, target
 
     # Sightings: exact true relative pose at the sighting stamps.
     sl, st = poses_at(sight_ns)
     rel_sight = relative_pose(sl, st)
-    position = rel_sight[:, :3] + z_position * np.sqrt(np.asarray(cfg.position_noise))
-    rb = range_bearing_of(rel_sight[:, :3]) + z_rb * np.sqrt(np.asarray(cfg.range_bearing_noise))
-    rb[:, 1] = wrap_angles(rb[:, 1])
+    position = rel_sight[..., :3] + z_position * np.sqrt(np.asarray(cfg.position_noise))
+    rb = range_bearing_of(rel_sight[..., :3]) \
+        + z_rb * np.sqrt(np.asarray(cfg.range_bearing_noise))
+    rb[..., 1] = wrap_angles(rb[..., 1])
 
     # Ground truth at the local odometry stamps and the sighting stamps.
     truth_ns = np.union1d(local_ns, sight_ns)
     tl, tt = poses_at(truth_ns)
     truth = relative_pose(tl, tt)
     tl[:, 3] = wrap_angles(tl[:, 3])
-    tt[:, 3] = wrap_angles(tt[:, 3])
+    tt[..., 3] = wrap_angles(tt[..., 3])
 
     local_var = np.asarray(cfg.local_odom_noise)
     target_var = np.asarray(cfg.target_odom_noise)
-    local_odom = OdomSeries(local_ns, local_cmd + z_local * np.sqrt(local_var), local_var)
-    target_odom = OdomSeries(target_ns, target_cmd + z_target * np.sqrt(target_var), target_var)
+    local_twist = local_cmd + z_local * np.sqrt(local_var)
+    target_twist = target_cmd + z_target * np.sqrt(target_var)
 
     arrays: Sequence[npt.NDArray[np.generic]] = (
-        local_odom.stamps_ns, local_odom.twist, local_odom.variance,
-        target_odom.stamps_ns, target_odom.twist, target_odom.variance,
-        sight_ns, position, rb, truth_ns, truth, tl, tt, grid_ns, true_local, true_target)
+        local_ns, local_var, target_ns, target_var, sight_ns, truth_ns, tl, grid_ns, true_local,
+        local_twist, target_twist, position, rb, truth, tt, true_target)
     for a in arrays:
         _readonly(a)
-    return SimResult(
-        local_odom=local_odom, target_odom=target_odom, sighting_stamps_ns=sight_ns,
-        position=position, range_bearing=rb, truth_stamps_ns=truth_ns, truth=truth,
-        truth_local_world=tl, truth_target_world=tt, grid_stamps_ns=grid_ns,
-        true_local_twist=true_local, true_target_twist=true_target, config=cfg,
-        schedule=schedule)
+    return [SimResult(
+        local_odom=OdomSeries(local_ns, local_twist[r], local_var),
+        target_odom=OdomSeries(target_ns, target_twist[r], target_var),
+        sighting_stamps_ns=sight_ns, position=position[r], range_bearing=rb[r],
+        truth_stamps_ns=truth_ns, truth=truth[r], truth_local_world=tl,
+        truth_target_world=tt[r], grid_stamps_ns=grid_ns, true_local_twist=true_local,
+        true_target_twist=true_target[r], config=cfg, schedule=schedule) for r in range(n)]

@@ -11,7 +11,7 @@ from relloc_ros.core import geometry
 from relloc_ros.core.errors import ConfigError
 from relloc_ros.sim import (
     integrate_twist, range_bearing_of, relative_pose, SCENARIO_NAMES, SimConfig, simulate,
-    VelocitySchedule)
+    simulate_runs, VelocitySchedule)
 
 NS = 1_000_000_000
 QUIET: dict[str, Any] = {
@@ -348,3 +348,27 @@ def test_bad_schedule_arrays() -> None:
         VelocitySchedule.from_flat([0.0] * 10)
     with pytest.raises(ConfigError, match='duration_s'):
         VelocitySchedule.non_permanent(-1.0)
+
+
+@pytest.mark.parametrize('cfg', [
+    SimConfig(duration_s=3.0),
+    SimConfig(duration_s=3.0, sighting_rate_hz=30.0, target_odom_offset_s=0.004,
+              local_odom_noise=(1e-3, 0.0, 0.0, 1e-3), target_odom_noise=(1e-3, 1e-4, 0.0, 0.0)),
+])
+def test_simulate_runs_equals_simulate_run_by_run(cfg: SimConfig) -> None:
+    """Several runs at once give exactly what each generator gives through simulate."""
+    sched = VelocitySchedule.non_permanent(3.0)
+    runs = simulate_runs(sched, cfg, [np.random.default_rng([4, r]) for r in range(3)])
+    assert len(runs) == 3
+    for r, many in enumerate(runs):
+        one = simulate(sched, cfg, np.random.default_rng([4, r]))
+        for name in ('sighting_stamps_ns', 'position', 'range_bearing', 'truth_stamps_ns', 'truth',
+                     'truth_local_world', 'truth_target_world', 'grid_stamps_ns',
+                     'true_local_twist', 'true_target_twist'):
+            np.testing.assert_array_equal(getattr(many, name), getattr(one, name))
+            assert not getattr(many, name).flags.writeable
+        for odom in ('local_odom', 'target_odom'):
+            for name in ('stamps_ns', 'twist', 'variance'):
+                np.testing.assert_array_equal(getattr(getattr(many, odom), name),
+                                              getattr(getattr(one, odom), name))
+    assert not np.array_equal(runs[0].truth, runs[1].truth)
