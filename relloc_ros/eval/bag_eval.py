@@ -35,6 +35,8 @@ IntArray = npt.NDArray[np.int64]
 TRUTH_TOPIC = '/ground_truth/relative_pose'
 #: The target's sightings of the local robot (used when use_reciprocal is on).
 RECIPROCAL_TOPIC = '/target/range_bearing'
+#: Where one topic's messages lie: (buffer, offsets, lengths, log times, file order).
+_Segment = tuple[npt.NDArray[np.uint8], IntArray, IntArray, list[int], list[int]]
 _SIGHTING_TOPICS = {MeasurementModel.RANGE_BEARING: '/range_bearing',
                     MeasurementModel.POSITION: '/relative_position'}
 
@@ -65,9 +67,8 @@ def load_bag(path: str | os.PathLike[str], model: MeasurementModel) -> BagData:
     """
     sighting_topic = _SIGHTING_TOPICS[model]
     used = {'/local/odom', '/target/odom', sighting_topic, RECIPROCAL_TOPIC, TRUTH_TOPIC}
-    raw: dict[str, list[bytes]] = {t: [] for t in used}
-    log: dict[str, list[int]] = {t: [] for t in used}
-    seq: dict[str, list[int]] = {t: [] for t in used}
+    # per topic, where its messages' bytes are: (buffer, offsets, lengths, log times, order)
+    segments: dict[str, list[_Segment]] = {t: [] for t in used}
     ignored: dict[str, int] = {}
     count = 0
     with BagReader(path) as reader:
@@ -84,38 +85,57 @@ def load_bag(path: str | os.PathLike[str], model: MeasurementModel) -> BagData:
         except (OSError, mcap.McapError) as err:
             raise BagError(f'{path}: bag is corrupt or truncated: {err}') from err
         if scanned is None:  # compressed or sqlite3: rosbags reads it
+            read: dict[str, tuple[list[bytes], list[int], list[int]]] = {
+                t: ([], [], []) for t in used}
             for topic, _, t, data in reader.raw(used):
-                raw[topic].append(data)
-                log[topic].append(t)
-                seq[topic].append(count)
+                datas, logs, seqs = read[topic]
+                datas.append(data)
+                logs.append(t)
+                seqs.append(count)
                 count += 1
+            for topic, (datas, logs, seqs) in read.items():
+                lengths = np.fromiter(map(len, datas), dtype=np.int64, count=len(datas))
+                offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+                segments[topic].append((np.frombuffer(b''.join(datas), dtype=np.uint8),
+                                        offsets, lengths, logs, seqs))
         else:
-            for topic, msgs in scanned.items():
-                raw[topic], log[topic], seq[topic] = msgs.data, msgs.log_ns, msgs.order
-                count += len(msgs.data)
+            for found in scanned:
+                for topic, msgs in found.items():
+                    segments[topic].append((msgs.buffer,
+                                            np.array(msgs.offsets, dtype=np.int64),
+                                            np.array(msgs.lengths, dtype=np.int64),
+                                            msgs.log_ns, msgs.order))
+                    count += len(msgs.offsets)
     # The needed fields are read from the serialized bytes, all messages of a topic at once
-    # (eval.cdr.columns): the layouts are the contract's, checked above; full deserialization
-    # would cost more than the filter.
+    # (eval.cdr.columns_at): the layouts are the contract's, checked above; full
+    # deserialization would cost more than the filter.
+    seq: dict[str, list[int]] = {t: [o for s in segments[t] for o in s[4]] for t in used}
+    present = {t for t in used if seq[t]}
 
     def decode(topic: str, layout: Any) -> tuple[IntArray, FloatArray, IntArray]:
-        try:
-            stamps, values = cdr.columns(raw[topic], layout)
-        except cdr.ColumnError as err:
-            raise BagError(f'{path}: cannot decode a message on {topic} at '
-                           f'{log[topic][err.index]} ns: {err}') from err
-        return stamps, values, np.array(log[topic], dtype=np.int64)
+        stamps, values = [], []
+        for base, offsets, lengths, logs, _ in segments[topic]:
+            try:
+                s, v = cdr.columns_at(base, offsets, lengths, layout)
+            except cdr.ColumnError as err:
+                raise BagError(f'{path}: cannot decode a message on {topic} at '
+                               f'{logs[err.index]} ns: {err}') from err
+            stamps.append(s)
+            values.append(v)
+        return (np.concatenate(stamps), np.concatenate(values),
+                np.array([t for s_ in segments[topic] for t in s_[3]], dtype=np.int64))
 
     parts: list[tuple[IntArray, int, int, IntArray, FloatArray, FloatArray]] = []
     order: list[IntArray] = []
     for topic, robot in (('/local/odom', Robot.LOCAL), ('/target/odom', Robot.TARGET)):
-        if raw[topic]:
+        if topic in present:
             stamps, v, t_log = decode(topic, cdr.odometry_layout)
             var = v[:, 4:8].copy()
             var[~np.any(var != 0.0, axis=1)] = math.nan  # no variance in the message
             parts.append((t_log, ODOMETRY, int(robot), stamps, v[:, :4], var))
             order.append(np.array(seq[topic], dtype=np.int64))
     for topic, kind in ((sighting_topic, SIGHTING), (RECIPROCAL_TOPIC, RECIPROCAL)):
-        if raw[topic]:
+        if topic in present:
             stamps, v, t_log = decode(topic, cdr.vector3_stamped_layout)
             parts.append((t_log, kind, -1, stamps, v,
                           np.full((stamps.size, 4), math.nan)))
@@ -128,11 +148,11 @@ def load_bag(path: str | os.PathLike[str], model: MeasurementModel) -> BagData:
     # the bag's order: by log time, ties in file order (as rosbags reads it)
     log_all = np.concatenate([p[0] for p in parts])
     rank = np.empty(log_all.size, dtype=np.int64)
-    rank[np.lexsort((np.concatenate(order), log_all))] = np.arange(log_all.size)
+    rank[mcap.merge_order(log_all, np.concatenate(order))] = np.arange(log_all.size)
     bounds = np.cumsum([0] + [p[0].size for p in parts])
     inputs = merge_inputs(parts, model, [rank[a:b] for a, b in zip(bounds[:-1], bounds[1:])])
     truth_ns, truth = np.zeros(0, dtype=np.int64), np.zeros((0, 4))
-    if raw[TRUTH_TOPIC]:
+    if TRUTH_TOPIC in present:
         stamps, pose, _ = decode(TRUTH_TOPIC, cdr.pose_stamped_layout)
         by_stamp = np.argsort(stamps, kind='stable')
         qx, qy, qz, qw = pose[:, 3], pose[:, 4], pose[:, 5], pose[:, 6]

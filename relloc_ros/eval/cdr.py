@@ -12,9 +12,13 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 import struct
+from typing import Any, cast, TypeVar
 
+import numba
 import numpy as np
 import numpy.typing as npt
+
+F = TypeVar('F', bound=Callable[..., Any])
 
 _HEADER = struct.Struct('<iI')
 _U32 = struct.Struct('<I')
@@ -115,42 +119,107 @@ def columns(datas: Sequence[bytes], layout_of: Callable[[bytes | memoryview], La
             ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]:
     """Read many messages of one type at once: (stamps ns (N,), doubles (N, m)).
 
-    Messages of equal length whose string lengths agree share one layout (that of the first
-    of them), so their fields are read for all of them at once from a (count, length) byte
-    array; a group whose strings differ is read message by message. Equal to reading each
-    message with its reader (a test checks it).
+    The messages are laid end to end and read with :func:`columns_at`.
 
     Raises:
         ColumnError: a message does not decode (its index in datas is given).
     """
-    n = len(datas)
-    lengths = np.fromiter((len(d) for d in datas), dtype=np.int64, count=n)
+    lengths = np.fromiter((len(d) for d in datas), dtype=np.int64, count=len(datas))
+    offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+    return columns_at(np.frombuffer(b''.join(datas), dtype=np.uint8), offsets, lengths,
+                      layout_of)
+
+
+def columns_at(base: npt.NDArray[np.uint8], offsets: npt.NDArray[np.int64],
+               lengths: npt.NDArray[np.int64],
+               layout_of: Callable[[bytes | memoryview], Layout]
+               ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]:
+    """Read N messages of one type lying in a buffer: (stamps ns (N,), doubles (N, m)).
+
+    Message k is ``base[offsets[k]:offsets[k] + lengths[k]]``. Messages of equal length whose
+    encapsulation and string lengths agree share one layout (that of the first of them), so
+    only their stamps and the doubles are read, for all of them at once (:func:`_gather`,
+    compiled: no copy of the messages); a group whose strings differ is read message by
+    message. Equal to reading each message with its reader (a test checks it).
+
+    Raises:
+        ColumnError: a message does not decode (its index is given).
+    """
+    n = int(offsets.size)
     stamps = np.empty(n, dtype=np.int64)
     values: npt.NDArray[np.float64] | None = None
     for size in np.unique(lengths):
         idx = np.flatnonzero(lengths == size)
+        first = int(idx[0])
         try:
-            layout = layout_of(datas[int(idx[0])])
+            layout = layout_of(base[offsets[first]:offsets[first] + size].tobytes())
         except (CdrError, struct.error) as err:
-            raise ColumnError(int(idx[0]), err) from err
+            raise ColumnError(first, err) from err
         if values is None:
             values = np.empty((n, len(layout[1])))
-        buf = np.frombuffer(b''.join([datas[int(i)] for i in idx]), dtype=np.uint8)
-        buf = buf.reshape(idx.size, int(size))
-        checked = [slice(0, 2)] + [slice(o, o + 4) for o in layout[0]]
-        if all(np.array_equal(buf[:, c], np.broadcast_to(buf[0, c], buf[:, c].shape))
-               for c in checked) and (not layout[1] or layout[1][-1] + 8 <= size):
-            sec = np.ascontiguousarray(buf[:, 4:8]).view('<i4').ravel()
-            nsec = np.ascontiguousarray(buf[:, 8:12]).view('<u4').ravel()
-            stamps[idx] = sec.astype(np.int64) * 1_000_000_000 + nsec.astype(np.int64)
-            for k, o in enumerate(layout[1]):
-                values[idx, k] = np.ascontiguousarray(buf[:, o:o + 8]).view('<f8').ravel()
+        at = np.ascontiguousarray(offsets[idx])
+        # the 2 encapsulation bytes and the string lengths (4 bytes each) as in the first
+        checks = np.array([0, *layout[0]], dtype=np.int64)
+        fits = not layout[1] or layout[1][-1] + 8 <= size
+        if fits and _same_words(base, at, checks):
+            doubles = np.empty((idx.size, len(layout[1])))
+            _gather(base, at, np.array(layout[1], dtype=np.int64), doubles)
+            stamps[idx] = _stamps(base, at)
+            values[idx] = doubles
             continue
         for i in map(int, idx):  # strings of different lengths: one by one
+            data = base[offsets[i]:offsets[i] + lengths[i]].tobytes()
             try:
-                s, v = _read(datas[i], layout_of(datas[i]))
+                s, v = _read(data, layout_of(data))
             except (CdrError, struct.error) as err:
                 raise ColumnError(i, err) from err
             stamps[i] = s
             values[i] = v
     return stamps, np.zeros((0, 0)) if values is None else values
+
+
+def _jit(f: F) -> F:
+    return cast(F, numba.njit(cache=True, nogil=True)(f))
+
+
+@_jit
+def _gather(base: npt.NDArray[np.uint8], at: npt.NDArray[np.int64],
+            fields: npt.NDArray[np.int64], out: npt.NDArray[np.float64]) -> None:
+    """Set out[k, j] to the little-endian double at base[at[k] + fields[j]]."""
+    word = np.empty(1, dtype=np.float64)
+    raw = word.view(np.uint8)
+    for k in range(at.shape[0]):
+        for j in range(fields.shape[0]):
+            o = at[k] + fields[j]
+            for b in range(8):
+                raw[b] = base[o + b]
+            out[k, j] = word[0]
+
+
+@_jit
+def _stamps(base: npt.NDArray[np.uint8], at: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
+    """Return the header stamps (int32 sec, uint32 nanosec at bytes 4..12) in ns."""
+    out = np.empty(at.shape[0], dtype=np.int64)
+    for k in range(at.shape[0]):
+        o = at[k]
+        sec = np.int64(base[o + 4]) | (np.int64(base[o + 5]) << 8) | \
+            (np.int64(base[o + 6]) << 16) | (np.int64(base[o + 7]) << 24)
+        if sec >= 2 ** 31:
+            sec -= 2 ** 32
+        nsec = np.int64(base[o + 8]) | (np.int64(base[o + 9]) << 8) | \
+            (np.int64(base[o + 10]) << 16) | (np.int64(base[o + 11]) << 24)
+        out[k] = sec * 1_000_000_000 + nsec
+    return out
+
+
+@_jit
+def _same_words(base: npt.NDArray[np.uint8], at: npt.NDArray[np.int64],
+                checks: npt.NDArray[np.int64]) -> bool:
+    """Tell whether every message has the first one's bytes at checks (2 at 0, else 4)."""
+    for c in range(checks.shape[0]):
+        width = 2 if c == 0 else 4
+        for k in range(1, at.shape[0]):
+            for b in range(width):
+                if base[at[k] + checks[c] + b] != base[at[0] + checks[c] + b]:
+                    return False
+    return True

@@ -6,8 +6,8 @@ once (MCAP format v0, https://mcap.dev/spec) and hands back, per topic, the log 
 bytes. It handles what rosbag2 and rosbags write: Schema, Channel and Message records at the top
 level or inside Chunks; a Chunk whose compression is not '' makes :func:`scan` return None (the
 caller then reads with rosbags, which reads compressed bags where its decompressor is
-installed). The messages come in log-time order, ties in file order, as rosbags yields them
-(a test compares the two on every shipped bag).
+installed). Ordered by log time, ties in file order (:func:`merge_order`), the messages are
+what rosbags yields, in its order (a test compares the two on every shipped bag).
 
 Record: opcode (uint8), length (uint64), content. Strings are a uint32 length and UTF-8 bytes.
 Chunk content: message_start_time, message_end_time, uncompressed_size (uint64 each),
@@ -19,11 +19,17 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 import dataclasses
+import mmap
 import os
 from pathlib import Path
 import struct
+from typing import Union
 
 import numpy as np
+import numpy.typing as npt
+
+#: What the record walk reads from: a memory-mapped file or bytes.
+Buffer = Union[mmap.mmap, bytes]
 
 MAGIC = b'\x89MCAP0\r\n'
 _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK, _OP_DATA_END = 0x04, 0x05, 0x06, 0x0F
@@ -40,22 +46,33 @@ class McapError(ValueError):
 
 @dataclasses.dataclass
 class TopicMessages:
-    """One topic's messages: log times (ns), file order, and serialized bytes."""
+    """One topic's messages in one file: log times (ns), file order, where their bytes are.
 
+    ``buffer`` is the whole file (memory-mapped, read-only), message k's serialized bytes are
+    ``buffer[offsets[k]:offsets[k] + lengths[k]]``.
+    """
+
+    buffer: npt.NDArray[np.uint8]
     log_ns: list[int] = dataclasses.field(default_factory=list)
     order: list[int] = dataclasses.field(default_factory=list)
-    data: list[bytes] = dataclasses.field(default_factory=list)
+    offsets: list[int] = dataclasses.field(default_factory=list)
+    lengths: list[int] = dataclasses.field(default_factory=list)
+
+    @property
+    def data(self) -> list[bytes]:
+        """Return the messages' bytes (copies; for tests and small bags)."""
+        return [self.buffer[o:o + n].tobytes() for o, n in zip(self.offsets, self.lengths)]
 
 
-def _string(buf: bytes, pos: int) -> tuple[str, int]:
+def _string(buf: Buffer, pos: int) -> tuple[str, int]:
     (n,) = _U32.unpack_from(buf, pos)
     end = pos + 4 + n
     if end > len(buf):
         raise McapError('string runs past its record')
-    return buf[pos + 4:end].decode(), end
+    return bytes(buf[pos + 4:end]).decode(), end
 
 
-def _records(buf: bytes, start: int, end: int, channels: dict[int, str | None],
+def _records(buf: Buffer, start: int, end: int, channels: dict[int, str | None],
              wanted: dict[str, TopicMessages], counter: list[int]) -> bool:
     """Walk the records in buf[start:end]; False when a chunk is compressed."""
     pos = start
@@ -77,7 +94,8 @@ def _records(buf: bytes, start: int, end: int, channels: dict[int, str | None],
             out = wanted[topic]
             out.log_ns.append(log_ns)
             out.order.append(counter[0])
-            out.data.append(buf[body + 22:pos])
+            out.offsets.append(body + 22)
+            out.lengths.append(pos - body - 22)
         elif op == _OP_CHUNK:
             compression, rec = _string(buf, body + _CHUNK_HEAD)
             if compression:
@@ -95,31 +113,42 @@ def _records(buf: bytes, start: int, end: int, channels: dict[int, str | None],
 
 
 def scan(files: Sequence[str | os.PathLike[str]],
-         topics: Iterable[str]) -> dict[str, TopicMessages] | None:
-    """Return the messages of topics in the MCAP files, each topic in log-time order.
+         topics: Iterable[str]) -> list[dict[str, TopicMessages]] | None:
+    """Find the messages of topics in the MCAP files: per file, per topic, in file order.
+
+    The files are memory-mapped, not read: a message's bytes stay in the page cache until
+    decoded. Across files and chunks the messages come in file order; :func:`merge_order`
+    gives rosbags' (log time, then file order).
 
     Returns None when a chunk is compressed (read those bags with rosbags).
 
     Raises:
         McapError: not an MCAP file, or a truncated or inconsistent one.
     """
-    wanted = {t: TopicMessages() for t in topics}
+    wanted = list(topics)
     counter = [0]
+    out: list[dict[str, TopicMessages]] = []
     for f in files:
-        buf = Path(f).read_bytes()
-        if not buf.startswith(MAGIC):
+        with open(f, 'rb') as handle:
+            try:
+                mapped = mmap.mmap(handle.fileno(), 0, access=mmap.ACCESS_READ)
+            except ValueError as err:  # an empty file
+                raise McapError(f'{f}: not an MCAP file ({err})') from err
+        if mapped[:len(MAGIC)] != MAGIC:
             raise McapError(f'{f}: not an MCAP file')
+        base = np.frombuffer(mapped, dtype=np.uint8)
+        found = {t: TopicMessages(base) for t in wanted}
         channels: dict[int, str | None] = {}
-        if not _records(buf, len(MAGIC), len(buf), channels, wanted, counter):
+        if not _records(mapped, len(MAGIC), len(mapped), channels, found, counter):
             return None
-    for msgs in wanted.values():
-        log = np.array(msgs.log_ns, dtype=np.int64)
-        if log.size > 1 and np.any(np.diff(log) < 0):  # chunks out of time order
-            idx = np.lexsort((np.array(msgs.order), log))
-            msgs.log_ns = [msgs.log_ns[i] for i in idx]
-            msgs.order = [msgs.order[i] for i in idx]
-            msgs.data = [msgs.data[i] for i in idx]
-    return wanted
+        out.append(found)
+    return out
+
+
+def merge_order(log_ns: npt.NDArray[np.int64],
+                order: npt.NDArray[np.int64]) -> npt.NDArray[np.intp]:
+    """Return the permutation into log-time order, ties in file order (as rosbags reads)."""
+    return np.lexsort((order, log_ns))
 
 
 def bag_files(path: str | os.PathLike[str]) -> list[Path] | None:

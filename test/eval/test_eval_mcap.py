@@ -25,7 +25,7 @@ def test_scan_yields_what_rosbags_yields_in_the_same_order(bag: str) -> None:
     assert files is not None
     scanned = mcap.scan(files, topics)
     assert scanned is not None
-    rows = sorted(((t, o, topic, bytes(d)) for topic, m in scanned.items()
+    rows = sorted(((t, o, topic, d) for found in scanned for topic, m in found.items()
                    for t, o, d in zip(m.log_ns, m.order, m.data)), key=lambda r: r[:2])
     assert [(topic, t, d) for t, _, topic, d in rows] == ref
 
