@@ -53,6 +53,14 @@ sim_node:
     # Start the run only once local/odom has this many matched subscriptions.
     # Allowed: 0 to 1000. Default: 0.
     wait_for_subscribers: 0
+    # With a value > 0 the node is the clock: it publishes /clock itself, one odometry period of
+    # simulated time per step, at this many simulated seconds per wall second (the achieved speed
+    # is logged at the end); 0 follows the node's own clock.
+    # Allowed: >= 0; > 0 needs use_sim_time false. Default: 0.0.
+    clock_speed: 0.0
+    # Time (s) of /clock at the start of the run, when clock_speed > 0.
+    # Allowed: 0.001 to 1000000000.0. Default: 1000.0.
+    clock_start: 1000.0
     # Body frame of the local robot (sightings, truth).
     # Default: base_link.
     local_frame: base_link

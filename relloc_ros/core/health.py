@@ -29,8 +29,9 @@ Levels (:class:`Level`, the DiagnosticStatus byte values), thresholds
            than :data:`NOT_REFUSALS`) since the previous report
     OK     otherwise
 Rates are arrivals per second over the last :data:`RATE_WINDOW_S` seconds (node clock). A
-tick is missed when its wall-time gap to the previous tick exceeds :data:`MISSED_TICK_FACTOR`
-timer periods (not counted on sim time, whose rate is not the wall's).
+tick is missed when its gap to the previous tick exceeds :data:`MISSED_TICK_FACTOR` timer
+periods: of wall time, or on sim time of the node clock (a fast /clock whose messages the
+timer cannot follow; a clock that is held fires no tick, so it counts nothing).
 """
 from __future__ import annotations
 
@@ -53,8 +54,12 @@ RATE_WINDOW_S = 5.0
 SIGHTING_TIMEOUT_FACTOR = 10.0
 #: A tick whose wall-time gap exceeds this many timer periods is missed.
 MISSED_TICK_FACTOR = 1.5
-#: Counters that are not refusals.
-NOT_REFUSALS = frozenset({'accepted_sighting', 'initialized'})
+#: Counters that are not refusals: accepted and starting sightings, the history replays of
+#: inputs that arrived after later-stamped ones (core.estimator), restarts, ~/set_pose.
+NOT_REFUSALS = frozenset({'accepted_sighting', 'initialized', 'replayed', 'reinitialized',
+                          'set_state'})
+#: Of those, the ones reported as values of their own.
+EVENTS = ('replayed', 'reinitialized', 'set_state')
 #: The odometry topics and the label of all sightings, as reported.
 ODOMETRY_TOPICS = ('local/odom', 'target/odom')
 SIGHTINGS = 'sightings'
@@ -138,7 +143,7 @@ class HealthMonitor:
         self._arrivals: dict[str, deque[int]] = {
             t: deque() for t in (*ODOMETRY_TOPICS, SIGHTINGS)}
         self._last_keys: dict[str, bytes] = {}
-        self._last_wall_ns: int | None = None
+        self._last_wall_ns: int | None = None  # of the clock ticks are timed on
         self._reported_refusals = 0
         self.restart(start_ns)
 
@@ -198,12 +203,19 @@ class HealthMonitor:
         while arrivals and arrivals[0] < horizon:
             arrivals.popleft()
 
-    def tick(self, wall_ns: int) -> bool:
-        """Record a timer tick at steady-clock time wall_ns; return whether ticks were missed."""
-        last, self._last_wall_ns = self._last_wall_ns, wall_ns
-        if self._sim_time or last is None:
+    def tick(self, wall_ns: int, now_ns: int | None = None) -> bool:
+        """Record a timer tick; return whether ticks were missed before it.
+
+        Args:
+            wall_ns: steady-clock time of the tick.
+            now_ns: node-clock time of the tick; on sim time the gap is taken on it (without
+                it a sim-time tick counts nothing).
+        """
+        t = (now_ns if self._sim_time else wall_ns)
+        last, self._last_wall_ns = self._last_wall_ns, t
+        if t is None or last is None or (self._sim_time and t <= last):
             return False
-        if wall_ns - last > MISSED_TICK_FACTOR * self._period_ns:
+        if t - last > MISSED_TICK_FACTOR * self._period_ns:
             self.missed_ticks += 1
             return True
         return False
@@ -261,6 +273,8 @@ class HealthMonitor:
         values.append(('accepted sightings', str(counters.get('accepted_sighting', 0))))
         for reason in sorted(set(KNOWN_REASONS) | set(refusals)):
             values.append((reason, str(refusals.get(reason, 0))))
+        for event in EVENTS:  # counted, not refusals
+            values.append((event, str(counters.get(event, 0))))
         last = self._last[SIGHTINGS]
         values.append(('time since last sighting (s)',
                        'never' if last is None else f'{(now_ns - last) / _NS:.3f}'))

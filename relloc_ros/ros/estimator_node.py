@@ -192,7 +192,11 @@ class EstimatorNode(Node):
 
     def _on_tick(self) -> None:
         now = self._now()
-        if self.health.tick(time.monotonic_ns()):
+        if now == self._last_tick_ns:
+            # The clock has not moved since the last tick (sim time: the timer fired again
+            # before the next /clock): there is nothing new to estimate or to publish.
+            return
+        if self.health.tick(time.monotonic_ns(), now):
             self._warn('missed_tick', f'tick late: {self.health.missed_ticks} missed so far')
         if self._last_tick_ns is not None and now < self._last_tick_ns:
             # The clock went back (a bag loop, a restarted simulation): everything buffered

@@ -138,6 +138,13 @@ SIM_PARAMETERS: dict[str, tuple[Any, FieldDoc]] = {
         constraints="'stop' or 'hold'")),
     'wait_for_subscribers': (0, FieldDoc(
         'Start the run only once local/odom has this many matched subscriptions.', (0, 1000))),
+    'clock_speed': (0.0, FieldDoc(
+        'With a value > 0 the node is the clock: it publishes /clock itself, one odometry period '
+        'of simulated time per step, at this many simulated seconds per wall second (the '
+        "achieved speed is logged at the end); 0 follows the node's own clock.",
+        (0.0, 10000.0), '>= 0; > 0 needs use_sim_time false')),
+    'clock_start': (1000.0, FieldDoc(
+        'Time (s) of /clock at the start of the run, when clock_speed > 0.', (0.001, 1e9))),
     'local_frame': ('base_link', FieldDoc('Body frame of the local robot (sightings, truth).')),
     'target_frame': ('target_base_link', FieldDoc('Body frame of the target robot.')),
     'odom_frame': ('odom', FieldDoc('frame_id of both odometry messages.')),

@@ -5,14 +5,25 @@ Publishes (reliable)
     range_bearing                  geometry_msgs/Vector3Stamped (range, azimuth, elevation)
     relative_position              geometry_msgs/PointStamped
     ground_truth/relative_pose     geometry_msgs/PoseStamped
+    /clock                         rosgraph_msgs/Clock (only with clock_speed > 0)
 
 The whole run is simulated at start (relloc_ros.sim, seeded); a timer at the odometry rate on
 the node clock then publishes every message whose time has come, stamped with the start time
 plus its simulated time. With ``use_sim_time`` it follows /clock.
+
+With ``clock_speed`` > 0 the node is the clock instead (for nodes with ``use_sim_time``, e.g. a
+soak test an hour long): a wall timer advances the simulated time by one odometry period per
+step, ``clock_speed`` simulated seconds per wall second, and publishes each step's messages,
+then /clock at the step's time, so a subscriber's tick at that time can have them. Until
+``wait_for_subscribers`` is met /clock is held at ``clock_start``, where the run then starts.
+A step that falls behind is not made up (rcl skips the missed timer periods): the run slows
+down rather than leap in time, and the achieved speed is logged at the end. With on_end 'hold'
+the clock keeps running after the last message.
 """
 from __future__ import annotations
 
 import sys
+import time
 from typing import Any
 
 from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped
@@ -25,6 +36,7 @@ from relloc_ros.core.errors import ConfigError
 from relloc_ros.ros.params import ParameterError, sim_parameters
 from relloc_ros.ros.run import run_node
 from relloc_ros.sim import SimConfig, SimResult, simulate, VelocitySchedule
+from rosgraph_msgs.msg import Clock
 
 
 def schedule_from(params: dict[str, Any]) -> VelocitySchedule:
@@ -83,12 +95,22 @@ class SimNode(Node):
                                 np.random.default_rng(p['seed']))
         except ConfigError as err:
             raise ParameterError(f'parameter {err}') from err
+        clock_speed = float(p['clock_speed'])
+        if clock_speed > 0.0 and self.get_parameter('use_sim_time').value:
+            raise ParameterError("parameter 'clock_speed': > 0 makes this node the clock; "
+                                 'use_sim_time must then be false')
         self._p = p
         self._stamps, self._kinds, self._rows = message_plan(self.sim)
         self._next = 0
         self._t0: int | None = None
         self.finished = False
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self._clock_pub = None
+        if clock_speed > 0.0:
+            self._clock_pub = self.create_publisher(Clock, '/clock', qos)
+            self._clock_ns = int(round(p['clock_start'] * 1e9))
+            self._step_ns = int(round(1e9 / p['odom_rate']))
+            self._wall0 = 0.0
         self._pubs = {
             _LOCAL: self.create_publisher(Odometry, 'local/odom', qos),
             _TARGET: self.create_publisher(Odometry, 'target/odom', qos),
@@ -96,9 +118,15 @@ class SimNode(Node):
             _POS: self.create_publisher(PointStamped, 'relative_position', qos),
             _TRUTH: self.create_publisher(PoseStamped, 'ground_truth/relative_pose', qos),
         }
-        self._timer = self.create_timer(1.0 / p['odom_rate'], self._on_tick)
+        if self._clock_pub is None:
+            self._timer = self.create_timer(1.0 / p['odom_rate'], self._on_tick)
+        else:
+            self._timer = self.create_timer(1.0 / (p['odom_rate'] * clock_speed),
+                                            self._on_clock_step)
         self.get_logger().info(f"simulating {p['scenario']} for {p['duration']:g} s "
-                               f"(seed {p['seed']}), {self._stamps.size} messages")
+                               f"(seed {p['seed']}), {self._stamps.size} messages"
+                               + (f', publishing /clock at {clock_speed:g}x from '
+                                  f"{p['clock_start']:g} s" if self._clock_pub else ''))
 
     @property
     def stop_at_end(self) -> bool:
@@ -123,11 +151,32 @@ class SimNode(Node):
         if now == 0:
             return  # sim time before the first /clock message
         if self._t0 is None:
-            matched = self._pubs[_LOCAL].get_subscription_count()
-            if matched < self._p['wait_for_subscribers']:
+            if not self._subscribed():
                 return
             self._t0 = now
-        elapsed = now - self._t0
+        self._publish_due(now - self._t0)
+        if self.finished:
+            self._timer.cancel()
+
+    def _on_clock_step(self) -> None:
+        assert self._clock_pub is not None
+        if self._t0 is None:
+            if self._subscribed():
+                self._t0 = self._clock_ns
+                self._wall0 = time.monotonic()
+        elif not self.finished or not self.stop_at_end:
+            self._clock_ns += self._step_ns
+        if self._t0 is not None:
+            self._publish_due(self._clock_ns - self._t0)
+        self._clock_pub.publish(conversions.clock_msg(self._clock_ns))
+
+    def _subscribed(self) -> bool:
+        return bool(self._pubs[_LOCAL].get_subscription_count()
+                    >= self._p['wait_for_subscribers'])
+
+    def _publish_due(self, elapsed: int) -> None:
+        """Publish every message stamped up to ``elapsed`` ns into the run."""
+        assert self._t0 is not None
         n = self._stamps.size
         while self._next < n and self._stamps[self._next] <= elapsed:
             k = self._next
@@ -137,8 +186,13 @@ class SimNode(Node):
             self._next += 1
         if self._next >= n and not self.finished:
             self.finished = True
-            self._timer.cancel()
-            self.get_logger().info(f"run finished ({n} messages); on_end: {self._p['on_end']}")
+            speed = ''
+            if self._clock_pub is not None:
+                wall = time.monotonic() - self._wall0
+                speed = (f"; {self._p['duration']:g} s simulated in {wall:.1f} s wall, speed "
+                         f"{self._p['duration'] / max(wall, 1e-9):.2f}x")
+            self.get_logger().info(f'run finished ({n} messages){speed}; on_end: '
+                                   f"{self._p['on_end']}")
 
 
 def main(args: list[str] | None = None) -> int:

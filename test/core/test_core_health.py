@@ -79,8 +79,21 @@ def test_missed_ticks_only_beyond_one_and_a_half_periods_and_not_on_sim_time() -
     wall = [0, period, 2 * period + 9_000_000, 3 * period + 9_000_000, 5 * period]
     assert [m.tick(w) for w in wall] == [False, False, False, False, True]
     assert m.missed_ticks == 1
-    sim = HealthMonitor(EstimatorConfig(), T0, sim_time=True)
-    assert not sim.tick(0) and not sim.tick(10 * S) and sim.missed_ticks == 0
+    sim = HealthMonitor(EstimatorConfig(frequency=50.0), T0, sim_time=True)
+    # on sim time the node clock counts: wall gaps do not, a jump back does not
+    assert not sim.tick(0, T0) and not sim.tick(10 * S, T0 + period) and sim.missed_ticks == 0
+    assert sim.tick(10 * S + 1, T0 + 4 * period) and sim.missed_ticks == 1
+    assert not sim.tick(10 * S + 2, T0) and not sim.tick(10 * S + 3, T0 + period)
+    assert not sim.tick(10 * S + 4) and sim.missed_ticks == 1
+
+
+def test_replays_restarts_and_set_pose_are_not_refusals() -> None:
+    m = monitor()
+    for benign in ('replayed', 'reinitialized', 'set_state', 'accepted_sighting'):
+        level, message, _ = values(m, T0 + S // 2, counters={benign: 5})
+        assert 'refused' not in message, (benign, message)
+    _, message, _ = values(m, T0 + S // 2, counters={'gated_sighting': 1})
+    assert '1 input(s) refused' in message
 
 
 def test_levels_and_thresholds() -> None:

@@ -33,6 +33,10 @@ MAX_DOMAIN_ID = 232
 #: Domain ids for this pytest process: distinct per test, offset by the pid so that two suites
 #: running at once are unlikely to collide.
 _DOMAINS = itertools.count(100 + (os.getpid() % 50) * 2)
+#: Ids never handed out here: the range kept for ad-hoc experiments, where the tests that start
+#: nodes without these fixtures also have fixed ids (test_config_files.py 181 and 182,
+#: test_colcon_build.py 183), which a test sharing them would hear.
+UNRESERVED_DOMAIN_IDS = range(171, 191)
 #: Where the lock files reserving domain ids live.
 LOCK_DIR = Path(tempfile.gettempdir()) / 'relloc_ros_test_domains'
 #: QoS of the client's subscriptions: reliable, deep enough to keep a whole run.
@@ -53,6 +57,8 @@ def reserve_domain_id() -> tuple[int, IO[bytes]]:
     LOCK_DIR.mkdir(exist_ok=True)
     for _ in range(MAX_DOMAIN_ID + 1):
         domain_id = next_domain_id()
+        if domain_id in UNRESERVED_DOMAIN_IDS:
+            continue
         lock = open(LOCK_DIR / f'{domain_id}.lock', 'wb')
         try:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -108,11 +114,15 @@ class RosClient:
                 raise AssertionError(f'timed out after {timeout:g} s waiting for {what}')
             self.executor.spin_once(timeout_sec=0.05)
 
+    def subscribe(self, msg_type: Any, topic: str, callback: Callable[[Any], None],
+                  qos: QoSProfile | None = None) -> Any:
+        """Subscribe a callback to a topic (reliable, deep queue by default); return the handle."""
+        return self.node.create_subscription(msg_type, topic, callback, qos or RELIABLE_DEEP)
+
     def collect(self, msg_type: Any, topic: str, qos: QoSProfile | None = None) -> Received:
         """Subscribe to a topic (reliable, deep queue by default); return the growing list."""
         received = Received()
-        received.subscription = self.node.create_subscription(msg_type, topic, received.append,
-                                                              qos or RELIABLE_DEEP)
+        received.subscription = self.subscribe(msg_type, topic, received.append, qos)
         return received
 
     def wait_publisher(self, received: Received, timeout: float = 15.0) -> None:

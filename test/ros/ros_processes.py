@@ -2,17 +2,30 @@
 
 Shared by test/ros/conftest.py and the tests that start ``relloc`` tools; its own module (not
 conftest) so that test files can import it.
+
+Fast DDS shared-memory files (for the crash test, which kills a node on purpose): each
+participant makes a segment ``/dev/shm/fastrtps_<16 hex>`` and ports ``fastrtps_port<N>`` (with
+``sem.fastrtps_port<N>_mutex``), each with a lock file ``<name>_el`` (or ``_sl``) that its
+owner holds an flock on while it lives. Which files are a process's is therefore read from
+/proc/locks (the pid holding each lock file's inode); once that process is dead, a lock file
+nobody holds marks a zombie, as ``fastdds shm clean`` decides it.
 """
 from __future__ import annotations
 
+import fcntl
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
 
 #: Seconds a process gets to exit after SIGINT, then after SIGTERM.
 STOP_TIMEOUT_S = 5.0
+#: Where Fast DDS keeps its shared-memory files on Linux.
+SHM_DIR = Path('/dev/shm')
+#: Lock files of Fast DDS segments and ports.
+_SHM_LOCK = re.compile(r'^fastrtps_(port\d{1,5}|[0-9a-z]{16})_(el|sl)$')
 
 
 def ros_env(domain_id: int) -> dict[str, str]:
@@ -63,6 +76,20 @@ class RosProcess:
         """Wait for it to exit by itself; return its code (TimeoutExpired after timeout)."""
         return self.popen.wait(timeout=timeout)
 
+    @property
+    def pid(self) -> int:
+        """Process id."""
+        return self.popen.pid
+
+    def crash(self) -> int:
+        """Kill it with SIGKILL, as a crash would, and reap it; return its exit code.
+
+        Only for tests that simulate a crash: the process leaves its Fast DDS files in
+        /dev/shm (see :func:`fastdds_lock_files` and :func:`remove_zombie_fastdds_files`).
+        """
+        self.popen.send_signal(signal.SIGKILL)
+        return self.popen.wait(timeout=STOP_TIMEOUT_S)
+
     def stop(self) -> int:
         """Stop it with SIGINT, SIGTERM if it ignores that, SIGKILL as the last resort."""
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
@@ -79,3 +106,74 @@ class RosProcess:
         """Describe it for a failure message: command, exit code, output."""
         return (f'$ {" ".join(self.command)}\n(exit code {self.returncode})\n'
                 f'{self.output()}')
+
+
+def _flock_holders() -> dict[tuple[int, int, int], set[int]]:
+    """(major, minor, inode) -> pids holding an flock on that file, from /proc/locks."""
+    holders: dict[tuple[int, int, int], set[int]] = {}
+    for line in Path('/proc/locks').read_text().splitlines():
+        fields = line.split()
+        if '->' in fields:  # a waiter, not a holder
+            continue
+        # "1: FLOCK  ADVISORY  WRITE 1234 00:1c:5678 0 EOF" (device numbers in hex)
+        if len(fields) >= 6 and fields[1] == 'FLOCK':
+            major, minor, inode = fields[5].split(':')
+            key = (int(major, 16), int(minor, 16), int(inode))
+            holders.setdefault(key, set()).add(int(fields[4]))
+    return holders
+
+
+def _file_key(stat: os.stat_result) -> tuple[int, int, int]:
+    return os.major(stat.st_dev), os.minor(stat.st_dev), stat.st_ino
+
+
+def fastdds_lock_files(pid: int) -> set[Path]:
+    """Return the Fast DDS lock files in SHM_DIR on which process pid holds an flock."""
+    holders = _flock_holders()
+    return {Path(entry.path) for entry in os.scandir(SHM_DIR)
+            if _SHM_LOCK.match(entry.name)
+            and pid in holders.get(_file_key(entry.stat()), set())}
+
+
+def fastdds_lock_holders(lock_file: Path) -> set[int]:
+    """Return the pids holding an flock on a lock file (none when it is free or gone)."""
+    try:
+        key = _file_key(lock_file.stat())
+    except FileNotFoundError:
+        return set()
+    return _flock_holders().get(key, set())
+
+
+def fastdds_files_of(lock_file: Path) -> list[Path]:
+    """Return the files a Fast DDS lock file stands for: its segment or port, the lock, a mutex."""
+    base = lock_file.with_name(lock_file.name[:-3])
+    files = [base, lock_file]
+    if base.name.startswith('fastrtps_port'):
+        files.append(base.with_name(f'sem.{base.name}_mutex'))
+    return files
+
+
+def remove_zombie_fastdds_files(lock_files: set[Path]) -> list[Path]:
+    """Remove the files of each lock file that no live process holds; return those removed.
+
+    The lock is taken (non-blocking) and held while the files go, so a lock file still held, or
+    taken again by a new participant that reuses a port, keeps its files.
+    """
+    removed: list[Path] = []
+    for lock_file in sorted(lock_files):
+        try:
+            handle = open(lock_file, 'rb')
+        except FileNotFoundError:
+            continue
+        with handle:
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                continue  # alive: held by its owner (or reused by a new one)
+            for path in fastdds_files_of(lock_file):
+                try:
+                    path.unlink()
+                    removed.append(path)
+                except FileNotFoundError:
+                    pass
+    return removed

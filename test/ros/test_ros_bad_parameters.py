@@ -30,10 +30,20 @@ def test_bad_parameter_exits_with_a_message(override, fragments, ros_process):
         assert fragment in message[0], f'{fragment!r} missing from {message[0]!r}'
 
 
+BAD_SIM = [
+    # (parameter overrides, fragments the message must contain)
+    (['on_end:=loop'], ["sim_node: parameter 'on_end'", "'stop', 'hold'"]),
+    (['clock_speed:=5.0', 'use_sim_time:=true'],
+     ["sim_node: parameter 'clock_speed'", 'use_sim_time must then be false']),
+]
+
+
 @pytest.mark.ros
-def test_bad_sim_parameter_exits_with_a_message(ros_process):
-    proc = ros_process('sim_node', '-p', 'on_end:=loop')
+@pytest.mark.parametrize(('overrides', 'fragments'), BAD_SIM, ids=[b[0][0] for b in BAD_SIM])
+def test_bad_sim_parameter_exits_with_a_message(overrides, fragments, ros_process):
+    proc = ros_process('sim_node', *[a for o in overrides for a in ('-p', o)])
     assert proc.wait(timeout=EXIT_TIMEOUT_S) == 1
     output = proc.output()
     assert 'Traceback' not in output
-    assert "sim_node: parameter 'on_end'" in output and "'stop', 'hold'" in output
+    for fragment in fragments:
+        assert fragment in output, f'{fragment!r} missing from {output!r}'

@@ -1,13 +1,16 @@
 """use_sim_time: the estimator's timer runs on /clock, published here at twice the wall rate.
 
 Its estimates are stamped with the published clock, never ahead of it; when the clock stops,
-so do the estimates; when it moves again, they resume.
+so do the estimates; when it moves again, they resume. And sim_node as the clock
+(``clock_speed``): /clock held at ``clock_start`` until the run starts, then one odometry period
+per step, every message published stamped at a time the clock reaches.
 """
 from __future__ import annotations
 
 from pathlib import Path
 
 from geometry_msgs.msg import PoseWithCovarianceStamped
+from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -119,3 +122,23 @@ def test_a_forward_clock_jump_resets_and_the_estimate_returns(
     after = [x for s, x in stamps if s >= before]
     assert after, 'no estimate after the jump'
     np.testing.assert_allclose(after[-1][:3], TARGET, atol=0.1)
+
+
+@pytest.mark.ros
+def test_sim_node_as_the_clock(ros_client, ros_process):
+    clock = ros_client.collect(Clock, '/clock')
+    odometry = ros_client.collect(Odometry, 'local/odom')
+    duration, rate = 2.0, 50.0
+    start_ns, step_ns = 1000 * 10 ** 9, int(1e9 / rate)
+    sim = ros_process('sim_node', '-p', f'duration:={duration}', '-p', f'odom_rate:={rate}',
+                      '-p', 'clock_speed:=4.0', '-p', 'wait_for_subscribers:=1')
+    ros_client.spin_until(lambda: sim.returncode is not None, 30.0, 'the end of the run')
+    assert sim.returncode == 0 and 'Traceback' not in sim.output()
+    ros_client.spin_for(0.2)
+    times = np.array([conversions.stamp_to_ns(m.clock) for m in clock], dtype=np.int64)
+    stamps = np.array([conversions.stamp_to_ns(m.header.stamp) for m in odometry])
+    assert times[0] == start_ns, 'the clock does not start at clock_start'
+    assert set(np.diff(times).tolist()) <= {0, step_ns}, 'the clock moves by other steps'
+    assert times[-1] == start_ns + int(duration * 1e9)
+    np.testing.assert_array_equal(stamps, start_ns + step_ns * np.arange(stamps.size))
+    assert stamps.size == int(duration * rate) + 1, 'odometry lost or missing'

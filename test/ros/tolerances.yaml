@@ -40,3 +40,80 @@ sim_time:
   # How far (sim s) an estimate's stamp may trail the latest /clock when it arrives here: one
   # clock step (0.02 s) at most plus delivery; observed 0.0 to 0.04 s over 12 runs.
   max_lag: 0.1
+
+# test_ros_soak.py: a long run on a fast clock. sim_node is the clock (clock_speed) and the
+# estimator runs on it (use_sim_time).
+soak:
+  # Simulated seconds of the CI run; the environment variable RELLOC_SOAK_S overrides it
+  # (RELLOC_SOAK_S=3600 for the full hour).
+  duration: 180.0
+  # sim_node's target speed (simulated s per wall s; RELLOC_SOAK_SPEED overrides it), odometry
+  # rate (Hz) and seed. What the estimator keeps up with depends on the machine: on 2 shared
+  # cores at 3.6x it took every sighting and 99.5% of the odometry; at 6x it dropped 4% of the
+  # odometry and 7 sightings came too late; at 15x it lost half its inputs and the error grew
+  # to 1-2 m. 5x (reached: about 4.5x) keeps a margin.
+  clock_speed: 5.0
+  odom_rate: 50.0
+  seed: 0
+  # Filter and model, and the end_to_end case whose tolerances the final error must meet. The
+  # position model: range-bearing errors grow with the range, and the permanent scenario's
+  # target drifts away over an hour (to 15 m with seed 0; the core's range-bearing RMSE goes
+  # from 0.06 m in the first tenth to 0.14 m in the last, the position model's stays 0.085-0.093).
+  case: iekf-position
+  # Slower than this (simulated s per wall s) and the test times out.
+  min_speed: 1.0
+  # VmRSS of the estimator, sampled every rss_period wall seconds: after warm_up simulated
+  # seconds it never exceeds its first value after the warm-up by more than rss_growth.
+  rss_period: 1.0
+  warm_up: 60.0
+  rss_growth: 0.10
+  # The final error: RMSE over the last final_window simulated seconds.
+  final_window: 30.0
+  # An estimate stamp gap above this many timer periods counts as a missed tick.
+  missed_tick_factor: 1.5
+
+# test_ros_out_of_order.py: one simulated run (sim_node is the clock), its sightings relayed by
+# the test client to two estimators on that clock: in stamp order, and each held for a random
+# delay (in simulated time), so they arrive out of order and up to nearly history_length late.
+out_of_order:
+  duration: 40.0        # simulated s
+  clock_speed: 1.5      # simulated s per wall s
+  odom_rate: 50.0       # Hz: one /clock step (20 ms) per estimator tick
+  seed: 0               # the sim's noise
+  delay_seed: 1         # the relay's delays
+  case: iekf-position   # filter and model; end_to_end.cases[case] bounds the in-order RMSE
+  history_length: 2.0   # s, the estimator's (its default)
+  # Delays are uniform in [0, history_length - delay_margin): the margin covers the relay's
+  # clock step, one estimator tick and the relay falling behind the clock (this client stalls
+  # on a loaded machine: with a margin of 0.1 s one sighting in 800 once arrived more than
+  # history_length late and was dropped as stale, not replayed).
+  delay_margin: 0.4
+  # Once every held sighting is released (and settle s later, so that it has reached the
+  # estimators), both hold the same inputs: their estimates over the following settled_window
+  # s must agree to settled_tolerance (state m / rad, covariance).
+  settle: 0.2
+  settled_window: 1.0
+  settled_tolerance: 1.0e-9
+  # The live estimates cannot hold a sighting still in the relay, so the out-of-order RMSE is
+  # above the in-order one whatever the estimator does (here 1.45-1.55 times, and so is the
+  # core's with the same inputs). Each estimator's position RMSE over the second half must be
+  # within model_tolerance (relative) of the core's (relloc_ros.eval.replay) fed the same inputs
+  # at the times the relay released them: observed within 0.1-0.9%.
+  model_tolerance: 0.05
+
+# test_ros_restart.py: the estimator killed (SIGKILL, a crash) or interrupted (SIGINT) mid-run
+# and started again with the same parameters while sim_node goes on (wall time).
+restart:
+  case: iekf-range_bearing  # the estimator's defaults; end_to_end.cases[case] is the bar
+  duration: 30.0            # s of the sim run
+  kill_after: 8.0           # s into the run (converged after about 2.5 s)
+  down: 1.0                 # s between the stop and the restart
+  back_within: 15.0         # s from the restart to its endpoints and its first estimate
+  # Converged: the RMSE over the last `window` s (position and heading) below the end_to_end
+  # tolerances. After the restart (the first estimate of the new process) within
+  # converge_within s: the core restarted at 6-19 s into this run converged in 2.0-3.7 s.
+  window: 2.0
+  converge_within: 8.0
+  # A killed participant stays in the graph until its lease runs out (Fast DDS: 20 s); the
+  # following run waits up to this long from the kill for it to go.
+  ghost_timeout: 30.0
