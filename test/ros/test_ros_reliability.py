@@ -136,7 +136,11 @@ def test_diagnostics_ok_then_warn_without_sightings_then_error_without_odometry(
     inputs.wait_matched()
     ros_client.wait_publisher(diag.arrays)
 
-    status = diag.wait(lambda s: level(s) == 0, 10.0, 'an OK status',
+    # OK as soon as every stream arrives; the rates (over the last 5 s, or since the start)
+    # then climb to the 20 Hz published.
+    status = diag.wait(lambda s: level(s) == 0
+                       and float(values(s)['local/odom rate (Hz)']) > 5.0, 10.0,
+                       'an OK status with the odometry rate above 5 Hz',
                        during=lambda: inputs.publish(ros_client.now_ns(), P1))
     kv = values(status)
     assert status.hardware_id == 'base_link'
