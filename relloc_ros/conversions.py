@@ -21,11 +21,14 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import struct
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 from relloc_ros.core.estimator import Estimate
+from relloc_ros.eval import cdr
+from relloc_ros.eval.cdr import CdrError  # noqa: F401 (raised by the *_cdr readers)
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -36,6 +39,7 @@ _POSE_INDEX = np.array([0, 1, 2, 5])
 #: Rows/columns of the 6x6 twist covariance that hold vx, vy, vz, wz.
 _TWIST_INDEX = np.array([0, 1, 2, 5])
 _NS = 1_000_000_000
+_U32 = struct.Struct('<I')
 
 #: ROS type names of the classes in MessageTypes.
 TYPE_NAMES = {
@@ -101,6 +105,18 @@ def ns_to_stamp(t_ns: int, types: MessageTypes | None = None) -> Any:
     return (types or rclpy_types()).Time(sec=sec, nanosec=nanosec)
 
 
+def restamp(msg: Any, t_ns: int) -> Any:
+    """Set a stamped message's header stamp to t_ns (>= 0) in place; return the message.
+
+    For publishers that send the same message again and again (the load generator).
+    """
+    sec, nanosec = divmod(int(t_ns), _NS)
+    stamp = msg.header.stamp
+    stamp.sec = sec
+    stamp.nanosec = nanosec
+    return msg
+
+
 def yaw_to_quaternion(theta: float) -> tuple[float, float, float, float]:
     """Return (x, y, z, w) of the rotation by theta (rad) about z."""
     return 0.0, 0.0, math.sin(0.5 * theta), math.cos(0.5 * theta)
@@ -139,6 +155,43 @@ def relative_position(msg: Any) -> tuple[int, FloatArray, str]:
     p = msg.point
     return (stamp_to_ns(msg.header.stamp), np.array([p.x, p.y, p.z], dtype=np.float64),
             msg.header.frame_id)
+
+
+# --- the same readers on serialized messages (the node's raw subscriptions) ---
+# Little-endian CDR only, the layout of relloc_ros.eval.cdr (checked there against full
+# deserialization); other bytes raise CdrError and the caller deserializes them instead.
+# Building the rclpy message objects costs about 45 us per Odometry, these reads a few us.
+
+def odometry_twist_cdr(data: bytes) -> tuple[int, FloatArray, FloatArray | None]:
+    """:func:`odometry_twist` of a serialized nav_msgs/Odometry.
+
+    Raises:
+        CdrError: not a little-endian CDR Odometry.
+    """
+    try:
+        stamp, twist, var = cdr.odometry(data)
+    except struct.error as err:
+        raise cdr.CdrError(f'truncated Odometry: {err}') from err
+    v = np.array(var, dtype=np.float64)
+    return stamp, np.array(twist, dtype=np.float64), (v if np.any(v != 0.0) else None)
+
+
+def vector3_cdr(data: bytes) -> tuple[int, FloatArray, str]:
+    """:func:`range_bearing` or :func:`relative_position` of a serialized message.
+
+    A geometry_msgs/Vector3Stamped or PointStamped (same layout): (stamp_ns, the three values,
+    frame_id).
+
+    Raises:
+        CdrError: not a little-endian CDR message of that layout.
+    """
+    try:
+        stamp, xyz = cdr.vector3_stamped(data)
+        (size,) = _U32.unpack_from(data, 12)  # header.frame_id: uint32 length with the NUL
+    except struct.error as err:
+        raise cdr.CdrError(f'truncated message: {err}') from err
+    frame_id = bytes(data[16:16 + max(int(size) - 1, 0)]).decode('utf-8', errors='replace')
+    return stamp, np.array(xyz, dtype=np.float64), frame_id
 
 
 def pose_from_msg(msg: Any) -> tuple[int, FloatArray]:

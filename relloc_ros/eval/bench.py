@@ -11,9 +11,12 @@ Benchmarks (``--only NAME``)
                      (models.propagate as predict_x, F = models.J_propagate_x, Q as the EKF's
                      discrete process noise, HJacobian / Hx / a residual wrapping the angles).
                      Ratio: filterpy / ours (target >= 10).
-    batch_mc         ``relloc mc``'s study path (montecarlo.run_study), ekf and iekf, position
-                     sightings, 30 s at 100 Hz odometry; seconds per 1000 runs, extrapolated
-                     linearly from the runs measured (target <= 2 s).
+    batch_mc         ``relloc mc``'s batch path (eval.batch_mc.run_batch, what run_study uses),
+                     ekf and iekf, position sightings at 20 Hz, 30 s at 100 Hz odometry, 1000
+                     runs (smoke: 8 runs x 5 s, extrapolated): seconds for both filters, filter
+                     and summary (target <= 2 s), the runs' simulation timed apart; against the
+                     per-run path (run_filter) on a few of the same runs, extrapolated (ratio:
+                     per-run / batch); checked equal to it to 1e-9 (traces and summary).
     eval_throughput  a simulated bag (about 1 M messages; smoke 20 k): rosbags' raw iteration
                      over every message against ``relloc eval``'s path (bag_eval.evaluate, one
                      filter), messages/s (target ratio >= 0.8); and the split decode (load_bag)
@@ -22,6 +25,12 @@ Benchmarks (``--only NAME``)
                      config/mrclam.yaml (target <= 10 s); skipped when the data are absent.
     scaling          cost per input sample of N independent RelativeEstimators fed the same
                      inputs (N = 1 .. 16), and eval time against bag length: linear fits.
+    node             estimator_node over DDS, fed by a separate load process (relloc_ros.ros.load)
+                     at 2 x 1 kHz odometry + 200 Hz sightings for 20 s (smoke: 2 x 100 Hz +
+                     20 Hz, 2 s), per executor, beside a bare rclpy subscriber under the same
+                     load: CPU (target <= 1.25x bare), messages received (no loss), sighting
+                     latency p50/p99 (target p99 <= timer period + 2 ms); relloc_ros.eval.nodeload
+                     explains each figure.
 
 Smoke mode (``--smoke``) runs every benchmark on small inputs so that CI keeps them working;
 its figures are not meant to be read (extrapolations say so).
@@ -384,28 +393,136 @@ def mc_filters() -> list[tuple[str, EstimatorConfig]]:
         for name in ('ekf', 'iekf')]
 
 
+#: Tolerance of the batch Monte Carlo equality check (states, covariances, summary figures).
+BATCH_TOLERANCE = 1e-9
+
+
+def compare_batch_with_per_run(sims: Sequence[Any],
+                               filters: Sequence[tuple[str, EstimatorConfig]],
+                               results: dict[str, Any], duration_s: float,
+                               start_ns: int) -> dict[str, float]:
+    """Check batch results against the per-run path on their first ``len(sims)`` runs.
+
+    Args:
+        sims: the first runs' SimResults (seeds [0, r], random starts [0, r, 1]).
+        filters: (label, config) pairs; results: label -> batch_mc.BatchResult over all runs.
+        duration_s, start_ns: the summary's (SimConfig's).
+
+    Returns:
+        Largest differences: of the states, covariances, gains, of the summary figures of the
+        checked runs (a batch over them against summarize of their per-run traces), and the
+        number of runs checked.
+
+    Raises:
+        BenchmarkCheckError: a difference above BATCH_TOLERANCE.
+    """
+    from relloc_ros.eval import batch_mc
+    from relloc_ros.eval.montecarlo import initial_config, run_filter, summarize
+    n = len(sims)
+    sub = batch_mc.StudyRuns.stack(sims)
+    worst = {'max_state_diff': 0.0, 'max_covariance_diff': 0.0, 'max_gain_diff': 0.0,
+             'max_summary_diff': 0.0, 'runs_checked': float(n)}
+    for label, cfg in filters:
+        per_run = [run_filter(sim, initial_config(cfg, sim, 'random',
+                                                  np.random.default_rng([0, r, 1])))
+                   for r, sim in enumerate(sims)]
+        for r, tr in enumerate(per_run):
+            b = results[label].traces[r]
+            if not (np.array_equal(b.stamps_ns, tr.stamps_ns)
+                    and np.array_equal(b.gain_stamps_ns, tr.gain_stamps_ns)):
+                raise BenchmarkCheckError(f'batch {label}: run {r} is sampled differently')
+            for key, x, y in (('max_state_diff', b.estimate, tr.estimate),
+                              ('max_covariance_diff', b.covariance, tr.covariance),
+                              ('max_gain_diff', b.gains, tr.gains)):
+                worst[key] = max(worst[key], float(np.max(np.abs(x - y))))
+        small = batch_mc.run_batch(sub, cfg.replace(init_from_first_sighting=False),
+                                   batch_mc.study_starts(sub, cfg, 'random', 0), label,
+                                   duration_s, start_ns).summary.as_dict()
+        ref = summarize(label, per_run, duration_s, start_ns).as_dict()
+        for key, value in small.items():
+            other = ref[key]
+            if isinstance(value, float) and isinstance(other, float):
+                if not (math.isnan(value) and math.isnan(other)):
+                    worst['max_summary_diff'] = max(worst['max_summary_diff'],
+                                                    abs(value - other))
+            elif value != other:
+                raise BenchmarkCheckError(f'batch {label}: summary {key} {value!r} != per-run '
+                                          f'{ref[key]!r}')
+    bad = {k: v for k, v in worst.items() if k != 'runs_checked' and not v <= BATCH_TOLERANCE}
+    if bad:
+        raise BenchmarkCheckError(f'batch and per-run Monte Carlo differ: {bad} (tolerance '
+                                  f'{BATCH_TOLERANCE:g})')
+    return worst
+
+
 def bench_batch_mc(smoke: bool, workdir: Path) -> list[Row]:
-    """Seconds of ``relloc mc``'s study path per 1000 runs x 30 s x 100 Hz, both filters."""
+    """Seconds of ``relloc mc``'s batch path for 1000 runs x 30 s x 100 Hz, both filters."""
     del workdir
-    from relloc_ros.eval.montecarlo import run_study
-    from relloc_ros.sim import SimConfig, simulate, VelocitySchedule
-    runs, duration = (2, 5.0) if smoke else (20, 30.0)
+    from relloc_ros.eval import batch_mc
+    from relloc_ros.eval.montecarlo import initial_config, run_filter, SIM_CHUNK
+    from relloc_ros.sim import SimConfig, simulate_runs, VelocitySchedule
+    runs, duration, baseline_runs, repeats = (8, 5.0, 2, 1) if smoke else (1000, 30.0, 3, 2)
     schedule = VelocitySchedule.permanent()
     sim_config = SimConfig(duration_s=duration, odom_rate_hz=100.0, sighting_rate_hz=20.0)
+    filters = mc_filters()
+    # the runs, simulated as run_study does (timed apart: not part of the figure)
     start = time.perf_counter()
-    run_study(mc_filters(), schedule, sim_config, runs, 'random', seed=0)
-    seconds = time.perf_counter() - start
-    t_sim = _best(lambda: [simulate(schedule, sim_config, np.random.default_rng([0, r]))
-                           for r in range(runs)], 1)
+    stack = batch_mc.RunStack(runs)
+    first: list[Any] = []
+    for c0 in range(0, runs, SIM_CHUNK):
+        for r, sim in enumerate(simulate_runs(
+                schedule, sim_config, [np.random.default_rng([0, r])
+                                       for r in range(c0, min(runs, c0 + SIM_CHUNK))]), c0):
+            stack.add(sim)
+            if r < baseline_runs:
+                first.append(sim)
+    stacked = stack.result()
+    t_sim = time.perf_counter() - start
+    results: dict[str, Any] = {}
+    per_filter: dict[str, float] = {}
+
+    def batch() -> None:
+        for label, cfg in filters:
+            t0 = time.perf_counter()
+            results[label] = batch_mc.run_batch(
+                stacked, cfg.replace(init_from_first_sighting=False),
+                batch_mc.study_starts(stacked, cfg, 'random', 0), label, duration,
+                sim_config.start_ns)
+            per_filter[label] = min(per_filter.get(label, math.inf), time.perf_counter() - t0)
+
+    def per_run() -> None:
+        for label, cfg in filters:
+            for r, sim in enumerate(first):
+                run_filter(sim, initial_config(cfg, sim, 'random',
+                                               np.random.default_rng([0, r, 1])))
+
+    t_batch, t_per_run = _side_by_side(batch, per_run, repeats)
+    checked = compare_batch_with_per_run(first, filters, results, duration,
+                                         sim_config.start_ns)
+    start = time.perf_counter()
+    results[filters[0][0]].traces[-1]  # a chunk of traces not read yet: filtered again
+    t_traces = time.perf_counter() - start
     scale = 1000.0 / runs * 30.0 / duration
-    per_1000 = seconds * scale
-    note = (f'measured {runs} runs x {duration:g} s, extrapolated linearly to 1000 runs x 30 s'
-            '; no vectorized-over-runs path exists yet')
-    return [Row('batch_mc', 'ekf + iekf, position, 30 s, 100 Hz', per_1000, 's/1000 runs',
-                target='<= 2 s', met=per_1000 <= 2.0, ratio=per_1000 / 2.0,
-                ratio_label='over target', note=note,
-                details={'runs': runs, 'duration_s': duration, 'seconds': seconds,
-                         'simulate_seconds': t_sim, 'per_run_s': seconds / runs})]
+    figure = t_batch * scale
+    baseline = t_per_run / baseline_runs * 1000.0 * 30.0 / duration
+    measured = (f'smoke: measured {runs} runs x {duration:g} s, extrapolated linearly to 1000 '
+                'runs x 30 s' if smoke else f'measured {runs} runs x {duration:g} s')
+    shared = {label: bool(results[label].shared_covariance) for label, _ in filters}
+    note = (f'{measured}, both filters, filter + summary (best of {repeats}); simulating the '
+            f'runs (sim.simulate_runs, {SIM_CHUNK} at a time) took {t_sim:.2f} s more, not '
+            f'included; per-run path measured on {baseline_runs} runs, extrapolated to 1000; '
+            f'equal to it to '
+            f'{max(checked["max_state_diff"], checked["max_covariance_diff"]):.1g} (traces) and '
+            f'{checked["max_summary_diff"]:.1g} (summary), checked; one covariance shared by '
+            f'all runs: {", ".join(k for k, v in shared.items() if v) or "none"}')
+    return [Row('batch_mc', 'ekf + iekf, position, 30 s, 100 Hz', figure, 's/1000 runs',
+                baseline, f'per-run path (run_filter), {baseline_runs} runs', baseline / figure,
+                'per-run/batch', '<= 2 s', figure <= 2.0, note,
+                {'runs': runs, 'duration_s': duration, 'seconds': t_batch,
+                 'seconds_per_filter': per_filter, 'simulate_seconds': t_sim,
+                 'per_run_seconds': t_per_run, 'baseline_runs': baseline_runs,
+                 'traces_chunk_seconds': t_traces, 'traces_chunk_runs': batch_mc.CHUNK,
+                 'shared_covariance': shared, 'check': checked})]
 
 
 # --- 3. offline evaluation throughput -----------------------------------------------------------
@@ -609,12 +726,82 @@ def bench_scaling(smoke: bool, workdir: Path) -> list[Row]:
     return rows
 
 
+# --- 6. node throughput and latency -------------------------------------------------------------
+
+#: Executors the node benchmark compares (relloc_ros.ros.run; smoke mode runs the default only).
+NODE_EXECUTORS = ('single', 'events', 'multi')
+#: estimator_node's timer period (its default frequency, 50 Hz), s.
+NODE_PERIOD_S = 0.02
+
+
+def bench_node(smoke: bool, workdir: Path) -> list[Row]:
+    """estimator_node and a bare subscriber under the same load, per executor (nodeload)."""
+    from relloc_ros.eval import nodeload
+    odom_rate, sighting_rate, duration = (100.0, 20.0, 2.0) if smoke else (1000.0, 200.0, 20.0)
+    executors: Sequence[str | None] = (None,) if smoke else NODE_EXECUTORS
+    load = f'2 x {odom_rate:g} Hz odometry + {sighting_rate:g} Hz sightings, {duration:g} s'
+    rows: list[Row] = []
+    with nodeload.reserved_domain() as domain:
+        for executor in executors:
+            name = f'{executor or "default"} executor'
+            bare = nodeload.measure('bare_subscriber', odom_rate, sighting_rate, duration,
+                                    domain, workdir, executor)
+            node = nodeload.measure('estimator_node', odom_rate, sighting_rate, duration,
+                                    domain, workdir, executor)
+            rows += _node_rows(name, load, node, bare)
+    return rows
+
+
+def _node_rows(name: str, load: str, node: Any, bare: Any) -> list[Row]:
+    """Build the CPU, loss and latency rows of one executor (``node``, ``bare``: NodeFigures)."""
+    ratio = node.cpu / bare.cpu
+    common = {'load': load, 'missed_ticks': node.missed_ticks,
+              'load_cpu': node.load_cpu, 'bare_load_cpu': bare.load_cpu,
+              'publisher_skipped': node.record['skipped'],
+              'publisher_late_max_s': node.record['publisher_late_max_s']}
+    lat = node.latency
+    arrival = np.asarray(lat.to_arrival_s) * 1e3
+    stamp = np.asarray(lat.to_stamp_s) * 1e3
+    p50, p99 = (float(np.percentile(arrival, q)) for q in (50, 99))
+    target_ms = NODE_PERIOD_S * 1e3 + 2.0
+    latency = {**common, 'sightings': int(arrival.size), 'never_included': lat.never,
+               'estimates_unmatched': node.estimates.unmatched,
+               'p50_ms': p50, 'p99_ms': p99, 'max_ms': float(arrival.max()),
+               'to_stamp_p50_ms': float(np.percentile(stamp, 50)),
+               'to_stamp_p99_ms': float(np.percentile(stamp, 99))}
+    how = ('publication to the first estimate including it, at a subscriber (sightings counted '
+           "from the estimate's covariance: relloc_ros.eval.nodeload)")
+    return [
+        Row('node', f'{name}: CPU', node.cpu * 100.0, '% of a core', bare.cpu * 100.0,
+            'bare rclpy subscriber', ratio, 'node/bare', '<= 1.25x bare', ratio <= 1.25,
+            f'{load}; utime+stime from /proc over the load; missed ticks {node.missed_ticks}',
+            common),
+        Row('node', f'{name}: messages received', node.received_share * 100.0, '%',
+            bare.received_share * 100.0, 'bare rclpy subscriber', target='100 % (no loss)',
+            met=node.lost == 0,
+            note=f'lost {node.lost} (bare {bare.lost}) of '
+                 f'{sum(p for p, _ in node.received.values())}; received: the '
+                 "node's 'received' counters on /diagnostics",
+            details={**common, 'received': node.received, 'bare_received': bare.received}),
+        Row('node', f'{name}: sighting latency p50', p50, 'ms', note=how, details=latency),
+        Row('node', f'{name}: sighting latency p99', p99, 'ms', ratio=p99 / target_ms,
+            ratio_label='of target', target=f'<= {target_ms:g} ms (period + 2 ms)',
+            met=p99 <= target_ms,
+            note=f'max {latency["max_ms"]:.1f} ms; to the estimate stamp (tick time) p50 '
+                 f'{latency["to_stamp_p50_ms"]:.1f}, p99 {latency["to_stamp_p99_ms"]:.1f} ms; '
+                 f'{lat.never} sighting(s) in no estimate, {node.estimates.unmatched} '
+                 'estimate(s) unreadable',
+            details=latency),
+    ]
+
+
 BENCHMARKS: dict[str, Callable[[bool, Path], list[Row]]] = {
     'filter_step': bench_filter_step,
     'batch_mc': bench_batch_mc,
     'eval_throughput': bench_eval_throughput,
     'mrclam_report': bench_mrclam_report,
     'scaling': bench_scaling,
+    'node': bench_node,
 }
 #: What ``relloc bench --only`` takes.
 BENCHMARK_NAMES = tuple(BENCHMARKS)

@@ -1,7 +1,8 @@
 """estimator_node: the relative pose of a target robot in the local robot's frame, live.
 
 Subscribes (sensor-data QoS: best effort, so reliable and best-effort publishers both match;
-a history of INPUT_DEPTH rather than its 5, so a burst or an executor stall loses nothing)
+a history of INPUT_DEPTH rather than its 5, so a burst or an executor stall loses nothing;
+the inputs are taken serialized and read straight from their CDR bytes, see conversions)
     local/odom           nav_msgs/Odometry          local robot's body twist
     target/odom          nav_msgs/Odometry          target robot's body twist
     range_bearing        geometry_msgs/Vector3Stamped  (measurement_model = range_bearing)
@@ -45,6 +46,7 @@ from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from relloc_ros import conversions
 from relloc_ros.core import health
 from relloc_ros.core.config import MeasurementModel
@@ -60,6 +62,10 @@ WARN_PERIOD_S = 5.0
 INPUT_DEPTH = 100
 #: Period (s) of /diagnostics.
 DIAGNOSTICS_PERIOD_S = 1.0
+#: QoS of the input subscriptions: the sensor-data profile with a history of INPUT_DEPTH.
+INPUT_QOS = QoSProfile(depth=INPUT_DEPTH, reliability=qos_profile_sensor_data.reliability,
+                       durability=qos_profile_sensor_data.durability,
+                       history=qos_profile_sensor_data.history)
 
 
 class EstimatorNode(Node):
@@ -79,24 +85,25 @@ class EstimatorNode(Node):
         self._warned: dict[str, float] = {}
         self._last_tick_ns: int | None = None
         self._pending_pose: tuple[np.ndarray, np.ndarray] | None = None
+        self._most_pending = 0
         self.resets = 0
         sim_time = bool(self.get_parameter('use_sim_time').value)
         self.health = health.HealthMonitor(self.config, self._now(), sim_time)
-        sensor = QoSProfile(depth=INPUT_DEPTH, reliability=qos_profile_sensor_data.reliability,
-                            durability=qos_profile_sensor_data.durability,
-                            history=qos_profile_sensor_data.history)
+        sensor = INPUT_QOS
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.create_subscription(Odometry, 'local/odom', self._on_local_odom, sensor)
-        self.create_subscription(Odometry, 'target/odom', self._on_target_odom, sensor)
+        # Inputs arrive serialized (raw) and are read straight from the bytes (conversions).
+        self.create_subscription(Odometry, 'local/odom', self._on_local_odom, sensor, raw=True)
+        self.create_subscription(Odometry, 'target/odom', self._on_target_odom, sensor,
+                                 raw=True)
         if self._model is MeasurementModel.RANGE_BEARING:
             self.create_subscription(Vector3Stamped, 'range_bearing', self._on_range_bearing,
-                                     sensor)
+                                     sensor, raw=True)
         else:
             self.create_subscription(PointStamped, 'relative_position', self._on_position,
-                                     sensor)
+                                     sensor, raw=True)
         if self.config.use_reciprocal:
             self.create_subscription(Vector3Stamped, 'target/range_bearing',
-                                     self._on_reciprocal, sensor)
+                                     self._on_reciprocal, sensor, raw=True)
         self.create_subscription(PoseWithCovarianceStamped, '~/set_pose', self._on_set_pose,
                                  reliable)
         self.create_service(Trigger, '~/reset', self._on_reset)
@@ -116,28 +123,31 @@ class EstimatorNode(Node):
 
     # --- inputs: convert, screen and buffer ---
 
-    def _on_local_odom(self, msg: Odometry) -> None:
-        self._odom(Robot.LOCAL, 'local/odom', msg)
+    def _on_local_odom(self, data: bytes) -> None:
+        self._odom(Robot.LOCAL, 'local/odom', data)
 
-    def _on_target_odom(self, msg: Odometry) -> None:
-        self._odom(Robot.TARGET, 'target/odom', msg)
+    def _on_target_odom(self, data: bytes) -> None:
+        self._odom(Robot.TARGET, 'target/odom', data)
 
-    def _odom(self, robot: Robot, topic: str, msg: Odometry) -> None:
-        stamp, twist, var = conversions.odometry_twist(msg)
+    def _odom(self, robot: Robot, topic: str, data: bytes) -> None:
+        try:
+            stamp, twist, var = conversions.odometry_twist_cdr(data)
+        except conversions.CdrError:  # not little-endian CDR: deserialize it
+            stamp, twist, var = conversions.odometry_twist(deserialize_message(data, Odometry))
         now = self._now()
         key = health.input_key(stamp, twist, var)
         if self.health.screen(topic, key, stamp, now) is None and \
                 self.estimator.add_odometry(robot, stamp, twist, var) is None:
             self.health.arrived(topic, now)
 
-    def _on_range_bearing(self, msg: Vector3Stamped) -> None:
-        self._sighting('range_bearing', *conversions.range_bearing(msg), self._model)
+    def _on_range_bearing(self, data: bytes) -> None:
+        self._sighting('range_bearing', *_vector3(data, Vector3Stamped), self._model)
 
-    def _on_position(self, msg: PointStamped) -> None:
-        self._sighting('relative_position', *conversions.relative_position(msg), self._model)
+    def _on_position(self, data: bytes) -> None:
+        self._sighting('relative_position', *_vector3(data, PointStamped), self._model)
 
-    def _on_reciprocal(self, msg: Vector3Stamped) -> None:
-        stamp, z, _ = conversions.range_bearing(msg)
+    def _on_reciprocal(self, data: bytes) -> None:
+        stamp, z, _ = _vector3(data, Vector3Stamped)
         # The target's own frame: not checked against local_frame.
         self._sighting('target/range_bearing', stamp, z, None, MeasurementModel.RECIPROCAL)
 
@@ -209,6 +219,7 @@ class EstimatorNode(Node):
             self._reset(f'clock jumped forward by {(now - self._last_tick_ns) * 1e-9:.3f} s '
                         f'(max_time_jump {self.config.max_time_jump:g} s)')
         self._last_tick_ns = now
+        self._most_pending = max(self._most_pending, self.estimator.pending)
         for out in self.estimator.advance(now):
             if out.result is not None:
                 self.health.last_nis = health.finite_or_none(out.result.nis)
@@ -233,9 +244,12 @@ class EstimatorNode(Node):
         if report.level is not health.Level.OK:
             self._warn(f'diagnostics:{report.level.name}',
                        f'{report.level.name}: {report.message}')
+        # The most inputs buffered at a tick since the previous status (bounded by queue_limit).
+        values = report.values + (('max pending inputs', str(self._most_pending)),)
+        self._most_pending = 0
         self._diagnostics.publish(conversions.diagnostic_array(
             now, self._status_name, self.config.local_frame, report.level, report.message,
-            report.values))
+            values))
 
     def _report_counters(self) -> None:
         counts = self.estimator.counters + self.health.refusals
@@ -253,6 +267,16 @@ class EstimatorNode(Node):
         if now - self._warned.get(key, -WARN_PERIOD_S) >= WARN_PERIOD_S:
             self._warned[key] = now
             self.get_logger().warning(text)
+
+
+def _vector3(data: bytes, msg_type: type) -> tuple[int, np.ndarray, str]:
+    """(stamp, values, frame_id) of a serialized Vector3Stamped or PointStamped sighting."""
+    try:
+        return conversions.vector3_cdr(data)
+    except conversions.CdrError:  # not little-endian CDR: deserialize it
+        msg = deserialize_message(data, msg_type)
+        return (conversions.range_bearing(msg) if msg_type is Vector3Stamped
+                else conversions.relative_position(msg))
 
 
 def main(args: list[str] | None = None) -> int:

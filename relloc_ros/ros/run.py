@@ -1,41 +1,100 @@
-"""The shared ``main`` of the nodes: init, build, spin, report a bad parameter, shut down."""
+"""The shared ``main`` of the nodes: init, build, spin, report a bad parameter, shut down.
+
+Executor: rclpy's SingleThreadedExecutor by default, or the one the environment variable
+``RELLOC_EXECUTOR`` names (:data:`EXECUTORS`); an unknown name stops the node at start with
+exit code 1. Under estimator_node's heaviest input (2 x 1 kHz odometry + 200 Hz sightings,
+``relloc bench --only node``, benchmarks/RESULTS.md) rclpy.experimental.EventsExecutor took
+about a third less CPU, but its p99 latency was no better (its queue is first in, first out:
+after a stall the timer waits behind the queued messages, where the SingleThreadedExecutor
+serves timers first), it is experimental in this rclpy and its ``spin()`` is broken (below);
+so it is opt-in (``RELLOC_EXECUTOR=events``). The MultiThreadedExecutor (one mutually
+exclusive callback group per node, so no parallelism) was the slowest.
+
+The EventsExecutor is never spun with its blocking ``spin()``: in the rclpy 7.1.6 wheel that
+call, which waits with no deadline, spun at 100% CPU from the start on a node with timers (the
+main thread looping in ``std::chrono::system_clock::now()`` inside the wait while holding the
+executor's queue lock, most likely an overflow of the "forever" deadline): no callback ever
+ran, and SIGINT and SIGTERM were ignored. ``spin_once`` with a finite timeout waits correctly,
+so it is spun that way.
+"""
 from __future__ import annotations
 
 from collections.abc import Callable
+import os
 import sys
 from typing import TypeVar
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import (Executor, ExternalShutdownException, MultiThreadedExecutor,
+                             SingleThreadedExecutor)
 from rclpy.node import Node
 from relloc_ros.ros.params import ParameterError
 
 N = TypeVar('N', bound=Node)
+
+#: Environment variable naming the executor.
+EXECUTOR_VARIABLE = 'RELLOC_EXECUTOR'
+#: The executors by name: rclpy.experimental.EventsExecutor, rclpy's SingleThreadedExecutor,
+#: a MultiThreadedExecutor (its default thread count; the nodes' callbacks share one
+#: mutually exclusive group, so they never run in parallel).
+EXECUTORS = ('single', 'events', 'multi')
+DEFAULT_EXECUTOR = 'single'
+#: Longest wait (s) of one spin_once.
+SPIN_ONCE_TIMEOUT_S = 0.1
+
+
+def executor_name() -> str:
+    """Return the executor ``RELLOC_EXECUTOR`` names (the default when unset or empty).
+
+    Raises:
+        ParameterError: not one of EXECUTORS.
+    """
+    name = os.environ.get(EXECUTOR_VARIABLE, '') or DEFAULT_EXECUTOR
+    if name not in EXECUTORS:
+        raise ParameterError(f'{EXECUTOR_VARIABLE}={name!r} is not one of '
+                             f'{", ".join(EXECUTORS)}')
+    return name
+
+
+def make_executor(name: str) -> Executor:
+    """Build the executor of that name (one of EXECUTORS) on the default context."""
+    if name == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    if name == 'multi':
+        return MultiThreadedExecutor()
+    return SingleThreadedExecutor()
 
 
 def run_node(name: str, make: Callable[[], N], args: list[str] | None = None,
              done: Callable[[N], bool] | None = None) -> int:
     """Run a node until Ctrl-C/SIGTERM (or until ``done(node)``); return the exit code.
 
-    A ParameterError while building the node prints ``name: message`` on stderr and gives
-    exit code 1, with no traceback.
+    A ParameterError while building the node (or a bad RELLOC_EXECUTOR) prints
+    ``name: message`` on stderr and gives exit code 1, with no traceback.
     """
     rclpy.init(args=args)
     node = None
+    executor = None
     code = 0
     try:
+        kind = executor_name()
+        executor = make_executor(kind)
         node = make()
-        if done is None:
-            rclpy.spin(node)
+        executor.add_node(node)
+        if done is None and kind != 'events':
+            executor.spin()
         else:
-            while rclpy.ok() and not done(node):
-                rclpy.spin_once(node, timeout_sec=0.1)
+            while rclpy.ok() and (done is None or not done(node)):
+                executor.spin_once(timeout_sec=SPIN_ONCE_TIMEOUT_S)
     except ParameterError as err:
         print(f'{name}: {err}', file=sys.stderr)
         code = 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        if executor is not None:
+            executor.shutdown()
         if node is not None:
             node.destroy_node()
         if rclpy.ok():
