@@ -15,6 +15,8 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from relloc_ros.core import kernels
+
 FloatArray = npt.NDArray[np.float64]
 
 #: ``S(e3)``: the skew matrix of the vertical axis; ``S(e3) a`` turns a's xy part by +90 deg.
@@ -71,17 +73,8 @@ def arc_increment(twist: FloatArray, dt: float) -> tuple[FloatArray, float]:
     Returns:
         (d, dpsi): displacement (3,) in the robot's frame at the start (m) and yaw change (rad).
     """
-    vx, vy, vz, w = float(twist[0]), float(twist[1]), float(twist[2]), float(twist[3])
-    phi = w * dt
-    if abs(phi) < 1e-6:
-        # Taylor series: sin(phi)/phi = 1 - phi^2/6, (1 - cos(phi))/phi = phi/2 - phi^3/24.
-        a = 1.0 - phi * phi / 6.0
-        b = 0.5 * phi - phi * phi * phi / 24.0
-    else:
-        a = math.sin(phi) / phi
-        b = (1.0 - math.cos(phi)) / phi
-    d = np.array([(a * vx - b * vy) * dt, (b * vx + a * vy) * dt, vz * dt])
-    return d, phi
+    dx, dy, dz, phi = kernels.arc(np.ascontiguousarray(twist, dtype=np.float64), 0, float(dt))
+    return np.array([dx, dy, dz]), phi
 
 
 def compose(p0: FloatArray, theta0: float, p: FloatArray,

@@ -50,8 +50,12 @@ def wrap(a: float) -> float:
 
 
 @_jit
-def _arc(u: FloatArray, off: int, dt: float) -> tuple[float, float, float, float]:
-    """Return geometry.arc_increment of the twist u[off:off + 4]: (dx, dy, dz, dpsi)."""
+def arc(u: FloatArray, off: int, dt: float) -> tuple[float, float, float, float]:
+    """Return geometry.arc_increment of the twist u[off:off + 4]: (dx, dy, dz, dpsi).
+
+    With phi = w dt: d_xy = V(phi) v_xy dt, V = [[sin phi / phi, -(1 - cos phi) / phi],
+    [(1 - cos phi) / phi, sin phi / phi]] (a Taylor series below |phi| 1e-6), d_z = v_z dt.
+    """
     vx, vy, vz, w = u[off], u[off + 1], u[off + 2], u[off + 3]
     phi = w * dt
     if abs(phi) < 1e-6:
@@ -153,8 +157,8 @@ def predict(kind: int, x: FloatArray, p: FloatArray, u: FloatArray, dt: float, q
     """
     theta = x[3]
     c, s = math.cos(theta), math.sin(theta)
-    dlx, dly, dlz, psil = _arc(u, 0, dt)
-    dix, diy, diz, psii = _arc(u, 4, dt)
+    dlx, dly, dlz, psil = arc(u, 0, dt)
+    dix, diy, diz, psii = arc(u, 4, dt)
     use_odo = False
     if has_density and mode != FIXED:
         if mode == ODOMETRY:
@@ -463,6 +467,7 @@ def warm_up() -> None:
     """
     x, p, u, z8 = np.zeros(4), np.eye(4), np.zeros(8), np.zeros(8)
     q = np.eye(4)
+    arc(u, 0, 0.01)
     predict(IEKF_KIND, x, p, u, 0.01, q, q, AUTO, z8, True, z8, True)
     nu, s, k = np.empty(3), np.empty((3, 3)), np.zeros((4, 3))
     x[0] = 1.0

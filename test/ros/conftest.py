@@ -8,11 +8,9 @@ are stopped with SIGINT, then SIGTERM: SIGKILL would leave Fast DDS files in /de
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
-import fcntl
 import itertools
 import os
 from pathlib import Path
-import tempfile
 import time
 from typing import Any, IO
 
@@ -25,6 +23,7 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from relloc_ros.eval import nodeload
 from relloc_ros.ros import conversions
 from ros_processes import ros_env, RosProcess, STOP_TIMEOUT_S  # noqa: F401 (re-exported)
 
@@ -37,8 +36,6 @@ _DOMAINS = itertools.count(100 + (os.getpid() % 50) * 2)
 #: nodes without these fixtures also have fixed ids (test_config_files.py 181 and 182,
 #: test_colcon_build.py 183), which a test sharing them would hear.
 UNRESERVED_DOMAIN_IDS = range(171, 191)
-#: Where the lock files reserving domain ids live.
-LOCK_DIR = Path(tempfile.gettempdir()) / 'relloc_ros_test_domains'
 #: QoS of the client's subscriptions: reliable, deep enough to keep a whole run.
 RELIABLE_DEEP = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -51,22 +48,16 @@ def next_domain_id() -> int:
 def reserve_domain_id() -> tuple[int, IO[bytes]]:
     """Return a fresh domain id and the open lock file that reserves it until it is closed.
 
-    The lock (an flock on a file per id in the temporary directory) keeps two test suites
-    running at once, e.g. by two developers' sessions, out of each other's domains.
+    The lock (an flock on a file per id in the temporary directory, shared with the node
+    benchmark: relloc_ros.eval.nodeload) keeps two test suites running at once, e.g. by two
+    developers' sessions, out of each other's domains.
     """
-    LOCK_DIR.mkdir(exist_ok=True)
-    for _ in range(MAX_DOMAIN_ID + 1):
-        domain_id = next_domain_id()
-        if domain_id in UNRESERVED_DOMAIN_IDS:
-            continue
-        lock = open(LOCK_DIR / f'{domain_id}.lock', 'wb')
-        try:
-            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            lock.close()
-            continue
-        return domain_id, lock
-    raise RuntimeError('every ROS domain id is in use by other test runs')
+    candidates = [d for d in (next_domain_id() for _ in range(MAX_DOMAIN_ID + 1))
+                  if d not in UNRESERVED_DOMAIN_IDS]
+    try:
+        return nodeload.reserve_domain_id(candidates)
+    except nodeload.LoadRunError as err:
+        raise RuntimeError('every ROS domain id is in use by other test runs') from err
 
 
 class Received(list):  # type: ignore[type-arg]
