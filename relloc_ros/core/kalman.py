@@ -237,6 +237,17 @@ class RelativeFilter(abc.ABC):
         kernels.predict_steps(self._KIND, self._x, self._p, *args, states, covs)
         return states, covs
 
+    def predict_into(self, dt: FloatArray, u: FloatArray, u_density: FloatArray,
+                     states: FloatArray, covariances: FloatArray) -> None:
+        """As predict_many, with C-contiguous float64 inputs, into the given outputs.
+
+        For callers that step through long input arrays (eval.replay): slices of them are
+        passed as they are, and the states (K, 4) and covariances (K, 4, 4) written in place.
+        """
+        kernels.predict_steps(self._KIND, self._x, self._p, dt, u, self._q, self._q_floor,
+                              self._mode_code, u_density, True, u_density, False, states,
+                              covariances)
+
     def predict_rows(self, x: FloatArray, p: FloatArray, dt: FloatArray, u: FloatArray,
                      u_density: FloatArray | None,
                      dropout_density: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:

@@ -402,7 +402,7 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
 
     # steps i -> i + 1 that reach a dropout (dropout.needs_cut), counted for quick checks
     cuts = np.concatenate([[0], np.cumsum(np.any(onset[:-1] < stamps[1:, None], axis=1))])
-    step_dt = np.diff(stamps) * 1e-9
+    step_dt = np.ascontiguousarray(np.diff(stamps) * 1e-9)
 
     def predict_steps(steps: IntArray) -> tuple[FloatArray, FloatArray]:
         if cuts[steps[-1] + 1] == cuts[steps[0]]:
@@ -427,17 +427,25 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
         targets: list[int] = [int(t) for t in todo]
         if not targets or targets[-1] != m - 1:
             targets.append(m - 1)  # predict on to the last processed input
+        # plain lists: the loop reads one element at a time
+        sighting_l, valid_l, kinds_l = sighting.tolist(), valid.tolist(), kinds.tolist()
+        cuts_l = cuts.tolist()
+        u_c, dens_c = np.ascontiguousarray(u_after), np.ascontiguousarray(dens_after)
         for j in targets:
             if j > last:
-                x_run, p_run = predict_steps(np.arange(last, j))
-                xs[last + 1:j + 1] = x_run
-                ps[last + 1:j + 1] = p_run
+                if cuts_l[j] == cuts_l[last]:  # no dropout inside: straight into the arrays
+                    filt.predict_into(step_dt[last:j], u_c[last:j], dens_c[last:j],
+                                      xs[last + 1:j + 1], ps[last + 1:j + 1])
+                else:
+                    x_run, p_run = predict_steps(np.arange(last, j))
+                    xs[last + 1:j + 1] = x_run
+                    ps[last + 1:j + 1] = p_run
                 last = j
-            if not sighting[j] or (j == first and config.init_from_first_sighting):
+            if not sighting_l[j] or (j == first and config.init_from_first_sighting):
                 continue
-            model = MeasurementModel.RECIPROCAL if kinds[j] == RECIPROCAL else events.model
-            tally = reciprocal if kinds[j] == RECIPROCAL else None
-            if not valid[j]:
+            model = MeasurementModel.RECIPROCAL if kinds_l[j] == RECIPROCAL else events.model
+            tally = reciprocal if kinds_l[j] == RECIPROCAL else None
+            if not valid_l[j]:
                 counters['invalid_sighting'] += 1
                 status = SightingStatus.INVALID
             else:
