@@ -101,6 +101,8 @@ def cmd_mc(args: argparse.Namespace) -> int:
               f'init {args.init}, seed {args.seed}, {args.duration:g} s; errors over the '
               f'second half')
         print(_format_table(rows))
+    for label, reason in study.fallbacks.items():
+        print(f'relloc mc: {label} ran run by run (no batch path: {reason})', file=sys.stderr)
     if args.plot:
         from relloc_ros.eval.plots import plot_errors_and_gains
         first = {label: traces[0] for label, traces in study.traces.items()}
