@@ -51,15 +51,13 @@ class Substeps:
     last: IntArray
 
 
-def needs_cut(a_ns: IntArray, b_ns: IntArray, onset_ns: IntArray) -> bool:
-    """Whether any step [a, b] reaches a dropout (some onset before b).
+def needs_cut(b_ns: IntArray, onset_ns: IntArray) -> bool:
+    """Whether any step ending at b reaches a dropout (some onset before b, or before its start).
 
     Args:
-        a_ns: (K,) step starts (ns), unused: an onset before a is a dropout too.
         b_ns: (K,) step ends (ns).
         onset_ns: (K, 2) each robot's dropout onset t_k as seen at the step's start (ns).
     """
-    del a_ns
     return bool(np.any(onset_ns < b_ns[:, None]))
 
 

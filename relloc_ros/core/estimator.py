@@ -261,13 +261,13 @@ class RelativeEstimator:
 
     def _predict(self, f: RelativeFilter, t0_ns: int, t1_ns: int) -> None:
         """Predict f from t0 to t1 with the held twists, cut where a dropout starts."""
-        big = np.iinfo(np.int64).max
-        onset = np.array([[big if o is None else o for o in self.dropout_onsets_ns()]],
-                         dtype=np.int64)
-        a, b = np.array([t0_ns], dtype=np.int64), np.array([t1_ns], dtype=np.int64)
-        if not dropout.needs_cut(a, b, onset):
+        onsets = self.dropout_onsets_ns()
+        if all(o is None or o >= t1_ns for o in onsets):  # dropout.needs_cut, one step
             f.predict((t1_ns - t0_ns) * 1e-9, self._u, self._density)
             return
+        big = np.iinfo(np.int64).max
+        onset = np.array([[big if o is None else o for o in onsets]], dtype=np.int64)
+        a, b = np.array([t0_ns], dtype=np.int64), np.array([t1_ns], dtype=np.int64)
         pieces = dropout.substeps(a, b, onset, self._u[None, :], self._dropout_variance)
         for dt, u, dd in zip(pieces.dt, pieces.u, pieces.dropout_density):
             f.predict(float(dt), u, self._density, dd)
