@@ -313,10 +313,3 @@ def heading_frame(theta: float) -> FloatArray:
     t = np.eye(4)
     t[:3, :3] = rot_z(theta)
     return t
-
-
-def wrap_bearings(nu: FloatArray) -> FloatArray:
-    """Wrap the azimuth and elevation parts of a range-bearing innovation in place; return it."""
-    nu[models.IAZIMUTH] = wrap_angle(float(nu[models.IAZIMUTH]))
-    nu[models.IELEVATION] = wrap_angle(float(nu[models.IELEVATION]))
-    return nu
