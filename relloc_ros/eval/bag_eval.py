@@ -94,10 +94,7 @@ def load_bag(path: str | os.PathLike[str], model: MeasurementModel) -> BagData:
                 seqs.append(count)
                 count += 1
             for topic, (datas, logs, seqs) in read.items():
-                lengths = np.fromiter(map(len, datas), dtype=np.int64, count=len(datas))
-                offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
-                segments[topic].append((np.frombuffer(b''.join(datas), dtype=np.uint8),
-                                        offsets, lengths, logs, seqs))
+                segments[topic].append((*cdr.packed(datas), logs, seqs))
         else:
             for found in scanned:
                 for topic, msgs in found.items():

@@ -119,15 +119,22 @@ def columns(datas: Sequence[bytes], layout_of: Callable[[bytes | memoryview], La
             ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]:
     """Read many messages of one type at once: (stamps ns (N,), doubles (N, m)).
 
-    The messages are laid end to end and read with :func:`columns_at`.
+    The messages are laid end to end (:func:`packed`) and read with :func:`columns_at`.
 
     Raises:
         ColumnError: a message does not decode (its index in datas is given).
     """
+    return columns_at(*packed(datas), layout_of)
+
+
+Packed = tuple[npt.NDArray[np.uint8], npt.NDArray[np.int64], npt.NDArray[np.int64]]
+
+
+def packed(datas: Sequence[bytes]) -> Packed:
+    """Lay messages end to end: (buffer, offsets (N,), lengths (N,)) for :func:`columns_at`."""
     lengths = np.fromiter((len(d) for d in datas), dtype=np.int64, count=len(datas))
     offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
-    return columns_at(np.frombuffer(b''.join(datas), dtype=np.uint8), offsets, lengths,
-                      layout_of)
+    return np.frombuffer(b''.join(datas), dtype=np.uint8), offsets, lengths
 
 
 def columns_at(base: npt.NDArray[np.uint8], offsets: npt.NDArray[np.int64],

@@ -55,6 +55,12 @@ class InputEvents:
         """Return the number of inputs."""
         return int(self.arrival_ns.size)
 
+    def select(self, keep: npt.NDArray[np.bool_]) -> InputEvents:
+        """Return the inputs where keep (N,) is true, in the same order."""
+        return InputEvents(self.arrival_ns[keep], self.kinds[keep], self.robots[keep],
+                           self.stamps_ns[keep], self.values[keep], self.variances[keep],
+                           self.model)
+
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Trace:
@@ -299,9 +305,9 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
             if code and count:
                 refused[reasons[code]] += int(count)
     keep &= codes == 0
-    arrival, kinds = events.arrival_ns[keep], events.kinds[keep]
-    robots, stamps = events.robots[keep], events.stamps_ns[keep].copy()
-    values, variances = events.values[keep].copy(), events.variances[keep].copy()
+    kept = events.select(keep)  # fancy indexing: copies, modified below
+    arrival, kinds, robots, stamps = kept.arrival_ns, kept.kinds, kept.robots, kept.stamps_ns
+    values, variances = kept.values, kept.variances
     n = int(stamps.size)
     if n == 0 or np.any(np.diff(arrival) < 0):
         return None
@@ -489,7 +495,7 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
     rows = np.flatnonzero(has)
     ei = e[rows]
     t_samples = sample_ns[rows]
-    dt = (t_samples - stamps[ei]) * 1e-9
+    dt = np.asarray((t_samples - stamps[ei]) * 1e-9, dtype=np.float64)
     ahead = dt > 0.0
     x_out = xs[ei].copy()
     p_out = ps[ei].copy()
@@ -497,7 +503,7 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
     if np.any(ahead):
         ea = ei[ahead]
         a, b, on = stamps[ea], t_samples[ahead], onset[ea]
-        if not dropout.needs_cut(a, b, on):
+        if not dropout.needs_cut(b, on):
             xa, pa_ = filt.predict_rows(xs[ea], ps[ea], dt[ahead], u_after[ea], dens_after[ea])
         else:
             # estimate_at's pieces, one pass per piece rank (at most 3 per row)

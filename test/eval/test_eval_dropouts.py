@@ -5,7 +5,6 @@ inputs removed; the estimate is the node's (core.estimator through eval.replay).
 """
 from __future__ import annotations
 
-import dataclasses
 from typing import Callable
 
 import numpy as np
@@ -31,10 +30,7 @@ def run(drop: Drop) -> tuple[npt.NDArray[np.float64], RunTrace]:
     cfg = EstimatorConfig()
     events = sim_inputs(sim, cfg.measurement_model)
     t = (events.stamps_ns - sim.truth_stamps_ns[0]) * 1e-9
-    keep = ~drop(events, t)
-    events = dataclasses.replace(events, **{f.name: getattr(events, f.name)[keep]
-                                            for f in dataclasses.fields(events)
-                                            if f.name != 'model'})
+    events = events.select(~drop(events, t))
     trace = scored_trace(replay(events, cfg, sim.truth_stamps_ns), sim.truth_stamps_ns,
                          sim.truth)
     return (trace.stamps_ns - sim.truth_stamps_ns[0]) * 1e-9, trace

@@ -146,7 +146,6 @@ def test_predict_many_with_dropout_noise_equals_predict_steps(name: str, mode: s
 @pytest.mark.parametrize('mode', ['fixed', 'odometry'])
 def test_fast_replay_equals_stepwise_through_odometry_dropouts(name: str, mode: str) -> None:
     """The target's odometry stops for 3 s, the local one ends 1.5 s before the samples do."""
-    import dataclasses
     from relloc_ros.eval.replay import ODOMETRY
     sim = simulate(VelocitySchedule.non_permanent(9.0),
                    SimConfig(duration_s=9.0, local_odom_noise=(1e-3, 0, 0, 1e-3),
@@ -160,10 +159,7 @@ def test_fast_replay_equals_stepwise_through_odometry_dropouts(name: str, mode: 
     odo = events.kinds == ODOMETRY
     lost = odo & (((events.robots == 1) & (t > 3.0) & (t < 6.0))
                   | ((events.robots == 0) & (t > 7.5)))
-    keep = ~lost
-    events = dataclasses.replace(events, **{f.name: getattr(events, f.name)[keep]
-                                            for f in dataclasses.fields(events)
-                                            if f.name != 'model'})
+    events = events.select(~lost)
     samples = np.arange(sim.truth_stamps_ns[0], sim.truth_stamps_ns[-1], 7_000_000)
     fast = replay_fast(events, cfg, samples)
     assert fast is not None
