@@ -77,7 +77,8 @@ soak:
 # delay (in simulated time), so they arrive out of order and up to nearly history_length late.
 out_of_order:
   duration: 40.0        # simulated s
-  clock_speed: 1.5      # simulated s per wall s
+  clock_speed: 1.0      # simulated s per wall s (1.5 once let a relay stall on a loaded CI
+                        # machine outlast the margin below)
   odom_rate: 50.0       # Hz: one /clock step (20 ms) per estimator tick
   seed: 0               # the sim's noise
   delay_seed: 1         # the relay's delays
