@@ -11,3 +11,5 @@ max_publication_delay: 0.5 # s: an estimate's arrival at the test minus its stam
 max_estimate_gap: 1.0      # s between consecutive estimates
 missed_tick_slack: 8       # late ticks seen in the estimate stamps vs the node's count (the
                            # windows of the two counts meet at status times, a few ticks apart)
+missed_tick_share: 0.2     # and this share of them: on a loaded CI run the node counted 85
+                           # against 73 seen (ticks whose estimate the observer missed)

@@ -95,7 +95,8 @@ def test_overload_memory_queues_ticks_and_lag_stay_bounded(ros_process, tmp_path
     ticks = estimates.stamp_ns[(estimates.stamp_ns > int(before['arrival_ns']))
                                & (estimates.stamp_ns < int(every[-1]['arrival_ns']))]
     late = int(np.sum(np.diff(ticks) > 1.5 * PERIOD_S * _NS))
-    assert abs(late - counted) <= EXPECTED['missed_tick_slack'] + 0.05 * late, (late, counted)
+    slack = EXPECTED['missed_tick_slack'] + EXPECTED['missed_tick_share'] * late
+    assert abs(late - counted) <= slack, (late, counted)
 
     # Not falling behind: content lag and publication delay bounded.
     lag = nodeload.content_lag(record, estimates)
