@@ -1,8 +1,10 @@
 """Input checks: which odometry samples and sightings the estimator refuses, and why.
 
-One vectorized implementation serves the live estimator (one input at a time) and the offline
-fast replay (all at once), so both refuse exactly the same inputs. Each refusal has a reason,
-the key under which the estimator counts it.
+The vectorized checks (``*_rejections``) serve the offline fast replay (all inputs at once);
+the scalar ones (``*_rejection``) the live estimator, one input at a time, where numpy calls on
+single rows cost more than the filter step. Tests hold the two equal on every reason and its
+edge cases, so both paths refuse exactly the same inputs. Each refusal has a reason, the key
+under which the estimator counts it. Where several apply, the first in the order below wins.
 
 Odometry (twist [vx, vy, vz, wz], variances)
     odometry_non_finite     a twist component is NaN or infinite
@@ -19,6 +21,7 @@ Both
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 import math
 
 import numpy as np
@@ -91,3 +94,56 @@ def sighting_rejections(stamps_ns: npt.NDArray[np.int64], values: FloatArray,
     for code, bad in reversed(list(enumerate(checks, start=1))):
         out[bad] = code
     return out
+
+
+def odometry_rejection(stamp_ns: int, twist: Sequence[float], variance: Sequence[float] | None,
+                       config: EstimatorConfig) -> int:
+    """Reason index of one odometry sample, as :func:`odometry_rejections` gives it; 0 accepts.
+
+    Args:
+        stamp_ns: its stamp.
+        twist: its 4 twist components.
+        variance: its 4 variances, or None (none given; all NaN means the same).
+        config: limits max_speed and max_yaw_rate.
+    """
+    if stamp_ns <= 0:
+        return 1
+    isfinite = math.isfinite
+    if not all(isfinite(c) for c in twist):
+        return 2
+    if variance is not None and not all(math.isnan(v) for v in variance) and \
+            not all(isfinite(v) and v >= 0.0 for v in variance):
+        return 3
+    vx, vy, vz, wz = twist
+    # x * x, not x ** 2: a huge component overflows to inf (too fast), as in numpy
+    if math.sqrt(vx * vx + vy * vy + vz * vz) > config.max_speed or abs(wz) > config.max_yaw_rate:
+        return 4
+    return 0
+
+
+def sighting_rejection(stamp_ns: int, values: Sequence[float], model: MeasurementModel,
+                       config: EstimatorConfig) -> int:
+    """Reason index of one sighting, as :func:`sighting_rejections` gives it; 0 accepts it.
+
+    Args:
+        stamp_ns: its stamp.
+        values: position (m) or [range, azimuth, elevation] (m, rad).
+        model: its sensor.
+        config: limit max_range.
+    """
+    if stamp_ns <= 0:
+        return 1
+    if not all(math.isfinite(c) for c in values):
+        return 2
+    a, b, c = values
+    if model is MeasurementModel.POSITION:
+        return 4 if math.sqrt(a * a + b * b + c * c) > config.max_range else 0
+    if a <= 0.0:
+        return 3
+    if a > config.max_range:
+        return 4
+    if abs(b) > math.pi:
+        return 5
+    if abs(c) > 0.5 * math.pi:
+        return 6
+    return 0

@@ -6,6 +6,7 @@ import math
 from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
+from relloc_ros.core import validation
 from relloc_ros.core.config import EstimatorConfig, MeasurementModel
 from relloc_ros.core.estimator import RelativeEstimator, Robot
 
@@ -82,3 +83,73 @@ def test_estimate_stays_finite_and_spd_under_any_input(
         assert np.all(np.isfinite(e.state)) and np.all(np.isfinite(e.covariance))
         np.testing.assert_allclose(e.covariance, e.covariance.T, atol=1e-12)
         assert np.linalg.eigvalsh(e.covariance).min() > 0.0
+
+
+# --- the scalar checks (live estimator) equal the vectorized ones (fast replay) ---
+
+EDGE = [0.0, -0.0, 1.0, -1.0, 49.999, 50.0, 50.0001, 3.0, math.pi, -math.pi,
+        math.nextafter(math.pi, 4.0), 0.5 * math.pi, math.nextafter(0.5 * math.pi, 2.0),
+        -1e-300, 1e200, -1e200, 1e308, math.inf, -math.inf, math.nan]
+EDGE_FLOATS = st.one_of(st.sampled_from(EDGE), st.floats(allow_nan=True, allow_infinity=True),
+                        st.floats(-100.0, 100.0))
+LIMITS = EstimatorConfig(max_speed=50.0, max_yaw_rate=3.0, max_range=50.0)
+
+
+@settings(max_examples=2000, deadline=None)
+@given(st.integers(-2, 3), st.lists(EDGE_FLOATS, min_size=4, max_size=4),
+       st.one_of(st.none(), st.lists(EDGE_FLOATS, min_size=4, max_size=4)))
+def test_scalar_odometry_check_equals_vectorized(stamp: int, twist: list[float],
+                                                 variance: list[float] | None) -> None:
+    var = np.full((1, 4), np.nan) if variance is None else np.array([variance])
+    vector = int(validation.odometry_rejections(np.array([stamp]), np.array([twist]), var,
+                                                LIMITS)[0])
+    assert validation.odometry_rejection(stamp, twist, variance, LIMITS) == vector
+
+
+@pytest.mark.parametrize('twist,variance,code', [
+    ([0.1, 0, 0, 0], None, 0),
+    ([0.1, 0, 0, 0], [math.nan] * 4, 0),  # all NaN: none given
+    ([0.1, 0, 0, 0], [0.0, 0.0, 0.0, -0.0], 0),
+    ([0.1, 0, 0, 0], [math.nan, 0.1, 0.1, 0.1], 3),
+    ([0.1, 0, 0, 0], [math.inf, 0.1, 0.1, 0.1], 3),
+    ([30.0, 40.0, 0, 0], None, 0),  # |v| = 50 = max_speed
+    ([30.0, 40.0, 1e-6, 0], None, 4),
+    ([1e200, 0, 0, 0], None, 4),  # the square overflows
+    ([0, 0, 0, -3.0], None, 0),
+    ([0, 0, 0, math.nextafter(-3.0, -4.0)], None, 4),
+    ([math.nan, 0, 0, 99.0], [-1.0] * 4, 2),  # the first reason wins
+])
+def test_scalar_odometry_check_edges(twist: list[float], variance: list[float] | None,
+                                     code: int) -> None:
+    var = np.full((1, 4), np.nan) if variance is None else np.array([variance])
+    assert int(validation.odometry_rejections(np.array([5]), np.array([twist]), var,
+                                              LIMITS)[0]) == code
+    assert validation.odometry_rejection(5, twist, variance, LIMITS) == code
+
+
+@settings(max_examples=2000, deadline=None)
+@given(st.integers(-2, 3), st.lists(EDGE_FLOATS, min_size=3, max_size=3),
+       st.sampled_from(list(MeasurementModel)))
+def test_scalar_sighting_check_equals_vectorized(stamp: int, values: list[float],
+                                                 model: MeasurementModel) -> None:
+    vector = int(validation.sighting_rejections(np.array([stamp]), np.array([values]), model,
+                                                LIMITS)[0])
+    assert validation.sighting_rejection(stamp, values, model, LIMITS) == vector
+
+
+@pytest.mark.parametrize('model,values,code', [
+    (MeasurementModel.RANGE_BEARING, [50.0, math.pi, 0.5 * math.pi], 0),
+    (MeasurementModel.RANGE_BEARING, [math.nextafter(50.0, 51.0), 0.0, 0.0], 4),
+    (MeasurementModel.RANGE_BEARING, [2.0, math.nextafter(-math.pi, -4.0), 0.0], 5),
+    (MeasurementModel.RECIPROCAL, [2.0, 0.0, math.nextafter(0.5 * math.pi, 2.0)], 6),
+    (MeasurementModel.RECIPROCAL, [-0.0, 9.0, 9.0], 3),
+    (MeasurementModel.POSITION, [-30.0, 40.0, 0.0], 0),  # |p| = 50
+    (MeasurementModel.POSITION, [-30.0, 40.0, 1e-6], 4),
+    (MeasurementModel.POSITION, [-1e200, 0.0, 0.0], 4),  # the square overflows
+    (MeasurementModel.POSITION, [-5.0, 9.0, 9.0], 0),  # no polar checks
+])
+def test_scalar_sighting_check_edges(model: MeasurementModel, values: list[float],
+                                     code: int) -> None:
+    assert int(validation.sighting_rejections(np.array([5]), np.array([values]), model,
+                                              LIMITS)[0]) == code
+    assert validation.sighting_rejection(5, values, model, LIMITS) == code
