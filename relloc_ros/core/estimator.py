@@ -16,8 +16,8 @@ Time line
     estimator goes back to its state just before the first input stamped after it and
     processes everything again in stamp order (counted once as ``replayed``; the replayed
     inputs are neither counted nor reported twice). Older than that, a late twist takes effect
-    from the filter's time (``late_odometry``) and a late sighting is dropped
-    (``stale_sighting``).
+    from the filter's time, after the inputs already taken at that time (``late_odometry``;
+    a later replay keeps it there), and a late sighting is dropped (``stale_sighting``).
 
 Odometry noise
     A twist sample's variance (from the message, else the config's ``*_twist_variance``) is
@@ -47,6 +47,7 @@ Start
 """
 from __future__ import annotations
 
+import bisect
 from collections import Counter
 import copy
 import dataclasses
@@ -160,7 +161,14 @@ class _Checkpoint:
     gated_run: int
 
 
-_OdomPayload = tuple[Robot, FloatArray, FloatArray | None]
+#: (robot, twist, variances or None, stamp): the stamp the sample holds from, which differs
+#: from its queue stamp once it has been queued again at the filter's time (too late to
+#: replay, see RelativeEstimator.advance).
+def _history_key(c: _Checkpoint) -> tuple[int, int]:
+    return c.stamp, c.seq
+
+
+_OdomPayload = tuple[Robot, FloatArray, FloatArray | None, int]
 _SightingPayload = tuple[MeasurementModel, FloatArray]
 
 
@@ -179,6 +187,7 @@ class RelativeEstimator:
         self._calibrated = any(config.range_correction) or any(config.range_noise_model)
         lin, ang = config.odometry_scale
         self._odometry_scale = np.array([lin, lin, lin, ang])
+        self._scaled = (lin, ang) != (1.0, 1.0)
         self._odometry_delay_ns = int(round(config.odometry_delay * 1e9))
         self._timeout_ns = int(round(config.sensor_timeout * 1e9))
         self.counters: Counter[str] = Counter()
@@ -201,6 +210,7 @@ class RelativeEstimator:
         self._seq = 0
         self._gated_run = 0
         self._history: list[_Checkpoint] = []
+        self._inversions = 0  # neighbours of the history out of (stamp, seq) order
         self._replay_seqs: set[int] = set()
         self._replaying = False
 
@@ -280,6 +290,7 @@ class RelativeEstimator:
         self._filter.reset(np.asarray(x, dtype=np.float64),
                            np.asarray(covariance_local, dtype=np.float64))
         self._history.clear()
+        self._inversions = 0
         self._gated_run = 0
         self.counters['set_state'] += 1
 
@@ -296,22 +307,25 @@ class RelativeEstimator:
         Returns:
             None when buffered, else the reason it was refused (also counted).
         """
-        tw = np.asarray(twist, dtype=np.float64).reshape(1, -1)
-        var = (np.full((1, 4), np.nan) if variance is None
-               else np.asarray(variance, dtype=np.float64).reshape(1, -1))
-        if tw.shape != (1, 4) or var.shape != (1, 4):
+        tw = np.array(twist, dtype=np.float64)  # copies: the buffered input is ours
+        var = None if variance is None else np.array(variance, dtype=np.float64)
+        if tw.size != 4 or (var is not None and var.size != 4):
             self.counters['odometry_non_finite'] += 1
             return 'odometry_non_finite'
-        code = int(validation.odometry_rejections(np.array([stamp_ns]), tw, var,
-                                                  self._config)[0])
+        tw = tw.reshape(4)
+        var = None if var is None else var.reshape(4)
+        code = validation.odometry_rejection(stamp_ns, tw.tolist(),
+                                             None if var is None else var.tolist(), self._config)
         if code:
             reason = validation.ODOMETRY_REASONS[code]
             self.counters[reason] += 1
             return reason
         # calibration: scale, and the delay by which the odometry leads the motion
-        scale = self._odometry_scale
-        self._push(stamp_ns + self._odometry_delay_ns, _ODOM,
-                   (robot, tw[0] * scale, None if variance is None else var[0] * scale ** 2))
+        if self._scaled:
+            tw = tw * self._odometry_scale
+            var = None if var is None else var * self._odometry_scale ** 2
+        stamp = int(stamp_ns) + self._odometry_delay_ns
+        self._push(stamp, _ODOM, (robot, tw, var, stamp))
         return None
 
     def add_sighting(self, stamp_ns: int, z: FloatArray,
@@ -322,17 +336,17 @@ class RelativeEstimator:
             None when buffered, else the reason core.validation refused it (also counted).
         """
         model = model or self._config.measurement_model
-        values = np.asarray(z, dtype=np.float64).reshape(1, -1)
-        if values.shape != (1, 3):
+        values = np.asarray(z, dtype=np.float64)
+        if values.size != 3:
             self.counters['sighting_non_finite'] += 1
             return 'sighting_non_finite'
-        code = int(validation.sighting_rejections(np.array([stamp_ns]), values, model,
-                                                  self._config)[0])
+        values = values.reshape(3)
+        code = validation.sighting_rejection(stamp_ns, values.tolist(), model, self._config)
         if code:
             reason = validation.SIGHTING_REASONS[code]
             self.counters[reason] += 1
             return reason
-        self._push(stamp_ns, _SIGHTING, (model, values[0]))
+        self._push(stamp_ns, _SIGHTING, (model, values))
         return None
 
     def advance(self, t_ns: int) -> list[SightingOutcome]:
@@ -345,17 +359,31 @@ class RelativeEstimator:
         events = self._events
         while events and events[0][0] <= t_ns:
             stamp, seq, kind, payload = heapq.heappop(events)
-            if self._time_ns is not None and stamp < self._time_ns and self._rewind(stamp, seq):
+            late = self._time_ns is not None and stamp < self._time_ns
+            if late and self._rewind(stamp, seq):
                 heapq.heappush(events, (stamp, seq, kind, payload))
+                continue
+            if late and kind == _ODOM:
+                # Too old to replay: its twist holds from the filter's time. It goes back into
+                # the queue at that time, after every input taken so far (a new sequence
+                # number), so the history stays in (stamp, seq) order.
+                assert self._time_ns is not None
+                renumbered = self._seq
+                self._seq += 1
+                if seq in self._replay_seqs:
+                    self._replay_seqs.discard(seq)
+                    self._replay_seqs.add(renumbered)
+                heapq.heappush(events, (self._time_ns, renumbered, kind, payload))
                 continue
             self._replaying = seq in self._replay_seqs
             self._replay_seqs.discard(seq)
-            if self._history_ns:
-                self._history.append(self._checkpoint(stamp, seq, kind, payload))
+            # A late sighting is refused (stale) without changing any state: nothing to keep.
+            if self._history_ns and not late:
+                self._remember(self._checkpoint(stamp, seq, kind, payload))
             if kind == _ODOM:
-                robot, twist, variance = cast(_OdomPayload, payload)
+                robot, twist, variance, holds_from = cast(_OdomPayload, payload)
                 self._predict_to(stamp)
-                self._set_twist(robot, stamp, twist, variance)
+                self._set_twist(robot, holds_from, twist, variance)
             else:
                 model, z = cast(_SightingPayload, payload)
                 outcome = self._sighting(stamp, model, z)
@@ -379,6 +407,20 @@ class RelativeEstimator:
                            list(self._last_odom_ns), self._start_ns, self._started,
                            self._gated_run)
 
+    def _remember(self, c: _Checkpoint) -> None:
+        hist = self._history
+        if hist and (c.stamp, c.seq) < (hist[-1].stamp, hist[-1].seq):
+            self._inversions += 1
+        hist.append(c)
+
+    def _inversions_in(self, lo: int, hi: int) -> int:
+        """Count the neighbours (j - 1, j), lo <= j < hi, of the history out of order."""
+        if not self._inversions:
+            return 0
+        hist = self._history
+        return sum(1 for j in range(max(lo, 1), min(hi, len(hist)))
+                   if (hist[j].stamp, hist[j].seq) < (hist[j - 1].stamp, hist[j - 1].seq))
+
     def _rewind(self, stamp: int, seq: int) -> bool:
         """Go back to just before the first processed input after (stamp, seq).
 
@@ -389,9 +431,15 @@ class RelativeEstimator:
         if self._time_ns is None or stamp < self._time_ns - self._history_ns:
             return False
         # Pruning keeps every input stamped within the history, so the first one after
-        # (stamp, seq) is here.
-        i = next((k for k, h in enumerate(hist) if (h.stamp, h.seq) > (stamp, seq)), None)
-        if i is None:
+        # (stamp, seq) is here. The history is in processing order, which is (stamp, seq)
+        # order (a bisection) unless inputs were taken out of order before the start (then
+        # searched in full).
+        if self._inversions:
+            i = next((k for k, h in enumerate(hist) if (h.stamp, h.seq) > (stamp, seq)),
+                     len(hist))
+        else:
+            i = bisect.bisect_right(hist, (stamp, seq), key=_history_key)
+        if i == len(hist):
             return False
         c = hist[i]
         self._filter, self._time_ns = c.kalman, c.time_ns
@@ -403,19 +451,22 @@ class RelativeEstimator:
         for h in hist[i:]:
             heapq.heappush(self._events, (h.stamp, h.seq, h.kind, h.payload))
             self._replay_seqs.add(h.seq)
+        self._inversions -= self._inversions_in(i, len(hist))
         del hist[i:]
         self.counters['replayed'] += 1
         return True
 
     def _prune_history(self) -> None:
-        if self._time_ns is None or not self._history:
+        hist = self._history
+        if self._time_ns is None or not hist:
             return
         oldest = self._time_ns - self._history_ns
         k = 0
-        while k < len(self._history) and self._history[k].stamp < oldest:
+        while k < len(hist) and hist[k].stamp < oldest:
             k += 1
         if k:
-            del self._history[:k]
+            self._inversions -= self._inversions_in(1, k + 1)
+            del hist[:k]
 
     def _count(self, reason: str) -> None:
         if not self._replaying:

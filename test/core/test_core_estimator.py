@@ -1,6 +1,7 @@
 """The time-ordered estimator: every odometry sample integrated, sightings at their stamps."""
 from __future__ import annotations
 
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 from relloc_ros.core import models
@@ -167,6 +168,81 @@ def test_delayed_sightings_within_history_give_the_in_order_result() -> None:
     assert delayed.counters['replayed'] == 40
     assert delayed.counters['accepted_sighting'] == in_order.counters['accepted_sighting'] == 40
     assert delayed.counters['stale_sighting'] == 0
+
+
+def _history_inversions(est: RelativeEstimator) -> int:
+    keys = [(h.stamp, h.seq) for h in est._history]
+    return sum(1 for a, b in zip(keys, keys[1:]) if b < a)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(0, 300), min_size=12, max_size=12), st.booleans(),
+       st.integers(0, 2**32 - 1))
+def test_any_delays_within_the_history_give_the_in_order_result(
+        delays_ms: list[int], first_sighting: bool, seed: int) -> None:
+    """Odometry and sightings delayed by up to 300 ms (history 1 s): the same final estimate.
+
+    Also holds the history's bookkeeping: it is in (stamp, seq) order, searched by bisection,
+    except for the inputs taken out of order before the start, which are counted exactly.
+    """
+    events = _events()
+    rng = np.random.default_rng(seed)
+    pattern = np.array(delays_ms)[rng.integers(0, len(delays_ms), len(events))] * MS
+    cfg = EstimatorConfig(init_from_first_sighting=first_sighting, history_length=1.0)
+    in_order = RelativeEstimator(cfg)
+    _feed_run(in_order, list(range(len(events))), events, 0, T0 + 2_500 * MS)
+    delayed = RelativeEstimator(cfg)
+    arrival = [e[1] + int(d) for e, d in zip(events, pattern)]
+    for idx in sorted(range(len(events)), key=lambda i: arrival[i]):
+        kind, stamp, value = events[idx]
+        if kind == 'rb':
+            delayed.add_sighting(stamp, value)
+        else:
+            delayed.add_odometry(Robot.LOCAL if kind == 'local' else Robot.TARGET, stamp, value)
+        delayed.advance(arrival[idx])
+        assert delayed._inversions == _history_inversions(delayed)
+    delayed.advance(T0 + 2_500 * MS)
+    a, b = in_order.estimate(), delayed.estimate()
+    assert a is not None and b is not None and a.stamp_ns == b.stamp_ns
+    if not first_sighting or delayed._inversions == 0 and delayed.counters['initialized'] == 1:
+        # (started from a sighting taken after later odometry, the start differs: checked
+        # only for its bookkeeping)
+        np.testing.assert_allclose(b.state, a.state, atol=1e-9)
+        np.testing.assert_allclose(b.covariance, a.covariance, atol=1e-12)
+    assert delayed.counters['stale_sighting'] == 0 and delayed.counters['late_odometry'] == 0
+
+
+def test_odometry_older_than_the_history_holds_from_the_filter_time_also_when_replayed() -> None:
+    """A twist too old to replay takes effect at the filter's time, and stays there in replays."""
+    cfg = EstimatorConfig(init_from_first_sighting=False, history_length=0.1,
+                          sensor_timeout=30.0)
+    late, ref = RelativeEstimator(cfg), RelativeEstimator(cfg)
+    fast = np.array([1.0, 0.0, 0.0, 0.2])
+    for k in range(51):
+        for est in (late, ref):
+            est.add_odometry(Robot.LOCAL, T0 + k * 10 * MS, np.zeros(4))
+    for est in (late, ref):
+        est.advance(T0 + 500 * MS)
+    late.add_odometry(Robot.TARGET, T0 + 100 * MS, fast)  # 400 ms old: beyond the history
+    ref.add_odometry(Robot.TARGET, T0 + 500 * MS, fast)   # what it amounts to
+    for k in range(51, 56):
+        for est in (late, ref):
+            est.add_odometry(Robot.LOCAL, T0 + k * 10 * MS, np.zeros(4))
+    for est in (late, ref):
+        est.advance(T0 + 560 * MS)
+    # a late input within the history: the replay goes back over the twist held from 500 ms
+    for est in (late, ref):
+        est.add_odometry(Robot.LOCAL, T0 + 485 * MS, np.zeros(4))
+        est.advance(T0 + 600 * MS)
+    a, b = ref.estimate_at(T0 + 700 * MS), late.estimate_at(T0 + 700 * MS)
+    assert a is not None and b is not None
+    np.testing.assert_allclose(b.state, a.state, atol=1e-12)
+    np.testing.assert_allclose(b.covariance, a.covariance, atol=1e-12)
+    # the target moved 1 m/s from 500 ms (the test is not vacuous)
+    assert a.state[0] - cfg.initial_state[0] == pytest.approx(0.2, abs=1e-3)
+    assert late.counters['late_odometry'] == 1 and late.counters['replayed'] == 1
+    assert ref.counters['replayed'] == 1
+    assert _history_inversions(late) == late._inversions == 0
 
 
 def test_sightings_older_than_the_history_are_refused() -> None:
