@@ -33,10 +33,15 @@ stamps more than ``future_tolerance`` ahead of the node clock, and the sightings
 Inputs are buffered as they arrive; a timer at ``frequency`` on the node clock (so
 ``use_sim_time`` works) hands them to the core estimator in stamp order and publishes the
 estimate predicted to the tick's time (see relloc_ros.core.estimator for the time line).
+Each input callback, and each tick before it estimates, also takes the messages still waiting
+in the input queues (:func:`take_queued`): at kHz rates one pass of rclpy's executor per
+message cost more than everything the node does with it, and a sighting that has arrived by the
+tick is in that tick's estimate.
 """
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Callable, Iterator
 import sys
 import time
 
@@ -44,9 +49,11 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 import numpy as np
+from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
+from rclpy.subscription import Subscription
 from relloc_ros import conversions
 from relloc_ros.core import health
 from relloc_ros.core.config import MeasurementModel
@@ -60,6 +67,10 @@ WARN_PERIOD_S = 5.0
 #: History depth of the input subscriptions: 1 s of 100 Hz odometry. The sensor-data
 #: profile's 5 drops samples whenever a callback waits 50 ms behind a busy executor.
 INPUT_DEPTH = 100
+#: Most messages one input callback takes from its subscription's queue after its own: a burst
+#: costs a pass of the executor per this many messages, not one per message, and a due tick
+#: waits for at most this many (about 30 us each).
+QUEUED_PER_CALLBACK = 20
 #: Period (s) of /diagnostics.
 DIAGNOSTICS_PERIOD_S = 1.0
 #: QoS of the input subscriptions: the sensor-data profile with a history of INPUT_DEPTH.
@@ -86,24 +97,21 @@ class EstimatorNode(Node):
         self._last_tick_ns: int | None = None
         self._pending_pose: tuple[np.ndarray, np.ndarray] | None = None
         self._most_pending = 0
+        self._inputs: list[tuple[Subscription, Callable[[bytes], None]]] = []
         self.resets = 0
         sim_time = bool(self.get_parameter('use_sim_time').value)
         self.health = health.HealthMonitor(self.config, self._now(), sim_time)
-        sensor = INPUT_QOS
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        # Inputs arrive serialized (raw) and are read straight from the bytes (conversions).
-        self.create_subscription(Odometry, 'local/odom', self._on_local_odom, sensor, raw=True)
-        self.create_subscription(Odometry, 'target/odom', self._on_target_odom, sensor,
-                                 raw=True)
+        # Inputs arrive serialized (raw) and are read straight from the bytes (conversions);
+        # each callback also takes what else its subscription holds (take_queued).
+        self._input(Odometry, 'local/odom', self._on_local_odom)
+        self._input(Odometry, 'target/odom', self._on_target_odom)
         if self._model is MeasurementModel.RANGE_BEARING:
-            self.create_subscription(Vector3Stamped, 'range_bearing', self._on_range_bearing,
-                                     sensor, raw=True)
+            self._input(Vector3Stamped, 'range_bearing', self._on_range_bearing)
         else:
-            self.create_subscription(PointStamped, 'relative_position', self._on_position,
-                                     sensor, raw=True)
+            self._input(PointStamped, 'relative_position', self._on_position)
         if self.config.use_reciprocal:
-            self.create_subscription(Vector3Stamped, 'target/range_bearing',
-                                     self._on_reciprocal, sensor, raw=True)
+            self._input(Vector3Stamped, 'target/range_bearing', self._on_reciprocal)
         self.create_subscription(PoseWithCovarianceStamped, '~/set_pose', self._on_set_pose,
                                  reliable)
         self.create_service(Trigger, '~/reset', self._on_reset)
@@ -120,6 +128,18 @@ class EstimatorNode(Node):
 
     def _now(self) -> int:
         return int(self.get_clock().now().nanoseconds)
+
+    def _input(self, msg_type: type, topic: str, handle: Callable[[bytes], None]) -> None:
+        """Subscribe to an input (raw); its callback handles the message and the queued ones."""
+        sub: Subscription | None = None
+
+        def callback(data: bytes) -> None:
+            handle(data)
+            if sub is not None:
+                for more in take_queued(sub, QUEUED_PER_CALLBACK):
+                    handle(more)
+        sub = self.create_subscription(msg_type, topic, callback, INPUT_QOS, raw=True)
+        self._inputs.append((sub, handle))
 
     # --- inputs: convert, screen and buffer ---
 
@@ -219,6 +239,12 @@ class EstimatorNode(Node):
             self._reset(f'clock jumped forward by {(now - self._last_tick_ns) * 1e-9:.3f} s '
                         f'(max_time_jump {self.config.max_time_jump:g} s)')
         self._last_tick_ns = now
+        # What has arrived but not been taken yet belongs to this tick too: a sighting
+        # waiting in its queue is estimated now, not a tick later, and odometry stamped
+        # before it is not taken after it (which would replay the history).
+        for sub, handle in self._inputs:
+            for data in take_queued(sub, INPUT_DEPTH):
+                handle(data)
         self._most_pending = max(self._most_pending, self.estimator.pending)
         for out in self.estimator.advance(now):
             if out.result is not None:
@@ -267,6 +293,26 @@ class EstimatorNode(Node):
         if now - self._warned.get(key, -WARN_PERIOD_S) >= WARN_PERIOD_S:
             self._warned[key] = now
             self.get_logger().warning(text)
+
+
+def take_queued(sub: Subscription, limit: int) -> Iterator[bytes]:
+    """Take up to ``limit`` more messages waiting in a raw subscription's queue, oldest first.
+
+    The executor takes one message per subscription per pass and each pass rebuilds its wait
+    set (about as costly as reading a message), so at kHz rates the node spent most of its time
+    there; an input callback drains its queue instead, as the executor itself takes a message
+    (Executor._take_subscription: ``handle.take_message``). Stops at an empty queue or a
+    destroyed subscription.
+    """
+    for _ in range(limit):
+        try:
+            with sub.handle:
+                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+        except InvalidHandle:
+            return
+        if taken is None:
+            return
+        yield taken[0]
 
 
 def _vector3(data: bytes, msg_type: type) -> tuple[int, np.ndarray, str]:
