@@ -238,6 +238,34 @@ def pose_with_covariance(estimate: Estimate, frame_id: str,
         pose=t.PoseWithCovariance(pose=_pose(t, estimate.state), covariance=cov.reshape(36)))
 
 
+#: PoseWithCovarianceStamped after its header: the pose (7 doubles), the covariance (36).
+_POSE_COVARIANCE = struct.Struct('<43d')
+_CDR_LE = b'\x00\x01\x00\x00'
+
+
+def pose_with_covariance_cdr(estimate: Estimate, frame_id: str) -> bytes:
+    """:func:`pose_with_covariance` serialized (little-endian CDR), for a raw publish.
+
+    Building the rclpy message and having rclpy convert it took about 0.8 ms, packing it
+    a few microseconds; ``test/ros/test_ros_raw_inputs.py`` holds the bytes equal to rclpy's
+    serialization of :func:`pose_with_covariance`. Layout as in relloc_ros.eval.cdr: the
+    encapsulation, stamp (int32 sec, uint32 nanosec), frame_id (uint32 length with the NUL, the
+    bytes), zeros up to the 8-byte alignment of the doubles, then position, orientation and the
+    row-major covariance.
+    """
+    sec, nanosec = divmod(int(estimate.stamp_ns), _NS)
+    name = frame_id.encode('utf-8') + b'\x00'
+    head = _CDR_LE + struct.pack('<iII', sec, nanosec, len(name)) + name
+    head += b'\x00' * (-(len(head) - 4) % 8)
+    x = estimate.state
+    qx, qy, qz, qw = yaw_to_quaternion(float(x[3]))
+    cov = np.zeros((6, 6))
+    cov[3, 3] = cov[4, 4] = UNESTIMATED_VARIANCE
+    cov[np.ix_(_POSE_INDEX, _POSE_INDEX)] = estimate.covariance
+    return head + _POSE_COVARIANCE.pack(float(x[0]), float(x[1]), float(x[2]), qx, qy, qz, qw,
+                                        *cov.reshape(36).tolist())
+
+
 def pose_stamped(t_ns: int, x: FloatArray, frame_id: str,
                  types: MessageTypes | None = None) -> Any:
     """Build a PoseStamped of the relative pose x = [x, y, z, theta] (the sim's ground truth)."""

@@ -25,8 +25,10 @@ Figures
                 estimate that includes n of them includes the first n received.
     latency     for sighting j (stamp S_j = its publication time, system clock) of the measured
                 part (after the load's warm-up): the first estimate with n >= j; latency =
-                that estimate's arrival at the load's observer minus S_j (``to the stamp``:
-                its stamp, the node's tick time, minus S_j). When sightings are lost, the j-th
+                that estimate's arrival at the load's observer (the reception timestamp of
+                its middleware, which does not wait for the observer's callback) minus S_j
+                (``to the stamp``: its stamp, the node's tick time, minus S_j; ``to the
+                callback``: when the observer's callback ran). When sightings are lost, the j-th
                 received is a later one than the j-th published, so the latencies then come out
                 too long, never too short.
     lag         for each estimate, the stamp of the newest sighting published before its stamp
@@ -385,11 +387,13 @@ class Estimates:
     """The estimates received, in arrival order, with the sightings each includes.
 
     Attributes:
-        arrival_ns: when each reached the load's observer (system clock).
+        arrival_ns: when each reached the load's observer (system clock): the middleware's
+            reception timestamp (the callback time in records without one).
         stamp_ns: its header stamp (the node's tick time).
         included: how many sightings it includes (n; 0 when it matched none).
         mismatch: the largest relative mismatch of a matched variance.
         unmatched: how many estimates matched no n.
+        taken_ns: when the observer's callback ran (system clock), after arrival_ns.
     """
 
     arrival_ns: IntArray
@@ -397,6 +401,7 @@ class Estimates:
     included: IntArray
     mismatch: float
     unmatched: int
+    taken_ns: IntArray
 
 
 def sightings_included(record: Mapping[str, Any], config: EstimatorConfig) -> Estimates:
@@ -407,9 +412,10 @@ def sightings_included(record: Mapping[str, Any], config: EstimatorConfig) -> Es
     """
     last = int(record['end_ns']) + int(AFTER_LOAD_S * _NS)
     kept = [e for e in record['estimates'] if int(e[1]) <= last]
-    est = np.asarray(kept, dtype=np.float64).reshape(-1, 3)
+    var = np.asarray([e[2] for e in kept], dtype=np.float64)
     arrival = np.asarray([e[0] for e in kept], dtype=np.int64)
     stamp = np.asarray([e[1] for e in kept], dtype=np.int64)
+    taken = np.asarray([e[3] if len(e) > 3 else e[0] for e in kept], dtype=np.int64)
     count = len(record['sighting_stamps_ns'])
     ref = reference_variances(config, record['parameters']['sighting'], max(count, 1))
     if not np.all(np.diff(ref) < 0.0):
@@ -417,7 +423,6 @@ def sightings_included(record: Mapping[str, Any], config: EstimatorConfig) -> Es
                            'does not make the covariance count the sightings')
     # ref decreases with n: search the increasing reversed copy, take the nearer neighbour
     rev = ref[::-1]
-    var = est[:, 2]
     k = np.clip(np.searchsorted(rev, var), 1, rev.size - 1) if rev.size > 1 else np.zeros(
         var.size, dtype=np.int64)
     nearer = np.where(np.abs(rev[k - 1] - var) < np.abs(rev[k] - var), k - 1, k) \
@@ -426,7 +431,7 @@ def sightings_included(record: Mapping[str, Any], config: EstimatorConfig) -> Es
     ok = rel <= MATCH_TOLERANCE
     included = np.where(ok, rev.size - nearer, 0).astype(np.int64)
     return Estimates(arrival, stamp, included, float(rel[ok].max()) if ok.any() else 0.0,
-                     int((~ok).sum()))
+                     int((~ok).sum()), taken)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -437,11 +442,13 @@ class Latency:
         to_arrival_s: to that estimate's arrival at the observer (s).
         to_stamp_s: to that estimate's stamp, the node's tick time (s).
         never: sightings no received estimate included.
+        to_taken_s: to the observer's callback on that estimate (s).
     """
 
     to_arrival_s: FloatArray
     to_stamp_s: FloatArray
     never: int
+    to_taken_s: FloatArray
 
 
 def latencies(record: Mapping[str, Any], estimates: Estimates) -> Latency:
@@ -456,7 +463,8 @@ def latencies(record: Mapping[str, Any], estimates: Estimates) -> Latency:
     k = first[seen]
     return Latency(((estimates.arrival_ns[k] - stamps[seen]) * 1e-9).astype(np.float64),
                    ((estimates.stamp_ns[k] - stamps[seen]) * 1e-9).astype(np.float64),
-                   int((~seen & measured).sum()))
+                   int((~seen & measured).sum()),
+                   ((estimates.taken_ns[k] - stamps[seen]) * 1e-9).astype(np.float64))
 
 
 def content_lag(record: Mapping[str, Any], estimates: Estimates) -> FloatArray:

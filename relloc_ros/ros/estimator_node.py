@@ -257,11 +257,13 @@ class EstimatorNode(Node):
                            f'sighting stamped {out.stamp_ns * 1e-9:.3f} s rejected: '
                            f'{out.status.name.lower()}'
                            + (f' (NIS {out.result.nis:.1f})' if out.result else ''))
-        self._report_counters()
         estimate = self.estimator.estimate_at(now)
         if estimate is not None:
-            self._pub.publish(conversions.pose_with_covariance(estimate,
-                                                               self.config.local_frame))
+            # serialized here (conversions.pose_with_covariance_cdr): a fraction of the cost
+            # of rclpy converting the message
+            self._pub.publish(conversions.pose_with_covariance_cdr(estimate,
+                                                                   self.config.local_frame))
+        self._report_counters()
 
     def _on_diagnostics(self) -> None:
         now = self._now()

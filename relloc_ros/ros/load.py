@@ -8,7 +8,8 @@ Publishes (best effort, as sensors do; the estimator's subscriptions are best ef
     range_bearing             geometry_msgs/Vector3Stamped at ``sighting_rate``: the constant
                               ``sighting`` (range m, azimuth rad, elevation rad), frame base_link
 Observes (reliable, deep)
-    relative_pose             arrival time, stamp and the x variance of every estimate
+    relative_pose             arrival time (the middleware's reception timestamp), stamp, x
+                              variance and the time its callback ran, of every estimate
     /diagnostics              every status (the estimator's, or bare_subscriber's)
 
 Every message is stamped with the system clock just before it is published, so a sighting's
@@ -94,7 +95,7 @@ class Observer(Node):
         """Subscribe to relative_pose (if observe_estimate) and /diagnostics."""
         super().__init__('load_observer', **kwargs)
         qos = QoSProfile(depth=OBSERVER_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
-        self.estimates: list[tuple[int, int, float]] = []
+        self.estimates: list[tuple[int, int, float, int]] = []
         self.statuses: list[dict[str, Any]] = []
         #: When the first estimate reflecting an update (not only the start) arrived.
         self.updated_ns: int | None = None
@@ -103,13 +104,18 @@ class Observer(Node):
             if observe_estimate else None)
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, qos)
 
-    def _on_estimate(self, msg: PoseWithCovarianceStamped) -> None:
-        arrival = time.time_ns()
+    def _on_estimate(self, msg: PoseWithCovarianceStamped, info: dict[str, Any]) -> None:
+        # Arrival: when the middleware received it (its reception timestamp, system clock),
+        # not when this callback runs: that waits for the publishing thread to let go of the
+        # interpreter (up to its 5 ms switch interval), a delay of this process, not the node.
+        taken = time.time_ns()
+        received = int(info.get('received_timestamp') or 0) if isinstance(info, dict) else 0
+        arrival = received if 0 < received <= taken else taken
         stamp, _ = conversions.pose_from_msg(msg)
         var = float(conversions.covariance_from_msg(msg)[0, 0])
         if self.updated_ns is None and self.estimates and var < 0.99 * self.estimates[0][2]:
             self.updated_ns = arrival
-        self.estimates.append((arrival, stamp, var))
+        self.estimates.append((arrival, stamp, var, taken))
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         arrival = time.time_ns()

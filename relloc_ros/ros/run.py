@@ -20,6 +20,7 @@ so it is spun that way.
 from __future__ import annotations
 
 from collections.abc import Callable
+import gc
 import os
 import sys
 from typing import TypeVar
@@ -82,6 +83,13 @@ def run_node(name: str, make: Callable[[], N], args: list[str] | None = None,
         executor = make_executor(kind)
         node = make()
         executor.add_node(node)
+        # Everything built so far (modules, compiled kernels, the node) lives as long as the
+        # process: out of the garbage collector's reach, a full collection walks only what
+        # the node creates since. Under estimator_node's heaviest load a full collection over
+        # the imports (numpy, numba, rclpy: about 150,000 objects) stalled it for 0.2 s, long
+        # enough to overflow its input queues.
+        gc.collect()
+        gc.freeze()
         if done is None and kind != 'events':
             executor.spin()
         else:

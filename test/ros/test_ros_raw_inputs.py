@@ -7,12 +7,13 @@ of the deserialized message. No DDS: serialization only.
 """
 from __future__ import annotations
 
-from geometry_msgs.msg import PointStamped, Vector3Stamped
+from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from relloc_ros import conversions
+from relloc_ros.core.estimator import Estimate
 
 FRAMES = ['base_link', '', 'a', 'robot_1/base_link_with_a_long_name', 'caméra']
 
@@ -64,3 +65,24 @@ def test_bytes_of_another_layout_are_refused() -> None:
             conversions.odometry_twist_cdr(bad)
         with pytest.raises(conversions.CdrError):
             conversions.vector3_cdr(bad)
+
+
+def test_estimate_bytes_equal_rclpy_serialization() -> None:
+    """conversions.pose_with_covariance_cdr (the node's raw publish) reads back as the message.
+
+    Same length as rclpy's serialization, every field equal after rclpy deserializes it (the
+    alignment padding is not compared: rclpy leaves whatever its buffer held there).
+    """
+    rng = np.random.default_rng(11)
+    for k in range(60):
+        a = rng.normal(size=(4, 4))
+        estimate = Estimate(int(rng.integers(0, 2 ** 60)), rng.normal(size=4) * 10.0,
+                            a @ a.T)
+        frame = FRAMES[k % len(FRAMES)]
+        msg = conversions.pose_with_covariance(estimate, frame)
+        ours = conversions.pose_with_covariance_cdr(estimate, frame)
+        assert len(ours) == len(serialize_message(msg))
+        back = deserialize_message(ours, PoseWithCovarianceStamped)
+        assert back.header == msg.header
+        assert back.pose.pose == msg.pose.pose
+        np.testing.assert_array_equal(back.pose.covariance, msg.pose.covariance)
