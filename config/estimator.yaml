@@ -128,6 +128,11 @@ estimator_node:
     # Node only: inputs stamped more than this (s) ahead of the node clock are refused
     # (stamp_in_future). Allowed: 0 to 86400. Default: 0.5.
     future_tolerance: 0.5
+    # Node only: also estimate and publish as each local sighting arrives (the estimate at the
+    # node clock), besides every tick: the lowest latency from a sighting to an estimate, at the
+    # cost of an output rate of frequency plus the sighting rate. Allowed: true or false.
+    # Default: false.
+    publish_on_sighting: false
     # A node tick more than this many seconds after the previous one (the clock jumped forward)
     # resets the estimator instead of predicting across the gap. Allowed: > 0. Default: 10.0.
     max_time_jump: 10.0

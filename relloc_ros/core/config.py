@@ -121,6 +121,7 @@ class EstimatorConfig:
     reinit_after_gated: int = 0
     frame_id_policy: FrameIdPolicy = FrameIdPolicy.WARN
     future_tolerance: float = 0.5
+    publish_on_sighting: bool = False
 
     def __post_init__(self) -> None:
         """Coerce and validate every field; raise ConfigError naming the first bad one."""
@@ -165,6 +166,9 @@ class EstimatorConfig:
         coerce(self, 'reinit_after_gated', int(self.reinit_after_gated))
         if not isinstance(self.local_frame, str) or not self.local_frame.strip():
             raise ConfigError('local_frame: must be a non-empty string')
+        if not isinstance(self.publish_on_sighting, bool):
+            raise ConfigError(f'publish_on_sighting: must be true or false, got '
+                              f'{self.publish_on_sighting!r}')
         if not isinstance(self.use_reciprocal, bool):
             raise ConfigError(f'use_reciprocal: must be true or false, got '
                               f'{self.use_reciprocal!r}')
@@ -373,6 +377,10 @@ FIELD_DOCS: dict[str, FieldDoc] = {
     'future_tolerance': FieldDoc(
         'Node only: inputs stamped more than this (s) ahead of the node clock are refused '
         '(stamp_in_future).', (0.0, 86400.0), '0 to 86400'),
+    'publish_on_sighting': FieldDoc(
+        'Node only: also estimate and publish as each local sighting arrives (the estimate '
+        'at the node clock), besides every tick: the lowest latency from a sighting to an '
+        'estimate, at the cost of an output rate of frequency plus the sighting rate.'),
 }
 
 # (name, length, non-negative, strictly positive)

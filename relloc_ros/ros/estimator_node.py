@@ -36,7 +36,9 @@ estimate predicted to the tick's time (see relloc_ros.core.estimator for the tim
 Each input callback, and each tick before it estimates, also takes the messages still waiting
 in the input queues (:func:`take_queued`): at kHz rates one pass of rclpy's executor per
 message cost more than everything the node does with it, and a sighting that has arrived by the
-tick is in that tick's estimate.
+tick is in that tick's estimate. With ``publish_on_sighting`` each local sighting accepted by
+the screening is also estimated when it arrives (the inputs up to its stamp) and the estimate at
+the node clock published at once, between the ticks.
 """
 from __future__ import annotations
 
@@ -178,6 +180,11 @@ class EstimatorNode(Node):
         if self.health.screen(topic, key, stamp, now, frame_id) is None and \
                 self.estimator.add_sighting(stamp, z, model) is None:
             self.health.arrived(health.SIGHTINGS, now)
+            if self.config.publish_on_sighting and model is self._model and \
+                    (self._last_tick_ns is None or now >= self._last_tick_ns):
+                # (not on a clock gone back: the next tick resets) Only up to the sighting's
+                # stamp: odometry stamped after it may still be on its way.
+                self._estimate(min(stamp, now), now)
 
     # --- commands ---
 
@@ -246,7 +253,11 @@ class EstimatorNode(Node):
             for data in take_queued(sub, INPUT_DEPTH):
                 handle(data)
         self._most_pending = max(self._most_pending, self.estimator.pending)
-        for out in self.estimator.advance(now):
+        self._estimate(now, now)
+
+    def _estimate(self, until_ns: int, now: int) -> None:
+        """Process the inputs stamped up to until_ns, publish the estimate at now."""
+        for out in self.estimator.advance(until_ns):
             if out.result is not None:
                 self.health.last_nis = health.finite_or_none(out.result.nis)
             if out.status is SightingStatus.INITIALIZED:
