@@ -17,7 +17,8 @@ predictions stay in numpy, core.segments, and a test holds the two to 1e-12)::
 from __future__ import annotations
 
 import abc
-from typing import NamedTuple
+from collections.abc import Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -247,6 +248,64 @@ class RelativeFilter(abc.ABC):
         kernels.predict_steps(self._KIND, self._x, self._p, dt, u, self._q, self._q_floor,
                               self._mode_code, u_density, True, u_density, False, states,
                               covariances)
+
+    def replay_segments(self, stamps: npt.NDArray[np.int64], kinds: npt.NDArray[np.int8],
+                        values: FloatArray, density: FloatArray, held: npt.NDArray[np.int64],
+                        dropout: tuple[int, int, FloatArray],
+                        models_of_kind: Sequence[MeasurementModel | None], own_kind: int,
+                        noise_rows: FloatArray | None, reinit_after: int,
+                        span: tuple[int, int, bool], slot: npt.NDArray[np.int64],
+                        states: FloatArray, covariances: FloatArray,
+                        status: npt.NDArray[np.int8], gains: FloatArray, nis: FloatArray,
+                        tally: npt.NDArray[np.int64]) -> tuple[int, int]:
+        """Step through recorded inputs: predict between sightings, fuse each with its gate.
+
+        The filter's side of eval.replay's fast path; core.kernels.replay_segments documents
+        the arguments and the result. The same kernels in the same order as predict_into over
+        the odometry steps (predict_many over core.dropout.substeps where a dropout starts)
+        and update on each sighting.
+
+        Args:
+            stamps: (N,) input stamps (ns).
+            kinds: (N,) input kinds (int8), indices into models_of_kind.
+            values: (N, 4) twists, or a sighting's 3 values then 0.
+            density: (N, 4) each odometry row's noise density.
+            held: (2, N) per robot, the row of its last odometry up to each row (-1: none).
+            dropout: (start_ns, timeout_ns, dropout_variance (4,)) of the odometry dropouts.
+            models_of_kind: per input kind, the sensor of its sightings (None: odometry).
+            own_kind: the kind of the local sensor's sightings.
+            noise_rows: (N, 3, 3) each sighting's covariance, or None for the config's.
+            reinit_after: config.reinit_after_gated.
+            span: (start, stop, update_start).
+            slot: (N,) where each input's state is recorded (-1: not).
+            states: (S, 4) recorded states, written.
+            covariances: (S, 4, 4) recorded error covariances, written.
+            status: (N,) each fused sighting's outcome, written.
+            gains: (G, 4, 3) gains of the accepted own sightings, written.
+            nis: (G,) their NIS, written.
+            tally: (2,) [gains written, gated own sightings in a row], updated.
+        """
+        def _c(a: npt.NDArray[Any], dtype: type[np.generic]) -> npt.NDArray[Any]:
+            # a as a C-contiguous, writable array of dtype (itself when it already is)
+            return np.require(a, dtype, ['C_CONTIGUOUS', 'WRITEABLE'])
+        codes = np.array([-1 if m is None else _MODEL_CODES[m] for m in models_of_kind],
+                         dtype=np.int64)
+        noise_of_kind = np.array([self._r_position if m is MeasurementModel.POSITION
+                                  else self._r_range_bearing for m in models_of_kind])
+        start, stop, update_start = span
+        last_gain = self._gain.copy()  # a new array: an earlier UpdateResult shares the old
+        # the kernel's argument types exactly (another type would compile anew, see warm_up)
+        out = kernels.replay_segments(
+            self._KIND, self._x, self._p, self._q, self._q_floor, self._mode_code,
+            self._direct, self._gate, int(reinit_after), _c(stamps, np.int64),
+            _c(kinds, np.int8), _c(values, np.float64), _c(density, np.float64),
+            _c(held, np.int64), int(dropout[0]), int(dropout[1]), _c(dropout[2], np.float64),
+            codes, int(own_kind), noise_of_kind,
+            np.zeros((1, 3, 3)) if noise_rows is None else _c(noise_rows, np.float64),
+            noise_rows is not None, int(start), int(stop), bool(update_start), slot, states,
+            covariances, status, gains, nis, tally, last_gain)
+        self._gain = last_gain
+        return int(out[0]), int(out[1])
 
     def predict_rows(self, x: FloatArray, p: FloatArray, dt: FloatArray, u: FloatArray,
                      u_density: FloatArray | None,

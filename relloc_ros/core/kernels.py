@@ -7,6 +7,11 @@ whole cost. Symbols as in the filters: x = [p, theta], P the error covariance (t
 invariant frame, the EKF's in the local frame), u = [v_l, w_l, v_i, w_i], ``R = R(theta_hat)``,
 ``T = diag(R, 1)``, Phi/F the discrete transition, G = df/du (models.J_f_u).
 
+Loops over those steps are compiled too, where a Python loop around them would cost more
+than the steps: many predictions (predict_steps, predict_rows), and a recorded input sequence
+with its sightings (replay_segments, for eval.replay; test/core/test_core_kernels_replay.py
+holds it to the filters' own steps, bit for bit).
+
 With ``NUMBA_DISABLE_JIT=1`` the same functions run as plain Python (for debugging).
 The tests check every kernel against the numpy models (models.py) and finite differences
 through the filters.
@@ -21,6 +26,8 @@ import numpy as np
 import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+Int8Array = npt.NDArray[np.int8]
 F = TypeVar('F', bound=Callable[..., Any])
 
 #: Filter kinds and measurement models as the kernels number them.
@@ -459,6 +466,188 @@ def predict_rows(kind: int, x: FloatArray, p: FloatArray, dt: FloatArray, u: Flo
                     dropout[k], has_dropout)
 
 
+#: Why replay_segments stopped: at the end, or after a gated sighting that calls for a
+#: reinitialization.
+REPLAY_DONE, REPLAY_REINIT = 0, 1
+
+
+@_jit
+def _held_inputs(values: FloatArray, density: FloatArray, held: IntArray, row: int,
+                 u: FloatArray, u_density: FloatArray) -> None:
+    """Fill u (8,) and its density (8,) with each robot's last twist as of input ``row``."""
+    for r in range(2):
+        h = held[r, row]
+        for c in range(4):
+            u[4 * r + c] = values[h, c] if h >= 0 else 0.0
+            u_density[4 * r + c] = density[h, c] if h >= 0 else 0.0
+
+
+@_jit
+def _onset(stamps: IntArray, held: IntArray, start_ns: int, timeout_ns: int, r: int,
+           row: int) -> int:
+    """Robot r's dropout onset as seen after input ``row`` (core.dropout).
+
+    Its last odometry stamp so far (start_ns before its first) plus timeout_ns.
+    """
+    h = held[r, row]
+    return int((stamps[h] if h >= 0 else start_ns) + timeout_ns)
+
+
+@_jit
+def _predict_through_dropouts(kind: int, x: FloatArray, p: FloatArray, q: FloatArray,
+                              q_floor: FloatArray, mode: int, a: int, b: int, on0: int,
+                              on1: int, u: FloatArray, u_density: FloatArray,
+                              variance: FloatArray) -> None:
+    """Predict from stamp a to b (ns) cut at the dropout onsets inside (dropout.substeps).
+
+    The pieces between a, the onsets strictly inside (a, b), and b, in time order (the first
+    kept even when empty, the others when not); in each piece a robot whose onset is at or
+    before the piece's start has a zero twist and the dropout density
+    ``(variance + u^2) ((s - t_k) + (e - t_k))`` (per ns, times 1e-9) of the piece [s, e].
+    Every piece's predict takes a dropout density (zero for a robot not lost), as
+    RelativeFilter.predict_many with one.
+    """
+    m0 = on0 if a < on0 < b else b
+    m1 = on1 if a < on1 < b else b
+    bounds = (a, min(m0, m1), max(m0, m1), b)
+    onsets = (on0, on1)
+    piece_u = np.empty(8)
+    dens = np.empty(8)
+    for k in range(3):
+        s, e = bounds[k], bounds[k + 1]
+        if k > 0 and not e > s:
+            continue
+        for r in range(2):
+            on = onsets[r]
+            for c in range(4):
+                i = 4 * r + c
+                if on <= s:
+                    sigma = variance[c] + u[i] * u[i]
+                    dens[i] = sigma * ((s - on) + (e - on)) * 1e-9
+                    piece_u[i] = 0.0
+                else:
+                    dens[i] = 0.0
+                    piece_u[i] = u[i]
+        dt = (e - s) * 1e-9
+        if dt > 0.0:
+            predict(kind, x, p, piece_u, dt, q, q_floor, mode, u_density, True, dens, True)
+
+
+@_jit
+def replay_segments(kind: int, x: FloatArray, p: FloatArray, q: FloatArray,
+                    q_floor: FloatArray, mode: int, direct: bool, gate: float,
+                    reinit_after: int, stamps: IntArray, kinds: Int8Array, values: FloatArray,
+                    density: FloatArray, held: IntArray, start_ns: int, timeout_ns: int,
+                    dropout_variance: FloatArray, model_of_kind: IntArray, own_kind: int,
+                    noise_of_kind: FloatArray, noise_rows: FloatArray, has_noise_rows: bool,
+                    start: int, stop: int, update_start: bool, slot: IntArray,
+                    states: FloatArray, covariances: FloatArray, status: Int8Array,
+                    gains: FloatArray, nis: FloatArray, tally: IntArray,
+                    last_gain: FloatArray) -> tuple[int, int]:
+    """Run a recorded input sequence through the filter from input ``start``, in place on x, P.
+
+    The compiled form of eval.replay's loop over the sightings: between two sightings, one
+    :func:`predict` per input with each robot's last twist held (predict_steps' arguments:
+    density given, no dropout density), then the sighting's :func:`update` with its gate. A
+    stretch between two sightings in which some step reaches a robot's dropout onset is
+    predicted step by step through :func:`_predict_through_dropouts` instead (all its steps,
+    as eval.replay would with RelativeFilter.predict_many over core.dropout.substeps).
+
+    Args:
+        kind, x, p, q, q_floor, mode, direct, gate: as :func:`predict` and :func:`update`.
+        reinit_after: gated sightings of the own sensor in a row that call for a restart
+            (0: never).
+        stamps: (N,) input stamps (ns), non-decreasing.
+        kinds: (N,) input kind, an index into model_of_kind.
+        values: (N, 4) twists [vx, vy, vz, wz] or a sighting's 3 values then 0.
+        density: (N, 4) noise density of each odometry row's twist (other rows unused).
+        held: (2, N) per robot, the row of its last odometry input up to each row (-1: none).
+        start_ns, timeout_ns: a robot's dropout onset before its first odometry is
+            start_ns + timeout_ns, else its last stamp + timeout_ns.
+        dropout_variance: (4,) config.dropout_twist_variance.
+        model_of_kind: per input kind, the measurement model code (-1: odometry).
+        own_kind: the kind of the local sensor's sightings (the others are reciprocal: no
+            gain recorded, no gated run).
+        noise_of_kind: (kinds, 3, 3) sighting covariance per kind, unless has_noise_rows,
+            then noise_rows (N, 3, 3) per row.
+        start: the input the filter stands at; stop: one past the last input to process.
+        update_start: whether the sighting at ``start`` is still to be fused.
+        slot: (N,) where to record the state after each input in states (S, 4) and
+            covariances (S, 4, 4) (-1: not recorded).
+        status: (N,) written for each fused sighting: the update's outcome (ACCEPTED ...).
+        gains, nis: (G, 4, 3), (G,): the gains and NIS of the accepted own sightings, written
+            from tally[0] on.
+        tally: (2,) [gains written, gated own sightings in a row], updated.
+        last_gain: (4, 3) the gain of the last accepted update (of any kind), updated.
+
+    Returns:
+        (REPLAY_DONE, stop - 1) at the end; (REPLAY_REINIT, j) after the gated sighting j that
+        completes a run of reinit_after: the caller restarts the filter, records its state
+        and resumes at j with update_start False.
+    """
+    u = np.empty(8)
+    u_density = np.empty(8)
+    nu, s, k = np.empty(3), np.empty((3, 3)), np.zeros((4, 3))
+    last = start
+    if slot[last] >= 0:
+        states[slot[last], :] = x
+        covariances[slot[last], :, :] = p
+    fuse = update_start
+    while True:
+        if fuse:
+            kd = kinds[last]
+            noise = noise_rows[last] if has_noise_rows else noise_of_kind[kd]
+            outcome, value = update(kind, x, p, model_of_kind[kd], direct, values[last, :3],
+                                    noise, gate, nu, s, k)
+            status[last] = outcome
+            if outcome == ACCEPTED:
+                last_gain[:, :] = k
+            if kd == own_kind:
+                if outcome == ACCEPTED:
+                    g = tally[0]
+                    gains[g, :, :] = k
+                    nis[g] = value
+                    tally[0] = g + 1
+                    tally[1] = 0
+                elif outcome == GATED:
+                    tally[1] += 1
+                    if reinit_after > 0 and tally[1] >= reinit_after:
+                        tally[1] = 0
+                        return REPLAY_REINIT, last
+            if slot[last] >= 0:
+                states[slot[last], :] = x
+                covariances[slot[last], :, :] = p
+        if last >= stop - 1:
+            return REPLAY_DONE, last
+        # the next sighting (or the last input), and whether a dropout starts before it
+        j = last + 1
+        while j < stop - 1 and model_of_kind[kinds[j]] < 0:
+            j += 1
+        cut = False
+        for i in range(last, j):
+            for r in range(2):
+                if _onset(stamps, held, start_ns, timeout_ns, r, i) < stamps[i + 1]:
+                    cut = True
+        for i in range(last, j):
+            _held_inputs(values, density, held, i, u, u_density)
+            if cut:
+                _predict_through_dropouts(
+                    kind, x, p, q, q_floor, mode, stamps[i], stamps[i + 1],
+                    _onset(stamps, held, start_ns, timeout_ns, 0, i),
+                    _onset(stamps, held, start_ns, timeout_ns, 1, i), u, u_density,
+                    dropout_variance)
+            else:
+                dt = (stamps[i + 1] - stamps[i]) * 1e-9
+                if dt > 0.0:
+                    predict(kind, x, p, u, dt, q, q_floor, mode, u_density, True, u_density,
+                            False)
+            if slot[i + 1] >= 0:
+                states[slot[i + 1], :] = x
+                covariances[slot[i + 1], :, :] = p
+        last = j
+        fuse = model_of_kind[kinds[j]] >= 0
+
+
 def warm_up() -> None:
     """Compile (or load from numba's cache) every kernel for the argument types the filters use.
 
@@ -479,6 +668,19 @@ def warm_up() -> None:
                   np.empty((2, 4)), np.empty((2, 4, 4)))
     predict_rows(EKF_KIND, np.zeros((2, 4)), np.zeros((2, 4, 4)), dt, rows, q, q, FIXED, rows,
                  False, rows, False)
+    # a sighting at input 1 between odometry of both robots (eval.replay's argument types)
+    stamps = np.array([0, 10_000_000, 20_000_000], dtype=np.int64)
+    kinds = np.array([0, 1, 0], dtype=np.int8)
+    values = np.array([[0.1, 0.0, 0.0, 0.1], [1.0, 0.1, 0.0, 0.0], [0.1, 0.0, 0.0, 0.0]])
+    held = np.array([[0, 0, 2], [-1, -1, -1]], dtype=np.int64)
+    noise = np.repeat(np.eye(3)[None], 3, axis=0)
+    codes = np.array([-1, RANGE_BEARING, RECIPROCAL], dtype=np.int64)
+    replay_segments(IEKF_KIND, np.array([1.0, 0.0, 0.0, 0.0]), np.eye(4), q, q, AUTO, False,
+                    9.0, 1, stamps, kinds, values, np.zeros((3, 4)), held, 0, 5_000_000,
+                    np.zeros(4), codes, 1, noise, noise, True, 0, 3, False,
+                    np.arange(3, dtype=np.int64), np.empty((3, 4)), np.empty((3, 4, 4)),
+                    np.full(3, -1, dtype=np.int8), np.empty((1, 4, 3)), np.empty(1),
+                    np.zeros(2, dtype=np.int64), np.zeros((4, 3)))
 
 
 warm_up()

@@ -13,6 +13,7 @@ advances and records the estimate. The recorded estimates are scored against
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import os
 import time
@@ -106,8 +107,10 @@ def load_bag(path: str | os.PathLike[str], model: MeasurementModel) -> BagData:
     # The needed fields are read from the serialized bytes, all messages of a topic at once
     # (eval.cdr.columns_at): the layouts are the contract's, checked above; full
     # deserialization would cost more than the filter.
-    seq: dict[str, list[int]] = {t: [o for s in segments[t] for o in s[4]] for t in used}
-    present = {t for t in used if seq[t]}
+    # each topic's file order and log times as arrays (one conversion from the scan's lists)
+    seq: dict[str, IntArray] = {t: np.fromiter(itertools.chain.from_iterable(
+        s[4] for s in segments[t]), dtype=np.int64) for t in used}
+    present = {t for t in used if seq[t].size}
 
     def decode(topic: str, layout: Any) -> tuple[IntArray, FloatArray, IntArray]:
         stamps, values = [], []
@@ -120,7 +123,8 @@ def load_bag(path: str | os.PathLike[str], model: MeasurementModel) -> BagData:
             stamps.append(s)
             values.append(v)
         return (np.concatenate(stamps), np.concatenate(values),
-                np.array([t for s_ in segments[topic] for t in s_[3]], dtype=np.int64))
+                np.fromiter(itertools.chain.from_iterable(s_[3] for s_ in segments[topic]),
+                            dtype=np.int64))
 
     parts: list[tuple[IntArray, int, int, IntArray, FloatArray, FloatArray]] = []
     order: list[IntArray] = []
@@ -130,13 +134,13 @@ def load_bag(path: str | os.PathLike[str], model: MeasurementModel) -> BagData:
             var = v[:, 4:8].copy()
             var[~np.any(var != 0.0, axis=1)] = math.nan  # no variance in the message
             parts.append((t_log, ODOMETRY, int(robot), stamps, v[:, :4], var))
-            order.append(np.array(seq[topic], dtype=np.int64))
+            order.append(seq[topic])
     for topic, kind in ((sighting_topic, SIGHTING), (RECIPROCAL_TOPIC, RECIPROCAL)):
         if topic in present:
             stamps, v, t_log = decode(topic, cdr.vector3_stamped_layout)
             parts.append((t_log, kind, -1, stamps, v,
                           np.full((stamps.size, 4), math.nan)))
-            order.append(np.array(seq[topic], dtype=np.int64))
+            order.append(seq[topic])
     if not any(k == ODOMETRY for _, k, *_ in parts):
         raise BagError(f'{path}: no odometry on /local/odom or /target/odom')
     if not any(k == SIGHTING for _, k, *_ in parts):

@@ -24,13 +24,15 @@ Benchmarks (``--only NAME``)
     mrclam_report    ``relloc mrclam-report`` (mrclam_report.run_report) on Dataset 6 with
                      config/mrclam.yaml (target <= 10 s); skipped when the data are absent.
     scaling          cost per input sample of N independent RelativeEstimators fed the same
-                     inputs (N = 1 .. 16), and eval time against bag length: linear fits.
+                     inputs (N = 1 .. 16), and eval time against bag length (5 simulated bags
+                     of 125 k to 1 M messages, best of 3 each, timed round robin; smoke: 4
+                     bags of 5 k to 20 k, best of 2): linear fits.
     node             estimator_node over DDS, fed by a separate load process (relloc_ros.ros.load)
                      at 2 x 1 kHz odometry + 200 Hz sightings for 20 s (smoke: 2 x 100 Hz +
-                     20 Hz, 2 s), per executor, beside a bare rclpy subscriber under the same
-                     load: CPU (target <= 1.25x bare), messages received (no loss), sighting
-                     latency p50/p99 (target p99 <= timer period + 2 ms); relloc_ros.eval.nodeload
-                     explains each figure.
+                     20 Hz, 2 s), per executor and with publish_on_sighting (NODE_RUNS), beside
+                     a bare rclpy subscriber under the same load: CPU (target <= 1.25x bare),
+                     messages received (no loss), sighting latency p50/p99 (target p99 <= timer
+                     period + 2 ms); relloc_ros.eval.nodeload explains each figure.
 
 Smoke mode (``--smoke``) runs every benchmark on small inputs so that CI keeps them working;
 its figures are not meant to be read (extrapolations say so).
@@ -702,19 +704,27 @@ def bench_scaling(smoke: bool, workdir: Path) -> list[Row]:
                 + ', '.join(f'{t:.0f}' for t in per_sample) + ' us',
                 {'targets': list(counts), 'us_per_sample': per_sample, 'slope_us': slope,
                  'intercept_us': intercept, 'r2': r2})]
-    lengths = (5_000, 10_000, 20_000) if smoke else (125_000, 250_000, 500_000)
-    sizes: list[float] = []
-    seconds_eval: list[float] = []
-    for k, n in enumerate(lengths):
-        path = workdir / f'scaling_{k}'
+    # Five lengths up to 1 M messages, every bag written first, then timed round robin (best
+    # of the repeats per length, all in this process): a slow run on a shared machine then
+    # costs one repeat, not the fit. Every length is kept in the fit.
+    lengths = (5_000, 10_000, 15_000, 20_000) if smoke else \
+        (125_000, 250_000, 500_000, 750_000, 1_000_000)
+    repeats = 2 if smoke else 3
+    paths = [workdir / f'scaling_{k}' for k in range(len(lengths))]
+    for k, (path, n) in enumerate(zip(paths, lengths)):
         write_long_bag(path, n, seed=k)
-        start = time.perf_counter()
-        result = evaluate(path, {'iekf': EstimatorConfig()})
-        seconds_eval.append(time.perf_counter() - start)
-        sizes.append(float(result['messages']))
+    sizes = [0.0] * len(lengths)
+    seconds_eval = [math.inf] * len(lengths)
+    for _ in range(repeats):
+        for k, path in enumerate(paths):
+            start = time.perf_counter()
+            result = evaluate(path, {'iekf': EstimatorConfig()})
+            seconds_eval[k] = min(seconds_eval[k], time.perf_counter() - start)
+            sizes[k] = float(result['messages'])
     slope, intercept, r2 = linear_fit(sizes, seconds_eval)
     per_million = slope * 1e6
-    rows.append(Row('scaling', 'eval time vs bag length (3 lengths)', per_million,
+    rows.append(Row('scaling', f'eval time vs bag length ({len(lengths)} lengths, best of '
+                    f'{repeats})', per_million,
                     's per M messages', seconds_eval[0] / sizes[0] * 1e6,
                     'shortest bag s per M', seconds_eval[-1] / sizes[-1] * sizes[0]
                     / seconds_eval[0], 'rate(longest)/rate(shortest)',
@@ -722,32 +732,44 @@ def bench_scaling(smoke: bool, workdir: Path) -> list[Row]:
                     f'fit {per_million:.1f} s/M x messages + {intercept:.2f} s, R^2 {r2:.4f}; '
                     + ', '.join(f'{int(m)}: {s:.2f} s' for m, s in zip(sizes, seconds_eval)),
                     {'messages': sizes, 'seconds': seconds_eval, 'intercept_s': intercept,
-                     'r2': r2}))
+                     'r2': r2, 'repeats': repeats}))
     return rows
 
 
 # --- 6. node throughput and latency -------------------------------------------------------------
 
-#: Executors the node benchmark compares (relloc_ros.ros.run; smoke mode runs the default only).
-NODE_EXECUTORS = ('single', 'events', 'multi')
+#: The node benchmark's runs: (executor (relloc_ros.ros.run), extra estimator parameters,
+#: label). Smoke mode runs the default only.
+NODE_RUNS: tuple[tuple[str, dict[str, Any], str], ...] = (
+    ('single', {}, 'single executor'),
+    ('single', {'publish_on_sighting': True}, 'single executor, publish_on_sighting'),
+    ('events', {}, 'events executor'),
+    ('multi', {}, 'multi executor'),
+)
 #: estimator_node's timer period (its default frequency, 50 Hz), s.
 NODE_PERIOD_S = 0.02
 
 
 def bench_node(smoke: bool, workdir: Path) -> list[Row]:
-    """estimator_node and a bare subscriber under the same load, per executor (nodeload)."""
+    """estimator_node and a bare subscriber under the same load, per executor (nodeload).
+
+    The bare subscriber runs before each estimator run with the same executor (one bare run
+    serves the runs that differ only in the estimator's parameters).
+    """
     from relloc_ros.eval import nodeload
     odom_rate, sighting_rate, duration = (100.0, 20.0, 2.0) if smoke else (1000.0, 200.0, 20.0)
-    executors: Sequence[str | None] = (None,) if smoke else NODE_EXECUTORS
+    runs: Sequence[tuple[str | None, dict[str, Any], str]] = (
+        ((None, {}, 'default executor'),) if smoke else NODE_RUNS)
     load = f'2 x {odom_rate:g} Hz odometry + {sighting_rate:g} Hz sightings, {duration:g} s'
     rows: list[Row] = []
     with nodeload.reserved_domain() as domain:
-        for executor in executors:
-            name = f'{executor or "default"} executor'
-            bare = nodeload.measure('bare_subscriber', odom_rate, sighting_rate, duration,
-                                    domain, workdir, executor)
+        bare = None
+        for k, (executor, params, name) in enumerate(runs):
+            if bare is None or runs[k - 1][0] != executor:
+                bare = nodeload.measure('bare_subscriber', odom_rate, sighting_rate, duration,
+                                        domain, workdir, executor)
             node = nodeload.measure('estimator_node', odom_rate, sighting_rate, duration,
-                                    domain, workdir, executor)
+                                    domain, workdir, executor, params)
             rows += _node_rows(name, load, node, bare)
     return rows
 
@@ -768,9 +790,11 @@ def _node_rows(name: str, load: str, node: Any, bare: Any) -> list[Row]:
                'estimates_unmatched': node.estimates.unmatched,
                'p50_ms': p50, 'p99_ms': p99, 'max_ms': float(arrival.max()),
                'to_stamp_p50_ms': float(np.percentile(stamp, 50)),
-               'to_stamp_p99_ms': float(np.percentile(stamp, 99))}
-    how = ('publication to the first estimate including it, at a subscriber (sightings counted '
-           "from the estimate's covariance: relloc_ros.eval.nodeload)")
+               'to_stamp_p99_ms': float(np.percentile(stamp, 99)),
+               'to_callback_p99_ms': float(np.percentile(np.asarray(lat.to_taken_s) * 1e3, 99))}
+    how = ('publication to the first estimate including it, received at a subscriber (its '
+           "reception timestamp; sightings counted from the estimate's covariance: "
+           'relloc_ros.eval.nodeload)')
     return [
         Row('node', f'{name}: CPU', node.cpu * 100.0, '% of a core', bare.cpu * 100.0,
             'bare rclpy subscriber', ratio, 'node/bare', '<= 1.25x bare', ratio <= 1.25,
@@ -789,6 +813,7 @@ def _node_rows(name: str, load: str, node: Any, bare: Any) -> list[Row]:
             met=p99 <= target_ms,
             note=f'max {latency["max_ms"]:.1f} ms; to the estimate stamp (tick time) p50 '
                  f'{latency["to_stamp_p50_ms"]:.1f}, p99 {latency["to_stamp_p99_ms"]:.1f} ms; '
+                 f'to the subscriber\'s callback p99 {latency["to_callback_p99_ms"]:.1f} ms; '
                  f'{lat.never} sighting(s) in no estimate, {node.estimates.unmatched} '
                  'estimate(s) unreadable',
             details=latency),

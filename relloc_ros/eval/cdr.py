@@ -164,13 +164,19 @@ def columns_at(base: npt.NDArray[np.uint8], offsets: npt.NDArray[np.int64],
             raise ColumnError(first, err) from err
         if values is None:
             values = np.empty((n, len(layout[1])))
-        at = np.ascontiguousarray(offsets[idx])
+        every = idx.size == n  # one group (the usual case): read straight into the outputs
+        at = np.ascontiguousarray(offsets if every else offsets[idx], dtype=np.int64)
         # the 2 encapsulation bytes and the string lengths (4 bytes each) as in the first
         checks = np.array([0, *layout[0]], dtype=np.int64)
         fits = not layout[1] or layout[1][-1] + 8 <= size
         if fits and _same_words(base, at, checks):
+            fields = np.array(layout[1], dtype=np.int64)
+            if every:
+                _gather(base, at, fields, values)
+                stamps = _stamps(base, at)
+                continue
             doubles = np.empty((idx.size, len(layout[1])))
-            _gather(base, at, np.array(layout[1], dtype=np.int64), doubles)
+            _gather(base, at, fields, doubles)
             stamps[idx] = _stamps(base, at)
             values[idx] = doubles
             continue

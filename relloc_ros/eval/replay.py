@@ -6,8 +6,8 @@ does the same over recorded or simulated inputs: at each sample time it hands ov
 arrived (``arrival_ns``) up to then, in arrival order, advances, and records the estimate
 predicted to the sample time. The bag evaluation samples at the node's tick times; the Monte
 Carlo study at the ground-truth stamps. :func:`replay_fast` computes the same with the
-predictions between sightings vectorized (core.segments); :func:`replay` picks it when it
-applies.
+inputs prepared over whole arrays and the filter run through them in one compiled loop
+(core.kernels.replay_segments); :func:`replay` picks it when it applies.
 """
 from __future__ import annotations
 
@@ -238,19 +238,17 @@ def merge_inputs(parts: list[tuple[IntArray, int, int, IntArray, FloatArray, Flo
     values = np.concatenate([_four_columns(p[4], p[0].size) for p in parts])
     variances = np.concatenate([np.asarray(p[5], dtype=np.float64).reshape(-1, 4)
                                 for p in parts])
-    order = (np.argsort(arrival, kind='stable') if sequence is None
-             else np.argsort(np.concatenate(sequence), kind='stable'))
+    if sequence is None:
+        order = np.argsort(arrival, kind='stable')
+    else:
+        position = np.concatenate(sequence).astype(np.int64, copy=False)
+        order = np.full(position.size, -1, dtype=np.int64)
+        if position.size and 0 <= position.min() and position.max() < position.size:
+            order[position] = np.arange(position.size)  # positions 0..N-1: invert them
+        if np.any(order < 0):  # not each position once: sort (stable for ties)
+            order = np.argsort(position, kind='stable')
     return InputEvents(arrival[order], kinds[order], robots[order], stamps[order],
                        values[order], variances[order], model)
-
-
-def _held(values: FloatArray, is_source: npt.NDArray[np.bool_],
-          initial: FloatArray) -> FloatArray:
-    """Forward-fill rows: row k is values[j] for the last j <= k with is_source[j]."""
-    idx = np.where(is_source, np.arange(is_source.size), -1)
-    idx = np.maximum.accumulate(idx)
-    out = np.where((idx >= 0)[:, None], values[np.maximum(idx, 0)], initial[None, :])
-    return np.asarray(out, dtype=np.float64)
 
 
 def _periods(stamps_ns: IntArray) -> FloatArray:
@@ -273,19 +271,26 @@ def _periods(stamps_ns: IntArray) -> FloatArray:
     return out
 
 
+#: status of a gated sighting that restarted the filter (beside kernels.ACCEPTED ... NON_FINITE).
+_REINITIALIZED = 5
+
+
 def replay_fast(events: InputEvents, config: EstimatorConfig,
                 sample_ns: IntArray) -> Trace | None:
-    """Compute what :func:`replay_stepwise` does, with the predictions vectorized.
+    """Compute what :func:`replay_stepwise` does, with the loop over the inputs compiled.
 
-    Applies when the inputs' stamps are in arrival order and no sample interval overflows
-    the estimator's queue; returns None otherwise (then use :func:`replay`). Between two
-    sightings the filter runs RelativeFilter.predict_many over every odometry step; the
-    sightings go through the same update; each sample is predicted from the last processed
-    input as estimate_at does (RelativeFilter.predict_rows).
+    Applies when the inputs' stamps are in arrival order (or each input arrives by its stamp)
+    and no sample interval overflows the estimator's queue; returns None otherwise (then use
+    :func:`replay`). The inputs are prepared over whole arrays (the estimator's validation,
+    calibration, held twists and their noise densities), then RelativeFilter.replay_segments
+    runs the filter through them: predictions between sightings, each sighting's update with
+    its gate, the steps that reach an odometry dropout cut there (core.dropout), all compiled
+    (core.kernels.replay_segments); it hands back to this function only the restarts after a
+    run of gated sightings. Each sample is predicted from the last processed input as
+    estimate_at does (RelativeFilter.predict_rows).
     """
-    from relloc_ros.core.errors import MeasurementError
     from relloc_ros.core.estimator import initial_estimate, make_filter
-    from relloc_ros.core import dropout, validation
+    from relloc_ros.core import dropout, kernels, validation
     keep = events.kinds != RECIPROCAL if not config.use_reciprocal else \
         np.ones(events.count, dtype=bool)
     # The estimator's add_* refusals (core.validation), counted, and never buffered.
@@ -295,8 +300,10 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
     codes[is_odo] = validation.odometry_rejections(
         events.stamps_ns[is_odo], events.values[is_odo], events.variances[is_odo], config)
     sights = ~is_odo & keep
-    models = [MeasurementModel.RECIPROCAL if k == RECIPROCAL else events.model
-              for k in events.kinds[sights]]
+    models: list[MeasurementModel] | MeasurementModel = events.model
+    if np.any(events.kinds[sights] == RECIPROCAL):
+        models = [MeasurementModel.RECIPROCAL if k == RECIPROCAL else events.model
+                  for k in events.kinds[sights]]
     codes[sights] = validation.sighting_rejections(
         events.stamps_ns[sights], events.values[sights, :3], models, config)
     for rows, reasons in ((keep & is_odo, validation.ODOMETRY_REASONS),
@@ -305,20 +312,29 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
             if code and count:
                 refused[reasons[code]] += int(count)
     keep &= codes == 0
-    kept = events.select(keep)  # fancy indexing: copies, modified below
+    # the inputs' arrays, copied (by the selection, or below) only where they change
+    owned = not bool(np.all(keep))
+    kept = events.select(keep) if owned else events
     arrival, kinds, robots, stamps = kept.arrival_ns, kept.kinds, kept.robots, kept.stamps_ns
     values, variances = kept.values, kept.variances
+    own_values = owned
     n = int(stamps.size)
     if n == 0 or np.any(np.diff(arrival) < 0):
         return None
     # The estimator's odometry calibration (add_odometry): scale, and the delay that moves
-    # each twist's stamp.
+    # each twist's stamp (skipped at their defaults: x * 1.0 is x).
     is_odo = kinds == ODOMETRY
     lin, ang = config.odometry_scale
-    scale = np.array([lin, lin, lin, ang])
-    values[is_odo] *= scale
-    variances[is_odo] *= scale ** 2
-    stamps[is_odo] += int(round(config.odometry_delay * 1e9))
+    delay_ns = int(round(config.odometry_delay * 1e9))
+    if (lin, ang) != (1.0, 1.0):
+        scale = np.array([lin, lin, lin, ang])
+        if not own_values:
+            values, variances, own_values = values.copy(), variances.copy(), True
+        values[is_odo] *= scale
+        variances[is_odo] *= scale ** 2
+    if delay_ns:
+        stamps = stamps if owned else stamps.copy()
+        stamps[is_odo] += delay_ns
     pa = np.searchsorted(arrival, sample_ns, side='right')
     if np.any(np.diff(stamps) < 0):
         if np.any(arrival > stamps):
@@ -327,7 +343,7 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
         # in arrival order), each once the samples reach its stamp.
         by_stamp = np.argsort(stamps, kind='stable')
         kinds, robots, stamps = kinds[by_stamp], robots[by_stamp], stamps[by_stamp]
-        values, variances = values[by_stamp], variances[by_stamp]
+        values, variances, own_values = values[by_stamp], variances[by_stamp], True
         prefix = np.searchsorted(stamps, sample_ns, side='right')
     else:
         prefix = np.minimum(pa, np.searchsorted(stamps, sample_ns, side='right'))
@@ -336,22 +352,22 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
         return None
     m = int(prefix[-1]) if prefix.size else 0
     odo = kinds == ODOMETRY
-    # Held twists and noise densities after each input (core.estimator._set_twist).
+    # Each robot's twist as held after each input (core.estimator._set_twist): held[r, k] is
+    # the row of robot r's last odometry up to input k (-1 before its first); density holds
+    # each odometry row's noise density, its variance (the fallback when it has none) times
+    # the running period, plus the noise gain times |twist|.
     fallback = (np.array(config.local_twist_variance), np.array(config.target_twist_variance))
     gain = (np.array(config.local_twist_noise_gain), np.array(config.target_twist_noise_gain))
-    u_after = np.zeros((n, 8))
-    dens_after = np.zeros((n, 8))
+    held = np.empty((2, n), dtype=np.int64)
+    density = np.zeros((n, 4))
+    index = np.arange(n)
     for r in (0, 1):
         mine = odo & (robots == r)
-        var = variances.copy()
-        unknown = ~np.any(np.nan_to_num(var, nan=0.0) > 0.0, axis=1)
-        var[unknown] = fallback[r]
-        density = np.zeros((n, 4))
+        held[r] = np.maximum.accumulate(np.where(mine, index, -1))
         if np.any(mine):
-            density[mine] = (var[mine] * _periods(stamps[mine])[:, None]
-                             + gain[r] * np.abs(values[mine]))
-        u_after[:, 4 * r:4 * r + 4] = _held(values, mine, np.zeros(4))
-        dens_after[:, 4 * r:4 * r + 4] = _held(density, mine, np.zeros(4))
+            var = variances[mine]
+            var[~np.any(var > 0.0, axis=1)] = fallback[r]  # NaN > 0 is False
+            density[mine] = var * _periods(stamps[mine])[:, None] + gain[r] * np.abs(values[mine])
     sighting = ~odo
     dropout_variance = np.array(config.dropout_twist_variance)
     # range-bearing calibration (core.estimator._sighting): corrected values, own noise
@@ -361,6 +377,7 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
                                  | (events.model is MeasurementModel.RANGE_BEARING))
         noise = np.repeat(np.diag(config.measurement_noise)[None, :, :], n, axis=0)
         if np.any(calibrated):
+            values = values if own_values else values.copy()
             values[calibrated, :3], noise[calibrated] = \
                 config.range_bearing_sightings(values[calibrated, :3])
         if events.model is MeasurementModel.POSITION:
@@ -368,26 +385,24 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
 
     def sighting_noise(j: int) -> FloatArray | None:
         return None if noise is None else noise[j]
-    valid = sighting & np.all(np.isfinite(values[:, :3]), axis=1)
+    # where the filter starts: the first usable sighting (or input) processed
+    seen = np.flatnonzero(sighting[:m])
+    valid = np.all(np.isfinite(values[seen, :3]), axis=1)
     if config.init_from_first_sighting:
-        can_start = valid & (kinds == SIGHTING)
+        can_start = valid & (kinds[seen] == SIGHTING)
         if events.model is MeasurementModel.RANGE_BEARING:
-            can_start &= values[:, 0] > 0.0
+            can_start &= values[seen, 0] > 0.0
+        first = int(seen[np.argmax(can_start)]) if np.any(can_start) else m
     else:
-        can_start = odo | valid
-    starts = np.flatnonzero(can_start[:m])
+        first = min(int(np.argmax(odo[:m])) if np.any(odo[:m]) else m,
+                    int(seen[np.argmax(valid)]) if np.any(valid) else m)
+    started = first < m
     counters: Counter[str] = Counter(refused)
     reciprocal: Counter[SightingStatus] = Counter()
-    xs = np.full((n, 4), np.nan)
-    ps = np.full((n, 4, 4), np.nan)
-    g_stamps: list[int] = []
-    gains: list[FloatArray] = []
-    nis: list[float] = []
-    updates = rejected = gated_run = 0
+    updates = rejected = 0
     # what happens to sightings before the start
-    first = int(starts[0]) if starts.size else m
-    for early in np.flatnonzero(sighting[:first]):
-        if kinds[early] == RECIPROCAL and valid[early]:
+    for early, ok in zip(seen[seen < first].tolist(), valid[seen < first].tolist()):
+        if kinds[early] == RECIPROCAL and ok:
             counters['reciprocal_before_start'] += 1
             reciprocal[SightingStatus.STALE] += 1
         else:
@@ -397,130 +412,108 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
             else:
                 rejected += 1
     filt = make_filter(config)
-    # Each robot's dropout onset as seen after each input (core.dropout): its last odometry
+    # A robot's dropout onset as seen after each input (core.dropout): its last odometry
     # stamp so far (the start stamp before its first) plus sensor_timeout.
-    onset = np.zeros((n, 2), dtype=np.int64)
+    start_ns = int(stamps[min(first, n - 1)])
     timeout_ns = int(round(config.sensor_timeout * 1e9))
-    for r in (0, 1):
-        seen = np.maximum.accumulate(np.where(odo & (robots == r), np.arange(n), -1))
-        ref = np.where(seen >= 0, stamps[np.maximum(seen, 0)], stamps[min(first, n - 1)])
-        onset[:, r] = ref + timeout_ns
 
-    # steps i -> i + 1 that reach a dropout (dropout.needs_cut), counted for quick checks
-    cuts = np.concatenate([[0], np.cumsum(np.any(onset[:-1] < stamps[1:, None], axis=1))])
-    step_dt = np.ascontiguousarray(np.diff(stamps) * 1e-9)
+    def held_rows(rows: IntArray) -> tuple[FloatArray, FloatArray, IntArray]:
+        """Return the held twists (K, 8), their densities (K, 8), the onsets (K, 2) at rows."""
+        u, dens = np.zeros((rows.size, 8)), np.zeros((rows.size, 8))
+        onset = np.empty((rows.size, 2), dtype=np.int64)
+        for r in (0, 1):
+            h = held[r, rows]
+            has = h >= 0
+            u[has, 4 * r:4 * r + 4] = values[h[has]]
+            dens[has, 4 * r:4 * r + 4] = density[h[has]]
+            onset[:, r] = np.where(has, stamps[np.maximum(h, 0)], start_ns) + timeout_ns
+        return u, dens, onset
 
-    def predict_steps(steps: IntArray) -> tuple[FloatArray, FloatArray]:
-        if cuts[steps[-1] + 1] == cuts[steps[0]]:
-            return filt.predict_many(step_dt[steps], u_after[steps], dens_after[steps])
-        a, b, on = stamps[steps], stamps[steps + 1], onset[steps]
-        pieces = dropout.substeps(a, b, on, u_after[steps], dropout_variance)
-        x_run, p_run = filt.predict_many(pieces.dt, pieces.u, dens_after[steps][pieces.owner],
-                                         pieces.dropout_density)
-        return x_run[pieces.last], p_run[pieces.last]
-
-    if starts.size:
+    # the samples: estimate_at(T) from the last processed input, so only those inputs'
+    # states are kept (slot: where in states and covs)
+    e = prefix - 1
+    rows = np.flatnonzero((e >= first) & (e >= 0) & started)
+    ei = e[rows]
+    # the distinct rows, ascending (ei is, the samples being)
+    kept_rows = ei[np.flatnonzero(np.diff(ei, prepend=-1))] if np.all(np.diff(ei) >= 0) \
+        else np.unique(ei)
+    slot = np.full(n, -1, dtype=np.int64)
+    slot[kept_rows] = np.arange(kept_rows.size)
+    states, covs = np.empty((kept_rows.size, 4)), np.empty((kept_rows.size, 4, 4))
+    status = np.full(n, -1, dtype=np.int8)
+    own = int(np.count_nonzero(kinds[first:m] == SIGHTING))
+    gains, nis = np.empty((own, 4, 3)), np.empty(own)
+    tally = np.zeros(2, dtype=np.int64)
+    if started:
         if config.init_from_first_sighting:
             filt.reset(*initial_estimate(config, events.model, values[first, :3],
                                          noise=sighting_noise(first)))
             counters['initialized'] += 1
-        xs[first] = filt.state
-        ps[first] = filt.error_covariance
-        last: int = first
-        todo = np.flatnonzero(sighting[first + 1:m]) + first + 1
-        if not config.init_from_first_sighting and sighting[first]:
-            todo = np.concatenate([[first], todo])
-        targets: list[int] = [int(t) for t in todo]
-        if not targets or targets[-1] != m - 1:
-            targets.append(m - 1)  # predict on to the last processed input
-        # plain lists: the loop reads one element at a time
-        sighting_l, valid_l, kinds_l = sighting.tolist(), valid.tolist(), kinds.tolist()
-        cuts_l = cuts.tolist()
-        u_c, dens_c = np.ascontiguousarray(u_after), np.ascontiguousarray(dens_after)
-        for j in targets:
-            if j > last:
-                if cuts_l[j] == cuts_l[last]:  # no dropout inside: straight into the arrays
-                    filt.predict_into(step_dt[last:j], u_c[last:j], dens_c[last:j],
-                                      xs[last + 1:j + 1], ps[last + 1:j + 1])
-                else:
-                    x_run, p_run = predict_steps(np.arange(last, j))
-                    xs[last + 1:j + 1] = x_run
-                    ps[last + 1:j + 1] = p_run
-                last = j
-            if not sighting_l[j] or (j == first and config.init_from_first_sighting):
-                continue
-            model = MeasurementModel.RECIPROCAL if kinds_l[j] == RECIPROCAL else events.model
-            tally = reciprocal if kinds_l[j] == RECIPROCAL else None
-            if not valid_l[j]:
-                counters['invalid_sighting'] += 1
-                status = SightingStatus.INVALID
-            else:
-                try:
-                    res = filt.update(model, values[j, :3], sighting_noise(j))
-                except MeasurementError:
-                    counters['invalid_sighting'] += 1
-                    status = SightingStatus.INVALID
-                else:
-                    if res.accepted:
-                        counters['accepted_sighting'] += 1
-                        status = SightingStatus.ACCEPTED
-                        if tally is None:
-                            g_stamps.append(int(stamps[j]))
-                            gains.append(res.gain)
-                            nis.append(res.nis)
-                    else:
-                        counters['gated_sighting'] += 1
-                        status = SightingStatus.GATED
-            if tally is None and status is SightingStatus.ACCEPTED:
-                gated_run = 0
-            elif tally is None and status is SightingStatus.GATED:
-                gated_run += 1
-                if config.reinit_after_gated and gated_run >= config.reinit_after_gated:
-                    filt.reset(*initial_estimate(config, model, values[j, :3],
-                                                 float(filt.state[3]), sighting_noise(j)))
-                    gated_run = 0
-                    counters['reinitialized'] += 1
-                    status = SightingStatus.INITIALIZED
-            if tally is not None:
-                tally[status] += 1
-            elif status is SightingStatus.ACCEPTED:
-                updates += 1
-            elif status is not SightingStatus.INITIALIZED:
-                rejected += 1
-            xs[j] = filt.state
-            ps[j] = filt.error_covariance
-    # samples: estimate_at(T) from the last processed input
-    e = prefix - 1
-    has = (e >= first) & (e >= 0) & bool(starts.size)
-    rows = np.flatnonzero(has)
-    ei = e[rows]
+        span = (first, m, not config.init_from_first_sighting and bool(sighting[first]))
+        while True:
+            why, at = filt.replay_segments(
+                stamps, kinds, values, density, held, (start_ns, timeout_ns, dropout_variance),
+                (None, events.model, MeasurementModel.RECIPROCAL), SIGHTING, noise,
+                config.reinit_after_gated, span, slot, states, covs, status, gains, nis,
+                tally)
+            if why == kernels.REPLAY_DONE:
+                break
+            # a run of gated sightings ended at input `at`: restart from it
+            filt.reset(*initial_estimate(config, events.model, values[at, :3],
+                                         float(filt.state[3]), sighting_noise(at)))
+            status[at] = _REINITIALIZED
+            span = (at, m, False)
+    # the sightings' outcomes, counted as the estimator counts them
+    outcome = status[first:m]
+    for kind in (SIGHTING, RECIPROCAL):
+        c = np.bincount(outcome[(kinds[first:m] == kind) & (outcome >= 0)],
+                        minlength=_REINITIALIZED + 1).tolist()
+        invalid = c[kernels.UNDEFINED] + c[kernels.SINGULAR] + c[kernels.NON_FINITE]
+        for key, count in (('accepted_sighting', c[kernels.ACCEPTED]),
+                           ('gated_sighting', c[kernels.GATED] + c[_REINITIALIZED]),
+                           ('invalid_sighting', invalid), ('reinitialized', c[_REINITIALIZED])):
+            if count:
+                counters[key] += count
+        if kind == SIGHTING:
+            updates += c[kernels.ACCEPTED]
+            rejected += c[kernels.GATED] + invalid
+        else:
+            for st, count in ((SightingStatus.ACCEPTED, c[kernels.ACCEPTED]),
+                              (SightingStatus.GATED, c[kernels.GATED]),
+                              (SightingStatus.INVALID, invalid)):
+                if count:
+                    reciprocal[st] += count
+    accepted_rows = first + np.flatnonzero((kinds[first:m] == SIGHTING)
+                                           & (outcome == kernels.ACCEPTED))
+    g = int(tally[0])
+    assert accepted_rows.size == g
     t_samples = sample_ns[rows]
+    at_rows = slot[ei]
+    x_out, p_out = states[at_rows], covs[at_rows]
     dt = np.asarray((t_samples - stamps[ei]) * 1e-9, dtype=np.float64)
     ahead = dt > 0.0
-    x_out = xs[ei].copy()
-    p_out = ps[ei].copy()
     stamp_out = np.where(ahead, t_samples, stamps[ei])
     if np.any(ahead):
         ea = ei[ahead]
-        a, b, on = stamps[ea], t_samples[ahead], onset[ea]
-        if not dropout.needs_cut(b, on):
-            xa, pa_ = filt.predict_rows(xs[ea], ps[ea], dt[ahead], u_after[ea], dens_after[ea])
+        u_a, dens_a, on_a = held_rows(ea)
+        b = t_samples[ahead]
+        if not dropout.needs_cut(b, on_a):
+            xa, pa_ = filt.predict_rows(x_out[ahead], p_out[ahead], dt[ahead], u_a, dens_a)
         else:
             # estimate_at's pieces, one pass per piece rank (at most 3 per row)
-            pieces = dropout.substeps(a, b, on, u_after[ea], dropout_variance)
+            pieces = dropout.substeps(stamps[ea], b, on_a, u_a, dropout_variance)
             rank = np.arange(pieces.owner.size) - np.searchsorted(pieces.owner, pieces.owner)
-            xa, pa_ = xs[ea].copy(), ps[ea].copy()
+            xa, pa_ = x_out[ahead], p_out[ahead]
             for k in range(int(rank.max()) + 1):
                 sel = rank == k
-                own = pieces.owner[sel]
-                xa[own], pa_[own] = filt.predict_rows(xa[own], pa_[own], pieces.dt[sel],
-                                                      pieces.u[sel], dens_after[ea][own],
-                                                      pieces.dropout_density[sel])
+                owner = pieces.owner[sel]
+                xa[owner], pa_[owner] = filt.predict_rows(xa[owner], pa_[owner], pieces.dt[sel],
+                                                          pieces.u[sel], dens_a[owner],
+                                                          pieces.dropout_density[sel])
         x_out[ahead] = xa
         p_out[ahead] = pa_
     cov_out = filt.local_covariances(x_out, p_out) if rows.size else np.zeros((0, 4, 4))
     return Trace(stamp_out.astype(np.int64), x_out, cov_out, rows,
-                 np.array(g_stamps, dtype=np.int64), np.array(gains).reshape(-1, 4, 3),
-                 np.array(nis), updates, rejected, dict(counters),
-                 reciprocal[SightingStatus.ACCEPTED],
+                 stamps[accepted_rows].astype(np.int64), gains[:g], nis[:g], updates, rejected,
+                 dict(counters), reciprocal[SightingStatus.ACCEPTED],
                  sum(v for s, v in reciprocal.items() if s is not SightingStatus.ACCEPTED))

@@ -94,7 +94,8 @@ def test_eval_and_scaling_rows_report_their_measurements(smoke: dict[str, Any]) 
     assert rate['ratio'] == pytest.approx(rate['figure'] / rate['baseline'])
     assert 0.0 < split['ratio'] < 1.0
     lengths, = [r for r in smoke['rows'] if r['case'].startswith('eval time vs bag length')]
-    assert len(lengths['details']['messages']) == 3
+    assert len(lengths['details']['messages']) == 4  # smoke: 4 lengths, best of 2 each
+    assert lengths['details']['repeats'] == 2
     assert lengths['details']['messages'] == sorted(lengths['details']['messages'])
     targets, = [r for r in smoke['rows'] if r['case'].startswith('targets tracked')]
     assert targets['details']['targets'] == [1, 2, 4, 8, 16]

@@ -2,16 +2,19 @@
 from __future__ import annotations
 
 import copy
+import os
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 import pytest
-from relloc_ros.core.config import EstimatorConfig
+from relloc_ros.core.config import EstimatorConfig, MeasurementModel
 from relloc_ros.core.estimator import make_filter
 from relloc_ros.eval.montecarlo import sim_inputs
-from relloc_ros.eval.replay import replay_fast, replay_stepwise, Trace
+from relloc_ros.eval.replay import InputEvents, replay_fast, replay_stepwise, Trace
 from relloc_ros.sim import SimConfig, simulate, VelocitySchedule
 
+IntArray = npt.NDArray[np.int64]
 MRCLAM6 = Path(__file__).resolve().parents[3] / 'shared' / 'data' / 'mrclam' / 'MRCLAM_Dataset6'
 
 
@@ -186,8 +189,12 @@ def test_fast_replay_equals_stepwise_with_calibration(name: str, model: str) -> 
                           range_correction=(-0.04, 0.4), range_noise_model=(0.03, 0.02))
     events = sim_inputs(sim, cfg.measurement_model)
     samples = np.arange(sim.truth_stamps_ns[0], sim.truth_stamps_ns[-1], 9_000_000)
+    before = [a.copy() for a in (events.stamps_ns, events.values, events.variances)]
     fast = replay_fast(events, cfg, samples)
     assert fast is not None
+    # the calibration works on copies: the inputs are as they were
+    for a, b in zip(before, (events.stamps_ns, events.values, events.variances)):
+        np.testing.assert_array_equal(a, b)
     assert_same(replay_stepwise(events, cfg, samples), fast)
     plain = replay_fast(events, EstimatorConfig(filter=name, measurement_model=model,
                                                 gate_threshold=16.0), samples)
@@ -211,3 +218,95 @@ def test_fast_replay_equals_stepwise_on_real_data_with_calibration() -> None:
     fast = replay_fast(events, cfg, samples)
     assert fast is not None
     assert_same(replay_stepwise(events, cfg, samples), fast)
+
+
+def reciprocal_case(seed: int, outliers: float = 0.3) -> tuple[InputEvents, IntArray]:
+    """Simulate a run and add the target's range-bearing sightings of the local robot.
+
+    Those at every third sighting stamp, from the truth there (its nearest sample), noise
+    0.02; a fraction ``outliers`` of the local sightings 3 m long in range (then gated).
+
+    Returns:
+        (the inputs, the sample times).
+    """
+    from relloc_ros.core import models
+    from relloc_ros.eval.replay import RECIPROCAL, SIGHTING
+    sim = simulate(VelocitySchedule.non_permanent(8.0),
+                   SimConfig(duration_s=8.0, local_odom_noise=(1e-3, 0, 0, 1e-3),
+                             target_odom_noise=(1e-3, 0, 0, 1e-3)), np.random.default_rng(seed))
+    events = sim_inputs(sim, MeasurementModel.RANGE_BEARING)
+    rng = np.random.default_rng(seed)
+    values = events.values.copy()
+    own = np.flatnonzero(events.kinds == SIGHTING)
+    values[own[rng.uniform(size=own.size) < outliers], 0] += 3.0
+    stamps = np.asarray(sim.sighting_stamps_ns)[1::3]
+    near = np.clip(np.searchsorted(sim.truth_stamps_ns, stamps), 0, sim.truth.shape[0] - 1)
+    z = np.zeros((stamps.size, 4))
+    z[:, :3] = [models.range_bearing(models.reciprocal_position(sim.truth[k])) for k in near]
+    z[:, :3] += rng.normal(0.0, 0.02, (stamps.size, 3))
+    arrival = np.concatenate([events.arrival_ns, stamps])
+    order = np.argsort(arrival, kind='stable')
+    merged = InputEvents(
+        arrival[order],
+        np.concatenate([events.kinds, np.full(stamps.size, RECIPROCAL, np.int8)])[order],
+        np.concatenate([events.robots, np.full(stamps.size, -1, np.int8)])[order],
+        np.concatenate([events.stamps_ns, stamps])[order], np.concatenate([values, z])[order],
+        np.concatenate([events.variances, np.full((stamps.size, 4), np.nan)])[order],
+        events.model)
+    return merged, np.arange(sim.truth_stamps_ns[0], sim.truth_stamps_ns[-1], 11_000_000)
+
+
+@pytest.mark.parametrize('name,form', [('iekf', 'converted'), ('iekf', 'direct'),
+                                       ('ekf', 'converted')])
+@pytest.mark.parametrize('reinit', [0, 2])
+def test_fast_replay_equals_stepwise_with_reciprocal_gating_and_reinit(name: str, form: str,
+                                                                       reinit: int) -> None:
+    """Reciprocal sightings, outliers gated, restarts after two gated sightings in a row."""
+    events, samples = reciprocal_case(seed=7)
+    cfg = EstimatorConfig(filter=name, range_bearing_form=form, use_reciprocal=True,
+                          gate_threshold=9.0, reinit_after_gated=reinit,
+                          process_noise_mode='odometry',
+                          local_twist_variance=(0.01, 0.001, 0.0, 0.01),
+                          target_twist_variance=(0.01, 0.001, 0.0, 0.01))
+    fast = replay_fast(events, cfg, samples)
+    assert fast is not None
+    assert_same(replay_stepwise(events, cfg, samples), fast)
+    assert fast.reciprocal_updates > 0 and fast.counters.get('gated_sighting', 0) > 0
+    if reinit:
+        assert fast.counters.get('reinitialized', 0) > 0
+
+
+@pytest.mark.parametrize('sequence', [[[4, 0, 2], [1, 3]], [[7, 0, 7], [2, 2]]])
+def test_merge_inputs_follows_the_recorded_sequence(sequence: list[list[int]]) -> None:
+    """Positions 0..N-1 are inverted, any others sorted stably: the same order either way."""
+    from relloc_ros.eval.replay import merge_inputs, ODOMETRY, SIGHTING
+    odo = (np.array([10, 11, 12]), ODOMETRY, 0, np.array([10, 11, 12]), np.arange(12.0)
+           .reshape(3, 4), np.full((3, 4), np.nan))
+    sight = (np.array([5, 6]), SIGHTING, -1, np.array([5, 6]), np.ones((2, 3)),
+             np.full((2, 4), np.nan))
+    merged = merge_inputs([odo, sight], MeasurementModel.POSITION,
+                          [np.array(s, dtype=np.int64) for s in sequence])
+    expected = np.argsort(np.concatenate(sequence), kind='stable')
+    np.testing.assert_array_equal(merged.arrival_ns, np.array([10, 11, 12, 5, 6])[expected])
+    np.testing.assert_array_equal(merged.kinds, np.array([0, 0, 0, 1, 1])[expected])
+
+
+@pytest.mark.skipif(os.environ.get('NUMBA_DISABLE_JIT') == '1', reason='nothing is compiled')
+def test_the_replay_kernel_is_compiled_once_at_import() -> None:
+    """The fast replay passes the argument types kernels.warm_up compiled: no compilation later.
+
+    With and without per-sighting noise, with restarts, position and range-bearing, both
+    filters: one signature only.
+    """
+    from relloc_ros.core import kernels
+    events, samples = reciprocal_case(seed=8)
+    for cfg in (EstimatorConfig(filter='ekf', use_reciprocal=True, gate_threshold=9.0,
+                                reinit_after_gated=2),
+                EstimatorConfig(use_reciprocal=True, range_correction=(-0.04, 0.4),
+                                range_noise_model=(0.03, 0.02))):
+        assert replay_fast(events, cfg, samples) is not None
+    sim = simulate(VelocitySchedule.permanent(), SimConfig(duration_s=2.0),
+                   np.random.default_rng(9))
+    cfg = EstimatorConfig(measurement_model='position')
+    assert replay_fast(sim_inputs(sim, cfg.measurement_model), cfg, sim.truth_stamps_ns)
+    assert len(kernels.replay_segments.signatures) == 1
