@@ -24,7 +24,7 @@ Benchmarks (``--only NAME``)
     mrclam_report    ``relloc mrclam-report`` (mrclam_report.run_report) on Dataset 6 with
                      config/mrclam.yaml (target <= 10 s); skipped when the data are absent.
     scaling          cost per input sample of N independent RelativeEstimators fed the same
-                     inputs (N = 1 .. 16), and eval time against bag length (5 simulated bags
+                     inputs (N = 1 .. 16, best of 5 round robin), and eval time against bag length (5 simulated bags
                      of 125 k to 1 M messages, best of 3 each, timed round robin; smoke: 4
                      bags of 5 k to 20 k, best of 2): linear fits.
     node             estimator_node over DDS, fed by a separate load process (relloc_ros.ros.load)
@@ -690,7 +690,9 @@ def bench_scaling(smoke: bool, workdir: Path) -> list[Row]:
     duration = 1.0 if smoke else 10.0
     inputs = scaling_inputs(duration)
     best = dict.fromkeys(counts, math.inf)
-    for _ in range(2 if smoke else 3):  # round robin over N, best of the repeats
+    # Round robin over N, best of the repeats: a run is short (0.03 s for N = 1), so one
+    # slowed by another process would otherwise bend the fit.
+    for _ in range(2 if smoke else 5):
         for n in counts:
             best[n] = min(best[n], feed_estimators(n, inputs))
     per_sample = [best[n] / len(inputs) * 1e6 for n in counts]
