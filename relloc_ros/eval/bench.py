@@ -793,7 +793,8 @@ def _node_rows(name: str, load: str, node: Any, bare: Any) -> list[Row]:
                'p50_ms': p50, 'p99_ms': p99, 'max_ms': float(arrival.max()),
                'to_stamp_p50_ms': float(np.percentile(stamp, 50)),
                'to_stamp_p99_ms': float(np.percentile(stamp, 99)),
-               'to_callback_p99_ms': float(np.percentile(np.asarray(lat.to_taken_s) * 1e3, 99))}
+               'to_callback_p99_ms': float(np.percentile(np.asarray(lat.to_taken_s) * 1e3, 99)),
+               'to_sent_p99_ms': float(np.percentile(np.asarray(lat.to_sent_s) * 1e3, 99))}
     how = ('publication to the first estimate including it, received at a subscriber (its '
            "reception timestamp; sightings counted from the estimate's covariance: "
            'relloc_ros.eval.nodeload)')
@@ -815,6 +816,7 @@ def _node_rows(name: str, load: str, node: Any, bare: Any) -> list[Row]:
             met=p99 <= target_ms,
             note=f'max {latency["max_ms"]:.1f} ms; to the estimate stamp (tick time) p50 '
                  f'{latency["to_stamp_p50_ms"]:.1f}, p99 {latency["to_stamp_p99_ms"]:.1f} ms; '
+                 f'sent by the node p99 {latency["to_sent_p99_ms"]:.1f} ms; '
                  f'to the subscriber\'s callback p99 {latency["to_callback_p99_ms"]:.1f} ms; '
                  f'{lat.never} sighting(s) in no estimate, {node.estimates.unmatched} '
                  'estimate(s) unreadable',

@@ -28,7 +28,8 @@ Figures
                 that estimate's arrival at the load's observer (the reception timestamp of
                 its middleware, which does not wait for the observer's callback) minus S_j
                 (``to the stamp``: its stamp, the node's tick time, minus S_j; ``to the
-                callback``: when the observer's callback ran). When sightings are lost, the j-th
+                callback``: when the observer's callback ran; ``to sent``: its source
+                timestamp, when the node's middleware sent it). When sightings are lost, the j-th
                 received is a later one than the j-th published, so the latencies then come out
                 too long, never too short.
     lag         for each estimate, the stamp of the newest sighting published before its stamp
@@ -394,6 +395,8 @@ class Estimates:
         mismatch: the largest relative mismatch of a matched variance.
         unmatched: how many estimates matched no n.
         taken_ns: when the observer's callback ran (system clock), after arrival_ns.
+        sent_ns: when the node's middleware sent it (its source timestamp; arrival_ns in
+            records without one).
     """
 
     arrival_ns: IntArray
@@ -402,6 +405,7 @@ class Estimates:
     mismatch: float
     unmatched: int
     taken_ns: IntArray
+    sent_ns: IntArray
 
 
 def sightings_included(record: Mapping[str, Any], config: EstimatorConfig) -> Estimates:
@@ -416,6 +420,7 @@ def sightings_included(record: Mapping[str, Any], config: EstimatorConfig) -> Es
     arrival = np.asarray([e[0] for e in kept], dtype=np.int64)
     stamp = np.asarray([e[1] for e in kept], dtype=np.int64)
     taken = np.asarray([e[3] if len(e) > 3 else e[0] for e in kept], dtype=np.int64)
+    sent = np.asarray([e[4] if len(e) > 4 and e[4] else e[0] for e in kept], dtype=np.int64)
     count = len(record['sighting_stamps_ns'])
     ref = reference_variances(config, record['parameters']['sighting'], max(count, 1))
     if not np.all(np.diff(ref) < 0.0):
@@ -431,7 +436,7 @@ def sightings_included(record: Mapping[str, Any], config: EstimatorConfig) -> Es
     ok = rel <= MATCH_TOLERANCE
     included = np.where(ok, rev.size - nearer, 0).astype(np.int64)
     return Estimates(arrival, stamp, included, float(rel[ok].max()) if ok.any() else 0.0,
-                     int((~ok).sum()), taken)
+                     int((~ok).sum()), taken, sent)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -443,12 +448,14 @@ class Latency:
         to_stamp_s: to that estimate's stamp, the node's tick time (s).
         never: sightings no received estimate included.
         to_taken_s: to the observer's callback on that estimate (s).
+        to_sent_s: to the node's sending it (s).
     """
 
     to_arrival_s: FloatArray
     to_stamp_s: FloatArray
     never: int
     to_taken_s: FloatArray
+    to_sent_s: FloatArray
 
 
 def latencies(record: Mapping[str, Any], estimates: Estimates) -> Latency:
@@ -464,7 +471,8 @@ def latencies(record: Mapping[str, Any], estimates: Estimates) -> Latency:
     return Latency(((estimates.arrival_ns[k] - stamps[seen]) * 1e-9).astype(np.float64),
                    ((estimates.stamp_ns[k] - stamps[seen]) * 1e-9).astype(np.float64),
                    int((~seen & measured).sum()),
-                   ((estimates.taken_ns[k] - stamps[seen]) * 1e-9).astype(np.float64))
+                   ((estimates.taken_ns[k] - stamps[seen]) * 1e-9).astype(np.float64),
+                   ((estimates.sent_ns[k] - stamps[seen]) * 1e-9).astype(np.float64))
 
 
 def content_lag(record: Mapping[str, Any], estimates: Estimates) -> FloatArray:

@@ -9,7 +9,8 @@ Publishes (best effort, as sensors do; the estimator's subscriptions are best ef
                               ``sighting`` (range m, azimuth rad, elevation rad), frame base_link
 Observes (reliable, deep)
     relative_pose             arrival time (the middleware's reception timestamp), stamp, x
-                              variance and the time its callback ran, of every estimate
+                              variance, the time its callback ran and its source timestamp
+                              (sent by the node), of every estimate
     /diagnostics              every status (the estimator's, or bare_subscriber's)
 
 Every message is stamped with the system clock just before it is published, so a sighting's
@@ -95,7 +96,7 @@ class Observer(Node):
         """Subscribe to relative_pose (if observe_estimate) and /diagnostics."""
         super().__init__('load_observer', **kwargs)
         qos = QoSProfile(depth=OBSERVER_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
-        self.estimates: list[tuple[int, int, float, int]] = []
+        self.estimates: list[tuple[int, int, float, int, int]] = []
         self.statuses: list[dict[str, Any]] = []
         #: When the first estimate reflecting an update (not only the start) arrived.
         self.updated_ns: int | None = None
@@ -111,11 +112,13 @@ class Observer(Node):
         taken = time.time_ns()
         received = int(info.get('received_timestamp') or 0) if isinstance(info, dict) else 0
         arrival = received if 0 < received <= taken else taken
+        # when the node's writer sent it (its source timestamp), 0 when not given
+        sent = int(info.get('source_timestamp') or 0) if isinstance(info, dict) else 0
         stamp, _ = conversions.pose_from_msg(msg)
         var = float(conversions.covariance_from_msg(msg)[0, 0])
         if self.updated_ns is None and self.estimates and var < 0.99 * self.estimates[0][2]:
             self.updated_ns = arrival
-        self.estimates.append((arrival, stamp, var, taken))
+        self.estimates.append((arrival, stamp, var, taken, sent))
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         arrival = time.time_ns()

@@ -29,7 +29,7 @@ def record(sightings: int = 400, delivery_ms: float = 2.0, drop: tuple[int, ...]
         n = sum(1 for s in received if s <= tick - int(delivery_ms * MS))
         if n:
             estimates.append([tick + MS // 2, tick, float(ref[n - 1]) * (1.0 + skew),
-                              tick + MS // 2 + 2 * MS])
+                              tick + MS // 2 + 2 * MS, tick + MS // 4])
     return {'sighting_stamps_ns': stamps, 'estimates': estimates, 'statuses': [],
             'parameters': {'sighting': Z}, 'start_ns': T0, 'measure_start_ns': T0,
             'end_ns': stamps[-1] + 5 * MS,
@@ -47,11 +47,13 @@ def test_latency_is_the_wait_for_the_next_tick_that_includes_the_sighting() -> N
     np.testing.assert_allclose(lat.to_stamp_s, (first_tick - stamps) * 1e-9, atol=1e-12)
     np.testing.assert_allclose(lat.to_arrival_s, lat.to_stamp_s + 0.5e-3, atol=1e-12)
     np.testing.assert_allclose(lat.to_taken_s, lat.to_arrival_s + 2e-3, atol=1e-12)
-    # a record without the callback times (three columns) reads them as the arrival times
+    np.testing.assert_allclose(lat.to_sent_s, lat.to_stamp_s + 0.25e-3, atol=1e-12)
+    # a record without callback and source times (three columns) reads them as the arrivals
     old = dict(rec, estimates=[e[:3] for e in rec['estimates']])
     old_lat = nodeload.latencies(old, nodeload.sightings_included(
         old, nodeload.node_config(nodeload.LATENCY_PARAMETERS)))
     np.testing.assert_array_equal(old_lat.to_taken_s, lat.to_arrival_s)
+    np.testing.assert_array_equal(old_lat.to_sent_s, lat.to_arrival_s)
     assert lat.never == 0 and lat.to_stamp_s.min() >= 2e-3 and lat.to_stamp_s.max() <= 22e-3
     lag = nodeload.content_lag(rec, est)
     assert lag.min() >= 0.0 and lag.max() <= 5e-3
