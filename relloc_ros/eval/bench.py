@@ -24,9 +24,9 @@ Benchmarks (``--only NAME``)
     mrclam_report    ``relloc mrclam-report`` (mrclam_report.run_report) on Dataset 6 with
                      config/mrclam.yaml (target <= 10 s); skipped when the data are absent.
     scaling          cost per input sample of N independent RelativeEstimators fed the same
-                     inputs (N = 1 .. 16, best of 5 round robin), and eval time against bag length (5 simulated bags
-                     of 125 k to 1 M messages, best of 3 each, timed round robin; smoke: 4
-                     bags of 5 k to 20 k, best of 2): linear fits.
+                     inputs (N = 1 .. 16, best of 5 round robin), and eval time against bag
+                     length (5 simulated bags of 125 k to 1 M messages, best of 3 each, timed
+                     round robin; smoke: 4 bags of 5 k to 20 k, best of 2): linear fits.
     node             estimator_node over DDS, fed by a separate load process (relloc_ros.ros.load)
                      at 2 x 1 kHz odometry + 200 Hz sightings for 20 s (smoke: 2 x 100 Hz +
                      20 Hz, 2 s), per executor and with publish_on_sighting (NODE_RUNS), beside
