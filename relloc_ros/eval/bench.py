@@ -32,7 +32,8 @@ Benchmarks (``--only NAME``)
                      20 Hz, 2 s), per executor and with publish_on_sighting (NODE_RUNS), beside
                      a bare rclpy subscriber under the same load: CPU (target <= 1.25x bare),
                      messages received (no loss), sighting latency p50/p99 (target p99 <= timer
-                     period + 2 ms); relloc_ros.eval.nodeload explains each figure.
+                     period + 2 ms); relloc_ros.eval.nodeload explains each figure. First, how
+                     late this machine wakes a thread from 1 ms sleeps (10 s; smoke 0.5 s).
 
 Smoke mode (``--smoke``) runs every benchmark on small inputs so that CI keeps them working;
 its figures are not meant to be read (extrapolations say so).
@@ -752,6 +753,38 @@ NODE_RUNS: tuple[tuple[str, dict[str, Any], str], ...] = (
 NODE_PERIOD_S = 0.02
 
 
+#: Seconds of 1 ms sleeps the node benchmark times first (smoke: WAKEUP_SMOKE_S).
+WAKEUP_S = 10.0
+WAKEUP_SMOKE_S = 0.5
+
+
+def wakeup_lateness(seconds: float, sleep_s: float = 0.001) -> FloatArray:
+    """Time repeated ``sleep_s`` sleeps for ``seconds``: how late each woke (s, >= 0).
+
+    A limit of the machine, not of the node: a timer tick or a message's wake-up can come no
+    sooner than the scheduler wakes the thread.
+    """
+    late: list[float] = []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        start = time.monotonic()
+        time.sleep(sleep_s)
+        late.append(max(time.monotonic() - start - sleep_s, 0.0))
+    return np.array(late)
+
+
+def _wakeup_row(seconds: float) -> Row:
+    late = wakeup_lateness(seconds) * 1e3
+    p50, p99, p999 = (float(np.percentile(late, q)) for q in (50, 99, 99.9))
+    over = int((late > 10.0).sum())
+    return Row('node', 'machine: wake-up lateness of 1 ms sleeps, p99', p99, 'ms',
+               note=f'{late.size} sleeps over {seconds:g} s, before the node runs: p50 {p50:.2f}, '
+                    f'p99.9 {p999:.1f}, max {late.max():.1f} ms; {over} woke more than 10 ms '
+                    'late (what a timer tick or a message wake-up can meet on this machine)',
+               details={'sleeps': int(late.size), 'p50_ms': p50, 'p99_ms': p99,
+                        'p999_ms': p999, 'max_ms': float(late.max()), 'over_10ms': over})
+
+
 def bench_node(smoke: bool, workdir: Path) -> list[Row]:
     """estimator_node and a bare subscriber under the same load, per executor (nodeload).
 
@@ -763,7 +796,7 @@ def bench_node(smoke: bool, workdir: Path) -> list[Row]:
     runs: Sequence[tuple[str | None, dict[str, Any], str]] = (
         ((None, {}, 'default executor'),) if smoke else NODE_RUNS)
     load = f'2 x {odom_rate:g} Hz odometry + {sighting_rate:g} Hz sightings, {duration:g} s'
-    rows: list[Row] = []
+    rows: list[Row] = [_wakeup_row(WAKEUP_SMOKE_S if smoke else WAKEUP_S)]
     with nodeload.reserved_domain() as domain:
         bare = None
         for k, (executor, params, name) in enumerate(runs):
