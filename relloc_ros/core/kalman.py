@@ -238,17 +238,6 @@ class RelativeFilter(abc.ABC):
         kernels.predict_steps(self._KIND, self._x, self._p, *args, states, covs)
         return states, covs
 
-    def predict_into(self, dt: FloatArray, u: FloatArray, u_density: FloatArray,
-                     states: FloatArray, covariances: FloatArray) -> None:
-        """As predict_many, with C-contiguous float64 inputs, into the given outputs.
-
-        For callers that step through long input arrays (eval.replay): slices of them are
-        passed as they are, and the states (K, 4) and covariances (K, 4, 4) written in place.
-        """
-        kernels.predict_steps(self._KIND, self._x, self._p, dt, u, self._q, self._q_floor,
-                              self._mode_code, u_density, True, u_density, False, states,
-                              covariances)
-
     def replay_segments(self, stamps: npt.NDArray[np.int64], kinds: npt.NDArray[np.int8],
                         values: FloatArray, density: FloatArray, held: npt.NDArray[np.int64],
                         dropout: tuple[int, int, FloatArray],
@@ -261,7 +250,7 @@ class RelativeFilter(abc.ABC):
         """Step through recorded inputs: predict between sightings, fuse each with its gate.
 
         The filter's side of eval.replay's fast path; core.kernels.replay_segments documents
-        the arguments and the result. The same kernels in the same order as predict_into over
+        the arguments and the result. The same kernels in the same order as predict_many over
         the odometry steps (predict_many over core.dropout.substeps where a dropout starts)
         and update on each sighting.
 
