@@ -161,13 +161,13 @@ class _Checkpoint:
     gated_run: int
 
 
-#: (robot, twist, variances or None, stamp): the stamp the sample holds from, which differs
-#: from its queue stamp once it has been queued again at the filter's time (too late to
-#: replay, see RelativeEstimator.advance).
 def _history_key(c: _Checkpoint) -> tuple[int, int]:
     return c.stamp, c.seq
 
 
+#: (robot, twist, variances or None, stamp): the stamp the sample holds from, which differs
+#: from its queue stamp once it has been queued again at the filter's time (too late to
+#: replay, see RelativeEstimator.advance).
 _OdomPayload = tuple[Robot, FloatArray, FloatArray | None, int]
 _SightingPayload = tuple[MeasurementModel, FloatArray]
 
@@ -409,7 +409,7 @@ class RelativeEstimator:
 
     def _remember(self, c: _Checkpoint) -> None:
         hist = self._history
-        if hist and (c.stamp, c.seq) < (hist[-1].stamp, hist[-1].seq):
+        if hist and _history_key(c) < _history_key(hist[-1]):
             self._inversions += 1
         hist.append(c)
 
@@ -419,7 +419,7 @@ class RelativeEstimator:
             return 0
         hist = self._history
         return sum(1 for j in range(max(lo, 1), min(hi, len(hist)))
-                   if (hist[j].stamp, hist[j].seq) < (hist[j - 1].stamp, hist[j - 1].seq))
+                   if _history_key(hist[j]) < _history_key(hist[j - 1]))
 
     def _rewind(self, stamp: int, seq: int) -> bool:
         """Go back to just before the first processed input after (stamp, seq).
@@ -435,7 +435,7 @@ class RelativeEstimator:
         # order (a bisection) unless inputs were taken out of order before the start (then
         # searched in full).
         if self._inversions:
-            i = next((k for k, h in enumerate(hist) if (h.stamp, h.seq) > (stamp, seq)),
+            i = next((k for k, h in enumerate(hist) if _history_key(h) > (stamp, seq)),
                      len(hist))
         else:
             i = bisect.bisect_right(hist, (stamp, seq), key=_history_key)
