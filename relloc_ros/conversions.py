@@ -230,12 +230,18 @@ def pose_with_covariance(estimate: Estimate, frame_id: str,
                          types: MessageTypes | None = None) -> Any:
     """Build the published estimate (see the module docstring for the covariance layout)."""
     t = types or rclpy_types()
+    return t.PoseWithCovarianceStamped(
+        header=_header(t, estimate.stamp_ns, frame_id),
+        pose=t.PoseWithCovariance(pose=_pose(t, estimate.state),
+                                  covariance=_pose_covariance(estimate)))
+
+
+def _pose_covariance(estimate: Estimate) -> FloatArray:
+    """Return the published 6x6 covariance, row-major (36,) (module docstring)."""
     cov = np.zeros((6, 6))
     cov[3, 3] = cov[4, 4] = UNESTIMATED_VARIANCE
     cov[np.ix_(_POSE_INDEX, _POSE_INDEX)] = estimate.covariance
-    return t.PoseWithCovarianceStamped(
-        header=_header(t, estimate.stamp_ns, frame_id),
-        pose=t.PoseWithCovariance(pose=_pose(t, estimate.state), covariance=cov.reshape(36)))
+    return cov.reshape(36)
 
 
 #: PoseWithCovarianceStamped after its header: the pose (7 doubles), the covariance (36).
@@ -256,14 +262,11 @@ def pose_with_covariance_cdr(estimate: Estimate, frame_id: str) -> bytes:
     sec, nanosec = divmod(int(estimate.stamp_ns), _NS)
     name = frame_id.encode('utf-8') + b'\x00'
     head = _CDR_LE + struct.pack('<iII', sec, nanosec, len(name)) + name
-    head += b'\x00' * (-(len(head) - 4) % 8)
+    head += b'\x00' * (cdr.align(len(head), 8) - len(head))
     x = estimate.state
     qx, qy, qz, qw = yaw_to_quaternion(float(x[3]))
-    cov = np.zeros((6, 6))
-    cov[3, 3] = cov[4, 4] = UNESTIMATED_VARIANCE
-    cov[np.ix_(_POSE_INDEX, _POSE_INDEX)] = estimate.covariance
     return head + _POSE_COVARIANCE.pack(float(x[0]), float(x[1]), float(x[2]), qx, qy, qz, qw,
-                                        *cov.reshape(36).tolist())
+                                        *_pose_covariance(estimate).tolist())
 
 
 def pose_stamped(t_ns: int, x: FloatArray, frame_id: str,

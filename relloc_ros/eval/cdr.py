@@ -30,14 +30,14 @@ class CdrError(ValueError):
     """The bytes are not a little-endian CDR message of the expected layout."""
 
 
-def _align(offset: int, size: int) -> int:
+def align(offset: int, size: int) -> int:
     """Offset (counted from the byte after the encapsulation) rounded up to ``size``."""
     rel = offset - 4
     return offset + (-rel % size)
 
 
 def _string_end(data: bytes | memoryview, offset: int) -> int:
-    offset = _align(offset, 4)
+    offset = align(offset, 4)
     (length,) = _U32.unpack_from(data, offset)
     end = offset + 4 + int(length)
     if end > len(data):
@@ -60,9 +60,9 @@ Layout = tuple[tuple[int, ...], tuple[int, ...]]
 def odometry_layout(data: bytes | memoryview) -> Layout:
     """nav_msgs/Odometry: the doubles are the twist (vx, vy, vz, wz), then its variances."""
     _, off = _header(data)
-    child = _align(off, 4)
+    child = align(off, 4)
     off = _string_end(data, off)  # child_frame_id
-    twist = _align(off, 8) + 7 * 8 + 36 * 8  # after the pose and its covariance
+    twist = align(off, 8) + 7 * 8 + 36 * 8  # after the pose and its covariance
     cov = twist + 48
     return ((12, child), (twist, twist + 8, twist + 16, twist + 40,
                           cov, cov + 7 * 8, cov + 14 * 8, cov + 35 * 8))
@@ -71,14 +71,14 @@ def odometry_layout(data: bytes | memoryview) -> Layout:
 def vector3_stamped_layout(data: bytes | memoryview) -> Layout:
     """geometry_msgs/Vector3Stamped (or PointStamped, same layout): the doubles x, y, z."""
     _, off = _header(data)
-    v = _align(off, 8)
+    v = align(off, 8)
     return (12,), (v, v + 8, v + 16)
 
 
 def pose_stamped_layout(data: bytes | memoryview) -> Layout:
     """geometry_msgs/PoseStamped: the doubles px, py, pz, qx, qy, qz, qw."""
     _, off = _header(data)
-    v = _align(off, 8)
+    v = align(off, 8)
     return (12,), tuple(v + 8 * k for k in range(7))
 
 
