@@ -110,10 +110,11 @@ class Observer(Node):
         # not when this callback runs: that waits for the publishing thread to let go of the
         # interpreter (up to its 5 ms switch interval), a delay of this process, not the node.
         taken = time.time_ns()
-        received = int(info.get('received_timestamp') or 0) if isinstance(info, dict) else 0
+        info = info if isinstance(info, dict) else {}
+        received = int(info.get('received_timestamp') or 0)
         arrival = received if 0 < received <= taken else taken
         # when the node's writer sent it (its source timestamp), 0 when not given
-        sent = int(info.get('source_timestamp') or 0) if isinstance(info, dict) else 0
+        sent = int(info.get('source_timestamp') or 0)
         stamp, _ = conversions.pose_from_msg(msg)
         var = float(conversions.covariance_from_msg(msg)[0, 0])
         if self.updated_ns is None and self.estimates and var < 0.99 * self.estimates[0][2]:
