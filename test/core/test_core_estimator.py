@@ -1,6 +1,8 @@
 """The time-ordered estimator: every odometry sample integrated, sightings at their stamps."""
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
@@ -130,6 +132,20 @@ def _feed_run(est: RelativeEstimator, order: list[int], events: list[tuple], ste
     est.advance(t_end)
 
 
+def _feed_by_arrival(est: RelativeEstimator, events: list[tuple], arrival: list[int],
+                     after: Callable[[RelativeEstimator], None] | None = None) -> None:
+    """Push events in arrival order (stable), advancing to each arrival; after(est) each time."""
+    for idx in sorted(range(len(events)), key=lambda i: arrival[i]):
+        kind, stamp, value = events[idx]
+        if kind == 'rb':
+            est.add_sighting(stamp, value)
+        else:
+            est.add_odometry(Robot.LOCAL if kind == 'local' else Robot.TARGET, stamp, value)
+        est.advance(arrival[idx])
+        if after is not None:
+            after(est)
+
+
 def _events() -> list[tuple]:
     rng = np.random.default_rng(5)
     out: list[tuple] = []
@@ -151,15 +167,8 @@ def test_delayed_sightings_within_history_give_the_in_order_result() -> None:
     # each sighting arrives 150 ms late, after later odometry was processed
     delayed = RelativeEstimator(EstimatorConfig(init_from_first_sighting=False,
                                                 history_length=1.0))
-    arrival = [e[1] + (150 * MS if e[0] == 'rb' else 0) for e in events]
-    order = sorted(range(len(events)), key=lambda i: arrival[i])
-    for idx in order:
-        kind, stamp, value = events[idx]
-        if kind == 'rb':
-            delayed.add_sighting(stamp, value)
-        else:
-            delayed.add_odometry(Robot.LOCAL if kind == 'local' else Robot.TARGET, stamp, value)
-        delayed.advance(arrival[idx])
+    _feed_by_arrival(delayed, events, [e[1] + (150 * MS if e[0] == 'rb' else 0)
+                                       for e in events])
     delayed.advance(t_end)
     a, b = in_order.estimate(), delayed.estimate()
     assert a is not None and b is not None and a.stamp_ns == b.stamp_ns
@@ -192,15 +201,11 @@ def test_any_delays_within_the_history_give_the_in_order_result(
     in_order = RelativeEstimator(cfg)
     _feed_run(in_order, list(range(len(events))), events, 0, T0 + 2_500 * MS)
     delayed = RelativeEstimator(cfg)
-    arrival = [e[1] + int(d) for e, d in zip(events, pattern)]
-    for idx in sorted(range(len(events)), key=lambda i: arrival[i]):
-        kind, stamp, value = events[idx]
-        if kind == 'rb':
-            delayed.add_sighting(stamp, value)
-        else:
-            delayed.add_odometry(Robot.LOCAL if kind == 'local' else Robot.TARGET, stamp, value)
-        delayed.advance(arrival[idx])
-        assert delayed._inversions == _history_inversions(delayed)
+
+    def bookkept(est: RelativeEstimator) -> None:
+        assert est._inversions == _history_inversions(est)
+    _feed_by_arrival(delayed, events, [e[1] + int(d) for e, d in zip(events, pattern)],
+                     bookkept)
     delayed.advance(T0 + 2_500 * MS)
     a, b = in_order.estimate(), delayed.estimate()
     assert a is not None and b is not None and a.stamp_ns == b.stamp_ns
