@@ -3,10 +3,13 @@
 The timer runs at 0.5 Hz, so in the 1.5 s of sightings at 10 Hz it ticks at most once: the
 estimates that come are the ones published on the sightings, each stamped at or after its
 sighting and reflecting it (the covariance shrinks with every one).
+
+Before the measured sightings, sightings are sent until a first estimate comes back: a
+subscription that has not yet matched the client's publisher (matching is seen at each end
+on its own, and the client sees only its own end) receives the first samples late, all at
+once, when it does (about 0.3 s late, seen in CI and here).
 """
 from __future__ import annotations
-
-import time
 
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
@@ -14,6 +17,39 @@ import pytest
 from relloc_ros.ros import conversions
 
 POSITION = np.array([1.5, -0.5, 0.0])
+#: Measured sightings, sent every PERIOD_S.
+COUNT, PERIOD_S = 15, 0.1
+#: How long after its sighting the estimate of it may be stamped: a quarter of the 2 s timer
+#: period, so no tick can stand in for them, and above the worst stalls of this VM (0.08 s).
+WITHIN_NS = 500_000_000
+
+
+def own_estimates(sent: list[int], stamps: list[int]) -> list[int | None]:
+    """Match each sighting to a distinct estimate stamped within WITHIN_NS after it.
+
+    Both lists are in increasing order; the earliest free estimate is taken (greedy, which
+    matches as many as any assignment can for windows of equal length). Returns the index in
+    ``stamps`` of each sighting's estimate, None for a sighting without one.
+    """
+    matched: list[int | None] = []
+    k = 0
+    for t in sent:
+        while k < len(stamps) and stamps[k] < t:
+            k += 1
+        if k < len(stamps) and stamps[k] < t + WITHIN_NS:
+            matched.append(k)
+            k += 1
+        else:
+            matched.append(None)
+    return matched
+
+
+def test_own_estimates_are_distinct_and_within_the_window():
+    ms = 1_000_000
+    # the second sighting's estimate is late: the third's may not stand in for it
+    assert own_estimates([0, 100 * ms, 200 * ms], [1 * ms, 201 * ms]) == [0, 1, None]
+    assert own_estimates([0, 100 * ms], [1 * ms, 700 * ms]) == [0, None]
+    assert own_estimates([10 * ms], [5 * ms, 12 * ms]) == [1]
 
 
 @pytest.mark.ros
@@ -25,24 +61,37 @@ def test_each_sighting_is_published_when_it_arrives(ros_client, ros_process, est
     feed.wait_matched()
     ros_client.wait_publisher(output)
     sent: list[int] = []
-    arrived: list[float] = []
 
-    def tick() -> None:
-        if len(sent) < 15:
-            stamp = ros_client.now_ns()
-            feed.publish(stamp, POSITION)
-            sent.append(stamp)
-            arrived.append(time.monotonic())
+    def send() -> None:
+        stamp = ros_client.now_ns()
+        feed.publish(stamp, POSITION)
+        sent.append(stamp)
 
-    timer = ros_client.node.create_timer(0.1, tick)
-    ros_client.spin_until(lambda: len(sent) == 15, 10.0, 'the sightings to be sent')
+    # The link both ways: sightings until one comes back as an estimate.
+    timer = ros_client.node.create_timer(PERIOD_S, send)
+    ros_client.spin_until(lambda: output, 15.0, 'a first estimate')
+    ros_client.node.destroy_timer(timer)
+    ros_client.spin_for(0.3)
+    output.clear()
+    sent.clear()
+
+    def send_measured() -> None:
+        if len(sent) < COUNT:
+            send()
+
+    timer = ros_client.node.create_timer(PERIOD_S, send_measured)
+    ros_client.spin_until(lambda: len(sent) == COUNT, 10.0, 'the sightings to be sent')
     ros_client.node.destroy_timer(timer)
     ros_client.spin_for(0.3)
     stamps = [conversions.pose_from_msg(m)[0] for m in output]
     variances = [conversions.covariance_from_msg(m)[0, 0] for m in output]
-    # at most one tick in 1.5 s: the others were published on sightings
-    assert len(output) >= 14, (len(output), stamps)
-    # each of the last sightings has an estimate stamped at or after it, before the next
-    for j in range(1, 14):
-        assert any(sent[j] <= s < sent[j + 1] for s in stamps), (j, sent, stamps)
-    assert variances[-1] < 0.2 * variances[0]  # they reflect the sightings
+    matched = own_estimates(sent, stamps)
+    late = [(j, round((sent[j] - sent[0]) * 1e-9, 3)) for j, k in enumerate(matched) if k is None]
+    relative = [round((s - sent[0]) * 1e-9, 3) for s in stamps]
+    assert not late, f'sightings without an estimate within {WITHIN_NS * 1e-9:g} s (index, ' \
+                     f'sent at s): {late}; estimates stamped at {relative} s'
+    # at most one tick besides the sightings' estimates
+    assert len(output) <= COUNT + 1, relative
+    # each reflects its sighting: the variance shrinks with every one
+    own = [variances[k] for k in matched if k is not None]
+    assert all(b < a for a, b in zip(own, own[1:])), own

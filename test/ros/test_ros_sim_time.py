@@ -68,18 +68,24 @@ def test_estimates_follow_the_published_clock(ros_client, ros_process, estimator
         (conversions.stamp_to_ns(m.header.stamp), clock.now_ns)))
 
     # Running: estimates stamped with the clock, at most a timer period and delivery behind.
+    # Measured once the first estimate is here: until the estimator's /clock subscription has
+    # matched this publisher (the client sees only its own end), /clock reaches it late, all
+    # at once, and its first ticks run on that old time (0.5 s behind, seen in CI and here).
     clock.running = True
     ros_client.spin_until(lambda: arrivals, 10.0, 'a first estimate')
-    ros_client.spin_for(SIM['run'])
+    ros_client.spin_for(SIM['drain'])
     start_ns = int(SIM['start'] * 1e9)
-    lags = [(clk - stamp) * 1e-9 for stamp, clk in arrivals]
-    print(f'{len(arrivals)} estimates while running, lag behind /clock at most {max(lags):.3f}'
-          f' s (sim)')
     assert all(stamp > start_ns for stamp, _ in arrivals)
+    arrivals.clear()
+    ros_client.spin_for(SIM['run'])
+    lags = np.array([(clk - stamp) * 1e-9 for stamp, clk in arrivals])
+    print(f'{len(arrivals)} estimates while running, lag behind /clock: 90th percentile '
+          f'{np.percentile(lags, 90):.3f} s, at most {lags.max():.3f} s (sim)')
     assert all((stamp - start_ns) % clock.step_ns == 0 for stamp, _ in arrivals), \
         'estimates stamped at times /clock never published'
-    assert min(lags) >= 0.0, 'an estimate is stamped ahead of the published clock'
-    assert max(lags) < SIM['max_lag']
+    assert lags.min() >= 0.0, 'an estimate is stamped ahead of the published clock'
+    assert np.percentile(lags, 90) <= SIM['typical_lag']
+    assert lags.max() <= SIM['max_lag']
     # At 50 Hz of sim time the estimator ticks speed * 50 times per wall second.
     assert len(arrivals) > 0.5 * 50 * SIM['speed'] * SIM['run']
 

@@ -38,8 +38,11 @@ sim_time:
   pause: 1.0             # wall seconds with /clock held, during which nothing may be published
   drain: 0.3             # wall seconds for estimates already in flight when the clock stops
   # How far (sim s) an estimate's stamp may trail the latest /clock when it arrives here: one
-  # clock step (0.02 s) at most plus delivery; observed 0.0 to 0.04 s over 12 runs.
-  max_lag: 0.1
+  # clock step (0.02 s) plus delivery for 90% of them (observed 0.0 to 0.02 s) ...
+  typical_lag: 0.04
+  # ... and for every one, a wake-up of the estimator late by up to 0.15 s of wall time (this
+  # VM's late wake-ups reach 0.08 s; observed here 0.0 to 0.1 s of sim time over 24 runs).
+  max_lag: 0.3
 
 # test_ros_soak.py: a long run on a fast clock. sim_node is the clock (clock_speed) and the
 # estimator runs on it (use_sim_time).
