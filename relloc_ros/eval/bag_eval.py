@@ -13,7 +13,6 @@ advances and records the estimate. The recorded estimates are scored against
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import math
 import os
 import time
@@ -37,7 +36,7 @@ TRUTH_TOPIC = '/ground_truth/relative_pose'
 #: The target's sightings of the local robot (used when use_reciprocal is on).
 RECIPROCAL_TOPIC = '/target/range_bearing'
 #: Where one topic's messages lie: (buffer, offsets, lengths, log times, file order).
-_Segment = tuple[npt.NDArray[np.uint8], IntArray, IntArray, list[int], list[int]]
+_Segment = tuple[npt.NDArray[np.uint8], IntArray, IntArray, IntArray, IntArray]
 _SIGHTING_TOPICS = {MeasurementModel.RANGE_BEARING: '/range_bearing',
                     MeasurementModel.POSITION: '/relative_position'}
 
@@ -58,6 +57,11 @@ class BagData:
     truth: FloatArray
     messages: int
     ignored: dict[str, int]
+
+
+def _joined(parts: list[IntArray]) -> IntArray:
+    """Concatenate int64 arrays (none: an empty one)."""
+    return np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
 
 
 def load_bag(path: str | os.PathLike[str], model: MeasurementModel) -> BagData:
@@ -95,21 +99,19 @@ def load_bag(path: str | os.PathLike[str], model: MeasurementModel) -> BagData:
                 seqs.append(count)
                 count += 1
             for topic, (datas, logs, seqs) in read.items():
-                segments[topic].append((*cdr.packed(datas), logs, seqs))
+                segments[topic].append((*cdr.packed(datas), np.array(logs, dtype=np.int64),
+                                        np.array(seqs, dtype=np.int64)))
         else:
             for found in scanned:
                 for topic, msgs in found.items():
-                    segments[topic].append((msgs.buffer,
-                                            np.array(msgs.offsets, dtype=np.int64),
-                                            np.array(msgs.lengths, dtype=np.int64),
+                    segments[topic].append((msgs.buffer, msgs.offsets, msgs.lengths,
                                             msgs.log_ns, msgs.order))
-                    count += len(msgs.offsets)
+                    count += msgs.offsets.size
     # The needed fields are read from the serialized bytes, all messages of a topic at once
     # (eval.cdr.columns_at): the layouts are the contract's, checked above; full
     # deserialization would cost more than the filter.
-    # each topic's file order and log times as arrays (one conversion from the scan's lists)
-    seq: dict[str, IntArray] = {t: np.fromiter(itertools.chain.from_iterable(
-        s[4] for s in segments[t]), dtype=np.int64) for t in used}
+    # each topic's file order, over its segments
+    seq = {t: _joined([s[4] for s in segments[t]]) for t in used}
     present = {t for t in used if seq[t].size}
 
     def decode(topic: str, layout: Any) -> tuple[IntArray, FloatArray, IntArray]:
@@ -123,8 +125,7 @@ def load_bag(path: str | os.PathLike[str], model: MeasurementModel) -> BagData:
             stamps.append(s)
             values.append(v)
         return (np.concatenate(stamps), np.concatenate(values),
-                np.fromiter(itertools.chain.from_iterable(s_[3] for s_ in segments[topic]),
-                            dtype=np.int64))
+                _joined([s_[3] for s_ in segments[topic]]))
 
     parts: list[tuple[IntArray, int, int, IntArray, FloatArray, FloatArray]] = []
     order: list[IntArray] = []

@@ -191,11 +191,12 @@ def columns_at(base: npt.NDArray[np.uint8], offsets: npt.NDArray[np.int64],
     return stamps, np.zeros((0, 0)) if values is None else values
 
 
-def _jit(f: F) -> F:
+def jit(f: F) -> F:
+    """Compile f with numba (nopython, cached on disk, without the GIL)."""
     return cast(F, numba.njit(cache=True, nogil=True)(f))
 
 
-@_jit
+@jit
 def _gather(base: npt.NDArray[np.uint8], at: npt.NDArray[np.int64],
             fields: npt.NDArray[np.int64], out: npt.NDArray[np.float64]) -> None:
     """Set out[k, j] to the little-endian double at base[at[k] + fields[j]]."""
@@ -209,7 +210,7 @@ def _gather(base: npt.NDArray[np.uint8], at: npt.NDArray[np.int64],
             out[k, j] = word[0]
 
 
-@_jit
+@jit
 def _stamps(base: npt.NDArray[np.uint8], at: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
     """Return the header stamps (int32 sec, uint32 nanosec at bytes 4..12) in ns."""
     out = np.empty(at.shape[0], dtype=np.int64)
@@ -225,13 +226,16 @@ def _stamps(base: npt.NDArray[np.uint8], at: npt.NDArray[np.int64]) -> npt.NDArr
     return out
 
 
-@_jit
+@jit
 def _same_words(base: npt.NDArray[np.uint8], at: npt.NDArray[np.int64],
                 checks: npt.NDArray[np.int64]) -> bool:
-    """Tell whether every message has the first one's bytes at checks (2 at 0, else 4)."""
-    for c in range(checks.shape[0]):
-        width = 2 if c == 0 else 4
-        for k in range(1, at.shape[0]):
+    """Tell whether every message has the first one's bytes at checks (2 at 0, else 4).
+
+    Message by message (all its checks, then the next): one pass over the messages' memory.
+    """
+    for k in range(1, at.shape[0]):
+        for c in range(checks.shape[0]):
+            width = 2 if c == 0 else 4
             for b in range(width):
                 if base[at[k] + checks[c] + b] != base[at[0] + checks[c] + b]:
                     return False

@@ -267,14 +267,16 @@ def test_replay_segments_marks_an_undefined_sighting() -> None:
 def test_the_same_holds_with_the_jit_disabled() -> None:
     """NUMBA_DISABLE_JIT=1 (for debugging) runs the kernels as Python: the same tests pass.
 
-    This module's tests, and the fast replay's against the stepwise one with reciprocal
-    sightings, gating and restarts, and through odometry dropouts.
+    This module's tests, the fast replay's against the stepwise one with reciprocal
+    sightings, gating and restarts, and through odometry dropouts, and the MCAP scan's.
     """
     env = {**os.environ, 'NUMBA_DISABLE_JIT': '1'}
     result = subprocess.run(
         [sys.executable, '-m', 'pytest', '-q', '-p', 'no:cacheprovider', str(Path(__file__)),
-         str(ROOT / 'test' / 'eval' / 'test_eval_replay_fast.py'), '-k',
-         'not jit_disabled and (segments or reciprocal_gating or through_odometry_dropouts)'],
+         str(ROOT / 'test' / 'eval' / 'test_eval_replay_fast.py'),
+         str(ROOT / 'test' / 'eval' / 'test_eval_mcap.py'), '-k',
+         'not jit_disabled and (segments or reciprocal_gating or through_odometry_dropouts'
+         ' or mcap)'],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
     assert result.returncode == 0, result.stdout[-4000:] + result.stderr[-4000:]
     assert ' passed' in result.stdout and 'skipped' not in result.stdout

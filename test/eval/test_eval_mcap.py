@@ -4,6 +4,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 import shutil
+import struct
 
 import numpy as np
 import pytest
@@ -72,3 +73,104 @@ def test_not_an_mcap_file_is_refused(tmp_path: Path) -> None:
     f.write_bytes(b'not an mcap file at all')
     with pytest.raises(mcap.McapError, match='not an MCAP file'):
         mcap.scan([f], ['/local/odom'])
+
+
+# --- hand-made MCAP files: the record walk's cases (https://mcap.dev/spec) -----------------
+
+def _record(op: int, content: bytes) -> bytes:
+    return struct.pack('<BQ', op, len(content)) + content
+
+
+def _string(s: str) -> bytes:
+    return struct.pack('<I', len(s)) + s.encode()
+
+
+def _channel(cid: int, topic: str) -> bytes:
+    # id, schema id, topic, message encoding, metadata (an empty map)
+    return _record(0x04, struct.pack('<HH', cid, 0) + _string(topic) + _string('cdr')
+                   + struct.pack('<I', 0))
+
+
+def _message(cid: int, log_ns: int, data: bytes) -> bytes:
+    # channel id, sequence, log time, publish time, data
+    return _record(0x05, struct.pack('<HIQQ', cid, 0, log_ns, log_ns) + data)
+
+
+def _chunk(records: bytes, compression: str = '') -> bytes:
+    # start, end, uncompressed size, crc, compression, records
+    return _record(0x06, struct.pack('<QQQI', 0, 0, len(records), 0) + _string(compression)
+                   + struct.pack('<Q', len(records)) + records)
+
+
+def _mcap(tmp_path: Path, *records: bytes) -> Path:
+    f = tmp_path / 'hand.mcap'
+    header = _record(0x01, _string('ros2') + _string(''))
+    f.write_bytes(mcap.MAGIC + header + b''.join(records)
+                  + _record(0x0F, struct.pack('<I', 0)) + mcap.MAGIC)
+    return f
+
+
+def _rows(found: dict[str, mcap.TopicMessages]) -> dict[str, list[tuple[int, int, bytes]]]:
+    return {t: list(zip(m.log_ns.tolist(), m.order.tolist(), m.data)) for t, m in found.items()}
+
+
+def test_the_walk_reads_top_level_and_chunked_records_counting_every_message(
+        tmp_path: Path) -> None:
+    f = _mcap(tmp_path, _channel(1, '/a'), _channel(2, '/b'), _message(1, 30, b'one'),
+              _message(2, 10, b'skipped'),
+              _chunk(_channel(3, '/c') + _message(3, 20, b'two') + _message(1, 40, b'three')),
+              _message(3, 50, b''))
+    (found,) = mcap.scan([f], ['/a', '/c', '/absent'])
+    assert _rows(found) == {'/a': [(30, 1, b'one'), (40, 4, b'three')],
+                            '/c': [(20, 3, b'two'), (50, 5, b'')], '/absent': []}
+    for m in found.values():
+        assert all(a.dtype == np.int64 for a in (m.log_ns, m.order, m.offsets, m.lengths))
+    # file order continues across files
+    second = tmp_path / 'second'
+    second.mkdir()
+    g = _mcap(second, _channel(7, '/a'), _message(7, 5, b'four'))
+    assert _rows(mcap.scan([f, g], ['/a'])[1]) == {'/a': [(5, 6, b'four')]}
+
+
+def test_the_walk_makes_room_as_it_goes(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    messages = [_message(1 + k % 2, k, k.to_bytes(4, 'little')) for k in range(3000)]
+    f = _mcap(tmp_path, _channel(1, '/a'), _channel(2, '/b'), *messages[:1000],
+              _chunk(b''.join(messages[1000:])))
+    expected = _rows(mcap.scan([f], ['/a', '/b'])[0])
+    assert len(expected['/a']) == len(expected['/b']) == 1500
+    monkeypatch.setattr(mcap, '_COLUMNS_PER_BYTE', 0.0)  # from 1024 columns, doubled twice
+    assert _rows(mcap.scan([f], ['/a', '/b'])[0]) == expected
+
+
+def test_a_compressed_chunk_leaves_the_bag_to_rosbags(tmp_path: Path) -> None:
+    f = _mcap(tmp_path, _channel(1, '/a'), _message(1, 1, b'x'),
+              _chunk(_message(1, 2, b'y'), compression='zstd'))
+    assert mcap.scan([f], ['/a']) is None
+
+
+@pytest.mark.parametrize('records, message', [
+    ((_message(4, 1, b'x'),), 'message on unknown channel 4 at byte'),
+    ((_channel(1, '/a'), _record(0x05, b'\x01\x00' + bytes(10))), 'malformed'),
+    # a chunk whose records say they are longer than the chunk
+    ((_record(0x06, struct.pack('<QQQI', 0, 0, 0, 0) + _string('') + struct.pack('<Q', 99)
+              + _channel(1, '/a')),), 'runs past the end'),
+    # a chunk inside a chunk
+    ((_chunk(_chunk(_channel(1, '/a'))),), 'malformed'),
+])
+def test_inconsistent_records_are_errors(tmp_path: Path, records: tuple[bytes, ...],
+                                         message: str) -> None:
+    f = _mcap(tmp_path, *records)
+    with pytest.raises(mcap.McapError, match=message):
+        mcap.scan([f], ['/a'])
+
+
+@pytest.mark.parametrize('chunked, cut', [(False, 3), (True, 3), (True, 60), (True, 100)])
+def test_a_file_cut_through_a_record_is_an_error(tmp_path: Path, chunked: bool,
+                                                 cut: int) -> None:
+    """The file ends inside a message, or a chunk (in its message, or in its header)."""
+    message = _message(1, 1, b'x' * 40)
+    data = mcap.MAGIC + _channel(1, '/a') + (_chunk(message) if chunked else message)
+    f = tmp_path / 'cut.mcap'
+    f.write_bytes(data[:-cut])
+    with pytest.raises(mcap.McapError, match='runs past the end of the file'):
+        mcap.scan([f], ['/a'])
