@@ -26,7 +26,9 @@ Benchmarks (``--only NAME``)
     scaling          cost per input sample of N independent RelativeEstimators fed the same
                      inputs (N = 1 .. 16, best of 5 round robin), and eval time against bag
                      length (5 simulated bags of 125 k to 1 M messages, best of 3 each, timed
-                     round robin; smoke: 4 bags of 5 k to 20 k, best of 2): linear fits.
+                     round robin; smoke: 4 bags of 5 k to 20 k, best of 2): linear fits. Each
+                     bag is evaluated in a process of its own, as ``relloc eval`` runs (the
+                     target), and all in this process (for the record).
     node             estimator_node over DDS, fed by a separate load process (relloc_ros.ros.load)
                      at 2 x 1 kHz odometry + 200 Hz sightings for 20 s (smoke: 2 x 100 Hz +
                      20 Hz, 2 s), per executor and with publish_on_sighting (NODE_RUNS), beside
@@ -44,10 +46,13 @@ from collections.abc import Callable, Iterator, Sequence
 import contextlib
 import dataclasses
 import datetime
+import json
 import math
 import os
 from pathlib import Path
 import platform
+import subprocess
+import sys
 import tempfile
 import time
 from typing import Any
@@ -686,7 +691,6 @@ def feed_estimators(count: int, inputs: Sequence[tuple[int, Any, int, FloatArray
 
 def bench_scaling(smoke: bool, workdir: Path) -> list[Row]:
     """Cost per input sample against targets tracked, eval time against bag length."""
-    from relloc_ros.eval.bag_eval import evaluate
     counts = (1, 2, 4, 8, 16)
     duration = 1.0 if smoke else 10.0
     inputs = scaling_inputs(duration)
@@ -708,35 +712,65 @@ def bench_scaling(smoke: bool, workdir: Path) -> list[Row]:
                 {'targets': list(counts), 'us_per_sample': per_sample, 'slope_us': slope,
                  'intercept_us': intercept, 'r2': r2})]
     # Five lengths up to 1 M messages, every bag written first, then timed round robin (best
-    # of the repeats per length, all in this process): a slow run on a shared machine then
-    # costs one repeat, not the fit. Every length is kept in the fit.
+    # of the repeats per length): a slow run on a shared machine then costs one repeat, not the
+    # fit. Every length is kept in the fit. Timed twice: each bag in a process of its own, as
+    # `relloc eval` runs (the target), and all in this process.
     lengths = (5_000, 10_000, 15_000, 20_000) if smoke else \
         (125_000, 250_000, 500_000, 750_000, 1_000_000)
     repeats = 2 if smoke else 3
     paths = [workdir / f'scaling_{k}' for k in range(len(lengths))]
     for k, (path, n) in enumerate(zip(paths, lengths)):
         write_long_bag(path, n, seed=k)
-    sizes = [0.0] * len(lengths)
-    seconds_eval = [math.inf] * len(lengths)
-    for _ in range(repeats):
-        for k, path in enumerate(paths):
-            start = time.perf_counter()
-            result = evaluate(path, {'iekf': EstimatorConfig()})
-            seconds_eval[k] = min(seconds_eval[k], time.perf_counter() - start)
-            sizes[k] = float(result['messages'])
-    slope, intercept, r2 = linear_fit(sizes, seconds_eval)
-    per_million = slope * 1e6
-    rows.append(Row('scaling', f'eval time vs bag length ({len(lengths)} lengths, best of '
-                    f'{repeats})', per_million,
-                    's per M messages', seconds_eval[0] / sizes[0] * 1e6,
-                    'shortest bag s per M', seconds_eval[-1] / sizes[-1] * sizes[0]
-                    / seconds_eval[0], 'rate(longest)/rate(shortest)',
-                    'linear in length (R^2 >= 0.99)', r2 >= 0.99,
-                    f'fit {per_million:.1f} s/M x messages + {intercept:.2f} s, R^2 {r2:.4f}; '
-                    + ', '.join(f'{int(m)}: {s:.2f} s' for m, s in zip(sizes, seconds_eval)),
-                    {'messages': sizes, 'seconds': seconds_eval, 'intercept_s': intercept,
-                     'r2': r2, 'repeats': repeats}))
+    for fresh in (True, False):
+        sizes = [0.0] * len(lengths)
+        seconds_eval = [math.inf] * len(lengths)
+        for _ in range(repeats):
+            for k, path in enumerate(paths):
+                messages, seconds = eval_in_new_process(path) if fresh else timed_eval(path)
+                seconds_eval[k] = min(seconds_eval[k], seconds)
+                sizes[k] = float(messages)
+        rows.append(_length_row(sizes, seconds_eval, repeats, fresh))
     return rows
+
+
+def timed_eval(path: Path) -> tuple[int, float]:
+    """Run ``relloc eval``'s evaluation (iekf) on a bag: (messages read, seconds)."""
+    from relloc_ros.eval.bag_eval import evaluate
+    start = time.perf_counter()
+    result = evaluate(path, {'iekf': EstimatorConfig()})
+    return int(result['messages']), time.perf_counter() - start
+
+
+def eval_in_new_process(path: Path) -> tuple[int, float]:
+    """:func:`timed_eval` in a new Python process (timed inside it: without start-up and imports).
+
+    Raises:
+        BenchmarkCheckError: the process failed.
+    """
+    code = ('import json, sys; from relloc_ros.eval.bench import timed_eval; '
+            'print(json.dumps(timed_eval(sys.argv[1])))')
+    done = subprocess.run([sys.executable, '-c', code, str(path)], capture_output=True,
+                          text=True, timeout=600)
+    if done.returncode != 0:
+        raise BenchmarkCheckError(f'eval of {path} in a new process failed: '
+                                  f'{done.stderr.strip()[-2000:]}')
+    messages, seconds = json.loads(done.stdout.strip().splitlines()[-1])
+    return int(messages), float(seconds)
+
+
+def _length_row(sizes: list[float], seconds: list[float], repeats: int, fresh: bool) -> Row:
+    """Build the eval-against-length row: a linear fit, with the target for one process per bag."""
+    slope, intercept, r2 = linear_fit(sizes, seconds)
+    where = 'one process per bag, as relloc eval' if fresh else 'all in one process'
+    return Row('scaling', f'eval time vs bag length ({len(sizes)} lengths, best of {repeats}, '
+               f'{where})', slope * 1e6, 's per M messages', seconds[0] / sizes[0] * 1e6,
+               'shortest bag s per M', seconds[-1] / sizes[-1] * sizes[0] / seconds[0],
+               'rate(longest)/rate(shortest)',
+               'linear in length (R^2 >= 0.99)' if fresh else '', r2 >= 0.99 if fresh else None,
+               f'fit {slope * 1e6:.1f} s/M x messages + {intercept:.2f} s, R^2 {r2:.4f}; '
+               + ', '.join(f'{int(m)}: {t:.2f} s' for m, t in zip(sizes, seconds)),
+               {'messages': sizes, 'seconds': seconds, 'intercept_s': intercept, 'r2': r2,
+                'repeats': repeats, 'new_process_per_bag': fresh})
 
 
 # --- 6. node throughput and latency -------------------------------------------------------------

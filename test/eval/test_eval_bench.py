@@ -93,10 +93,16 @@ def test_eval_and_scaling_rows_report_their_measurements(smoke: dict[str, Any]) 
     assert 0 < rate['details']['eval_messages'] <= rate['details']['bag_messages']
     assert rate['ratio'] == pytest.approx(rate['figure'] / rate['baseline'])
     assert 0.0 < split['ratio'] < 1.0
-    lengths, = [r for r in smoke['rows'] if r['case'].startswith('eval time vs bag length')]
-    assert len(lengths['details']['messages']) == 4  # smoke: 4 lengths, best of 2 each
-    assert lengths['details']['repeats'] == 2
-    assert lengths['details']['messages'] == sorted(lengths['details']['messages'])
+    fresh, shared = [r for r in smoke['rows'] if r['case'].startswith('eval time vs bag length')]
+    for lengths in (fresh, shared):
+        assert len(lengths['details']['messages']) == 4  # smoke: 4 lengths, best of 2 each
+        assert lengths['details']['repeats'] == 2
+        assert lengths['details']['messages'] == sorted(lengths['details']['messages'])
+        assert all(s > 0.0 for s in lengths['details']['seconds'])
+    # the same bags read in both; the target is on one process per bag (as relloc eval runs)
+    assert fresh['details']['messages'] == shared['details']['messages']
+    assert fresh['details']['new_process_per_bag'] and fresh['met'] is not None
+    assert not shared['details']['new_process_per_bag'] and shared['met'] is None
     targets, = [r for r in smoke['rows'] if r['case'].startswith('targets tracked')]
     assert targets['details']['targets'] == [1, 2, 4, 8, 16]
     assert len(targets['details']['us_per_sample']) == 5
