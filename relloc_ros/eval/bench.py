@@ -721,6 +721,9 @@ def bench_scaling(smoke: bool, workdir: Path) -> list[Row]:
     paths = [workdir / f'scaling_{k}' for k in range(len(lengths))]
     for k, (path, n) in enumerate(zip(paths, lengths)):
         write_long_bag(path, n, seed=k)
+    # Not timed: a first evaluation in a new process, so that no timed one compiles what a
+    # fresh install has not yet in numba's cache.
+    eval_in_new_process(paths[0])
     for fresh in (True, False):
         sizes = [0.0] * len(lengths)
         seconds_eval = [math.inf] * len(lengths)
