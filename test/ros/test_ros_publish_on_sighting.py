@@ -20,7 +20,8 @@ POSITION = np.array([1.5, -0.5, 0.0])
 #: Measured sightings, sent every PERIOD_S.
 COUNT, PERIOD_S = 15, 0.1
 #: How long after its sighting the estimate of it may be stamped: a quarter of the 2 s timer
-#: period, so no tick can stand in for them, and above the worst stalls of this VM (0.08 s).
+#: period, so that a tick can stand in for one of them at most, and above the worst stalls of
+#: this VM (0.08 s).
 WITHIN_NS = 500_000_000
 
 
@@ -92,6 +93,9 @@ def test_each_sighting_is_published_when_it_arrives(ros_client, ros_process, est
                      f'sent at s): {late}; estimates stamped at {relative} s'
     # at most one tick besides the sightings' estimates
     assert len(output) <= COUNT + 1, relative
-    # each reflects its sighting: the variance shrinks with every one
+    # Each reflects its sighting: the variance shrinks with every one. Except once at most: a
+    # tick between a sighting's send and its arrival is stamped after the sighting, so it
+    # stands in for it, without it (seen in CI).
     own = [variances[k] for k in matched if k is not None]
-    assert all(b < a for a, b in zip(own, own[1:])), own
+    rises = [j for j in range(1, len(own)) if own[j] >= own[j - 1]]
+    assert len(rises) <= 1 and own[-1] < 0.6 * own[0], (rises, own)
