@@ -19,16 +19,14 @@ through the filters.
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, cast, TypeVar
 
-import numba
 import numpy as np
 import numpy.typing as npt
+from relloc_ros.core.compiled import jit
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 Int8Array = npt.NDArray[np.int8]
-F = TypeVar('F', bound=Callable[..., Any])
 
 #: Filter kinds and measurement models as the kernels number them.
 IEKF_KIND, EKF_KIND = 0, 1
@@ -44,11 +42,7 @@ _PI = math.pi
 _TWO_PI = 2.0 * math.pi
 
 
-def _jit(f: F) -> F:
-    return cast(F, numba.njit(cache=True, nogil=True)(f))
-
-
-@_jit
+@jit
 def wrap(a: float) -> float:
     """Wrap an angle to [-pi, pi) (geometry.wrap_angle)."""
     if -_PI <= a < _PI:
@@ -56,7 +50,7 @@ def wrap(a: float) -> float:
     return (a + _PI) % _TWO_PI - _PI
 
 
-@_jit
+@jit
 def arc(u: FloatArray, off: int, dt: float) -> tuple[float, float, float, float]:
     """Return geometry.arc_increment of the twist u[off:off + 4]: (dx, dy, dz, dpsi).
 
@@ -74,7 +68,7 @@ def arc(u: FloatArray, off: int, dt: float) -> tuple[float, float, float, float]
     return (a * vx - b * vy) * dt, (b * vx + a * vy) * dt, vz * dt, phi
 
 
-@_jit
+@jit
 def _abat(a: FloatArray, b: FloatArray, out: FloatArray) -> None:
     """Write a b a^T (square a, b, n x n) into out, exactly symmetric."""
     n = a.shape[0]
@@ -94,7 +88,7 @@ def _abat(a: FloatArray, b: FloatArray, out: FloatArray) -> None:
             out[j, i] = s
 
 
-@_jit
+@jit
 def _input_noise(g: FloatArray, density: FloatArray, dt: float, out: FloatArray) -> None:
     """Add G diag(density) G^T dt (G (4, 8)) to out."""
     for i in range(4):
@@ -108,7 +102,7 @@ def _input_noise(g: FloatArray, density: FloatArray, dt: float, out: FloatArray)
                 out[j, i] += s
 
 
-@_jit
+@jit
 def _error_input_jacobian(kind: int, x: FloatArray) -> FloatArray:
     """G in the filter's error coordinates: J_f_u (EKF) or T^T J_f_u (IEKF), (4, 8).
 
@@ -142,7 +136,7 @@ def _error_input_jacobian(kind: int, x: FloatArray) -> FloatArray:
     return g
 
 
-@_jit
+@jit
 def predict(kind: int, x: FloatArray, p: FloatArray, u: FloatArray, dt: float, q: FloatArray,
             q_floor: FloatArray, mode: int, density: FloatArray, has_density: bool,
             dropout: FloatArray, has_dropout: bool) -> None:
@@ -222,13 +216,13 @@ def predict(kind: int, x: FloatArray, p: FloatArray, u: FloatArray, dt: float, q
             p[i, j] = pp[i, j] + 0.5 * (qd[i, j] + qd[j, i])
 
 
-@_jit
+@jit
 def _range_bearing(px: float, py: float, pz: float) -> tuple[float, float, float]:
     rho = math.hypot(px, py)
     return math.sqrt(rho * rho + pz * pz), math.atan2(py, px), math.atan2(pz, rho)
 
 
-@_jit
+@jit
 def _j_rb_p(px: float, py: float, pz: float, out: FloatArray) -> bool:
     """models.J_rb_p into out (3, 3); False where the azimuth is undefined."""
     rho2 = px * px + py * py
@@ -243,7 +237,7 @@ def _j_rb_p(px: float, py: float, pz: float, out: FloatArray) -> bool:
     return True
 
 
-@_jit
+@jit
 def linearize(kind: int, x: FloatArray, model: int, direct: bool, z: FloatArray,
               noise: FloatArray, nu: FloatArray, h: FloatArray, n: FloatArray) -> bool:
     """Write the filters' linearization into nu (3,), H (3, 4), N (3, 3); False if undefined.
@@ -321,7 +315,7 @@ def linearize(kind: int, x: FloatArray, model: int, direct: bool, z: FloatArray,
     return True
 
 
-@_jit
+@jit
 def _cholesky_solve(s: FloatArray, rhs: FloatArray) -> bool:
     """Overwrite rhs (3, m) with S^-1 rhs, S (3, 3) symmetric positive definite.
 
@@ -355,7 +349,7 @@ def _cholesky_solve(s: FloatArray, rhs: FloatArray) -> bool:
     return True
 
 
-@_jit
+@jit
 def update(kind: int, x: FloatArray, p: FloatArray, model: int, direct: bool, z: FloatArray,
            noise: FloatArray, gate: float, nu: FloatArray, s: FloatArray,
            k: FloatArray) -> tuple[int, float]:
@@ -433,7 +427,7 @@ def update(kind: int, x: FloatArray, p: FloatArray, model: int, direct: bool, z:
     return ACCEPTED, nis
 
 
-@_jit
+@jit
 def predict_steps(kind: int, x: FloatArray, p: FloatArray, dt: FloatArray, u: FloatArray,
                   q: FloatArray, q_floor: FloatArray, mode: int, density: FloatArray,
                   has_density: bool, dropout: FloatArray, has_dropout: bool,
@@ -452,7 +446,7 @@ def predict_steps(kind: int, x: FloatArray, p: FloatArray, dt: FloatArray, u: Fl
         covariances[k, :, :] = p
 
 
-@_jit
+@jit
 def predict_rows(kind: int, x: FloatArray, p: FloatArray, dt: FloatArray, u: FloatArray,
                  q: FloatArray, q_floor: FloatArray, mode: int, density: FloatArray,
                  has_density: bool, dropout: FloatArray, has_dropout: bool) -> None:
@@ -471,7 +465,7 @@ def predict_rows(kind: int, x: FloatArray, p: FloatArray, dt: FloatArray, u: Flo
 REPLAY_DONE, REPLAY_REINIT = 0, 1
 
 
-@_jit
+@jit
 def _held_inputs(values: FloatArray, density: FloatArray, held: IntArray, row: int,
                  u: FloatArray, u_density: FloatArray) -> None:
     """Fill u (8,) and its density (8,) with each robot's last twist as of input ``row``."""
@@ -482,7 +476,7 @@ def _held_inputs(values: FloatArray, density: FloatArray, held: IntArray, row: i
             u_density[4 * r + c] = density[h, c] if h >= 0 else 0.0
 
 
-@_jit
+@jit
 def _onset(stamps: IntArray, held: IntArray, start_ns: int, timeout_ns: int, r: int,
            row: int) -> int:
     """Robot r's dropout onset as seen after input ``row`` (core.dropout).
@@ -493,7 +487,7 @@ def _onset(stamps: IntArray, held: IntArray, start_ns: int, timeout_ns: int, r: 
     return int((stamps[h] if h >= 0 else start_ns) + timeout_ns)
 
 
-@_jit
+@jit
 def _predict_through_dropouts(kind: int, x: FloatArray, p: FloatArray, q: FloatArray,
                               q_floor: FloatArray, mode: int, a: int, b: int, on0: int,
                               on1: int, u: FloatArray, u_density: FloatArray,
@@ -533,7 +527,7 @@ def _predict_through_dropouts(kind: int, x: FloatArray, p: FloatArray, q: FloatA
             predict(kind, x, p, piece_u, dt, q, q_floor, mode, u_density, True, dens, True)
 
 
-@_jit
+@jit
 def replay_segments(kind: int, x: FloatArray, p: FloatArray, q: FloatArray,
                     q_floor: FloatArray, mode: int, direct: bool, gate: float,
                     reinit_after: int, stamps: IntArray, kinds: Int8Array, values: FloatArray,

@@ -12,13 +12,10 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 import struct
-from typing import Any, cast, TypeVar
 
-import numba
 import numpy as np
 import numpy.typing as npt
-
-F = TypeVar('F', bound=Callable[..., Any])
+from relloc_ros.core.compiled import jit
 
 _HEADER = struct.Struct('<iI')
 _U32 = struct.Struct('<I')
@@ -189,11 +186,6 @@ def columns_at(base: npt.NDArray[np.uint8], offsets: npt.NDArray[np.int64],
             stamps[i] = s
             values[i] = v
     return stamps, np.zeros((0, 0)) if values is None else values
-
-
-def jit(f: F) -> F:
-    """Compile f with numba (nopython, cached on disk, without the GIL)."""
-    return cast(F, numba.njit(cache=True, nogil=True)(f))
 
 
 @jit

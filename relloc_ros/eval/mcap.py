@@ -28,7 +28,7 @@ from typing import Union
 
 import numpy as np
 import numpy.typing as npt
-from relloc_ros.eval.cdr import jit
+from relloc_ros.core.compiled import jit
 
 #: What the record walk reads from: a memory-mapped file or bytes.
 Buffer = Union[mmap.mmap, bytes]
