@@ -26,6 +26,7 @@ import sys
 from typing import TypeVar
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import (Executor, ExternalShutdownException, MultiThreadedExecutor,
                              SingleThreadedExecutor)
 from rclpy.node import Node
@@ -42,6 +43,9 @@ EXECUTORS = ('single', 'events', 'multi')
 DEFAULT_EXECUTOR = 'single'
 #: Longest wait (s) of one spin_once.
 SPIN_ONCE_TIMEOUT_S = 0.1
+#: Longest wait (s), per publisher, for its reliable subscribers to acknowledge what it sent,
+#: when a node ends by itself.
+ACK_TIMEOUT_S = 1.0
 
 
 def executor_name() -> str:
@@ -95,6 +99,12 @@ def run_node(name: str, make: Callable[[], N], args: list[str] | None = None,
         else:
             while rclpy.ok() and (done is None or not done(node)):
                 executor.spin_once(timeout_sec=SPIN_ONCE_TIMEOUT_S)
+            if done is not None and rclpy.ok():
+                # Done by itself (sim_node's end, a bag played): what it published last
+                # reaches its reliable subscribers before the process ends (sim_node's last
+                # /clock was lost otherwise).
+                for pub in node.publishers:
+                    pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S))
     except ParameterError as err:
         print(f'{name}: {err}', file=sys.stderr)
         code = 1
