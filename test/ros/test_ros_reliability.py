@@ -8,6 +8,7 @@ messages into one running estimator; the total count is ``RELLOC_FUZZ_MESSAGES``
 from __future__ import annotations
 
 from collections import Counter
+import itertools
 import math
 import os
 import struct
@@ -246,17 +247,19 @@ def test_frame_id_policy(policy, ros_client, ros_process, estimator_inputs):
     start_estimator(ros_process, f'frame_id_policy:={policy}')
     inputs.wait_matched()
     ros_client.wait_publisher(diag.arrays)
-    wrong = {'map': 10, '': 10}
-    for frame, n in wrong.items():
-        for _ in range(n):
-            inputs.sighting.publish(conversions.relative_position_msg(
-                ros_client.now_ns(), P1, frame))
-            inputs.publish(ros_client.now_ns(), None)
-            ros_client.spin_for(0.02)
-    # Every sighting that reached the node (the first may precede the match) is counted.
+    frames = itertools.cycle(['map', ''])
+
+    def send_wrong() -> None:
+        inputs.sighting.publish(conversions.relative_position_msg(
+            ros_client.now_ns(), P1, next(frames)))
+        inputs.publish(ros_client.now_ns(), None)
+
+    # Sent until 15 have reached the node: the first ones, sent before its subscription has
+    # matched (the client sees only its own end), are lost (best effort), 15 of 20 in one CI
+    # run. Every sighting that reached it is counted.
     status = diag.wait(lambda s: int(values(s)['sightings received']) >= 15 and
                        values(s)['frame_id_mismatch'] == values(s)['sightings received'],
-                       5.0, 'the frame_id mismatches counted')
+                       10.0, 'the frame_id mismatches counted', during=send_wrong)
     if policy == 'reject':
         assert not estimates, 'a rejected sighting started the filter'
         assert values(status)['accepted sightings'] == '0'
