@@ -9,7 +9,8 @@ Subcommands
     record      record live topics into a bag.
     mrclam      convert one ordered robot pair of a UTIAS MRCLAM dataset into a bag.
     mrclam-report  every ordered pair of an MRCLAM dataset through the filters, tables, plots.
-    bench       performance benchmarks against baselines measured in the same run (issue 6).
+    bench       performance benchmarks against baselines measured in the same run.
+    warm-up     compile the numba kernels into their cache, once after an install.
 """
 from __future__ import annotations
 
@@ -84,7 +85,7 @@ def _format_table(rows: list[dict[str, object]]) -> str:
 
 def cmd_mc(args: argparse.Namespace) -> int:
     """Run ``relloc mc``."""
-    from relloc_ros.eval.montecarlo import run_study
+    from relloc_ros.studies.montecarlo import run_study
     schedule = VelocitySchedule.by_name(args.scenario, args.duration)
     sim_config = SimConfig(duration_s=args.duration, odom_rate_hz=args.odom_rate,
                            sighting_rate_hz=args.sighting_rate)
@@ -133,7 +134,7 @@ def cmd_record_sim(args: argparse.Namespace) -> int:
     """Run ``relloc record-sim``."""
     import numpy as np
 
-    from relloc_ros.eval.bags import write_sim_bag
+    from relloc_ros.dataio.bags import write_sim_bag
     from relloc_ros.sim import simulate
     schedule = VelocitySchedule.by_name(args.scenario, args.duration)
     cfg = SimConfig(duration_s=args.duration, odom_rate_hz=args.odom_rate,
@@ -151,7 +152,7 @@ EVAL_FILTERS = ('iekf', 'ekf')
 
 
 def _eval_configs(args: argparse.Namespace) -> dict[str, EstimatorConfig]:
-    from relloc_ros.eval.paramsfile import node_parameters, without_ros_parameters
+    from relloc_ros.dataio.paramsfile import node_parameters, without_ros_parameters
     base = without_ros_parameters(node_parameters(args.params_file)) if args.params_file else {}
     names = EVAL_FILTERS if args.filter == 'all' else (args.filter,)
     if args.filter == 'configured':
@@ -178,30 +179,76 @@ def _format_eval(result: dict[str, object]) -> str:
                      + [line.format(*x) for x in rows])
 
 
+def _plot_path(plot: str, bag: str, several: bool) -> str:
+    """Return the plot file of one bag: ``plot`` itself, or ``STEM_BAGNAME.png`` for several."""
+    if not several:
+        return plot
+    p = Path(plot)
+    return str(p.with_name(f'{p.stem}_{Path(bag).resolve().name}{p.suffix or ".png"}'))
+
+
 def cmd_eval(args: argparse.Namespace) -> int:
-    """Run ``relloc eval``."""
+    """Run ``relloc eval`` on each bag in turn: a table (or a JSON object) per bag.
+
+    A bag that cannot be read is reported on stderr and the others are still evaluated; the
+    exit code is then 2.
+    """
     from relloc_ros.eval.bag_eval import evaluate
     configs = ({args.estimate_topic: EstimatorConfig()} if args.estimate_topic
                else _eval_configs(args))
-    keep = bool(args.plot)
-    result = evaluate(args.bag, configs, args.estimate_topic, keep_traces=keep)
-    traces = result.pop('traces', None)
-    rate = result['messages'] / result['seconds'] if result['seconds'] > 0 else math.inf
-    if args.json:
-        print(json.dumps(result, indent=2))
-    else:
-        mode = (f'recorded estimates on {args.estimate_topic}' if args.estimate_topic
-                else 'offline filters, ticks as the node')
-        print(f'relloc eval {args.bag}: {mode}; {result["messages"]} messages in '
-              f'{result["seconds"]:.2f} s ({rate:,.0f} messages/s)')
-        if not result['has_ground_truth']:
-            print('no /ground_truth/relative_pose in the bag: nothing to score against '
-                  '(estimates and updates only)')
-        print(_format_eval(result))
-    if args.plot and traces:
-        from relloc_ros.eval.plots import plot_errors_and_gains
-        plot_errors_and_gains(traces, args.plot, f'relloc eval {Path(args.bag).name}')
-        print(f'wrote {args.plot}', file=sys.stderr)
+    several = len(args.bags) > 1
+    failed = 0
+    for k, bag in enumerate(args.bags):
+        try:
+            result = evaluate(bag, configs, args.estimate_topic, keep_traces=bool(args.plot))
+        except RellocError as err:
+            print(f'relloc eval: error: {bag}: {err}', file=sys.stderr)
+            failed += 1
+            continue
+        traces = result.pop('traces', None)
+        rate = result['messages'] / result['seconds'] if result['seconds'] > 0 else math.inf
+        if args.json:
+            # one bag: one indented object; several: one object per line (JSON Lines)
+            print(json.dumps({'bag': bag, **result}) if several
+                  else json.dumps(result, indent=2), flush=True)
+        else:
+            mode = (f'recorded estimates on {args.estimate_topic}' if args.estimate_topic
+                    else 'offline filters, ticks as the node')
+            print(('\n' if k else '')
+                  + f'relloc eval {bag}: {mode}; {result["messages"]} messages in '
+                  f'{result["seconds"]:.2f} s ({rate:,.0f} messages/s)')
+            if not result['has_ground_truth']:
+                print('no /ground_truth/relative_pose in the bag: nothing to score against '
+                      '(estimates and updates only)')
+            print(_format_eval(result), flush=True)
+        if args.plot and traces:
+            from relloc_ros.eval.plots import plot_errors_and_gains
+            out = _plot_path(args.plot, bag, several)
+            plot_errors_and_gains(traces, out, f'relloc eval {Path(bag).name}')
+            print(f'wrote {out}', file=sys.stderr)
+    return 2 if failed else 0
+
+
+def cmd_warm_up(args: argparse.Namespace) -> int:
+    """Run ``relloc warm-up``: compile every numba function into its cache, once."""
+    import tempfile
+    import time
+
+    from relloc_ros.dataio.bags import write_sim_bag
+    from relloc_ros.estimator import engine
+    from relloc_ros.eval.bag_eval import evaluate
+    from relloc_ros.sim import simulate
+    import numpy as np
+    t0 = time.perf_counter()
+    engine.warm_up()
+    # the bag readers' compiled loops (dataio.mcap, dataio.cdr), with the argument types of a
+    # real bag: a 2 s simulated bag evaluated once
+    with tempfile.TemporaryDirectory(prefix='relloc-warm-up-') as tmp:
+        sim = simulate(VelocitySchedule.by_name('permanent', 2.0), SimConfig(duration_s=2.0),
+                       np.random.default_rng(0))
+        write_sim_bag(Path(tmp) / 'bag', sim)
+        evaluate(str(Path(tmp) / 'bag'), {'iekf': EstimatorConfig()})
+    print(f'relloc warm-up: compiled kernels ready in {time.perf_counter() - t0:.1f} s')
     return 0
 
 
@@ -222,7 +269,7 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 def cmd_mrclam(args: argparse.Namespace) -> int:
     """Run ``relloc mrclam``."""
-    from relloc_ros.eval.mrclam import load_dataset, pair, write_pair_bag
+    from relloc_ros.studies.mrclam import load_dataset, pair, write_pair_bag
     data = pair(load_dataset(args.dataset), args.observer, args.target)
     n = write_pair_bag(args.out, data)
     truth = 'with' if data.truth_ns.size else 'without'
@@ -248,10 +295,10 @@ MRCLAM_VARIANTS: dict[str, dict[str, object]] = {
 
 def cmd_mrclam_report(args: argparse.Namespace) -> int:
     """Run ``relloc mrclam-report``."""
-    from relloc_ros.eval.mrclam import load_dataset
-    from relloc_ros.eval.mrclam_report import markdown, run_report, write_report
-    from relloc_ros.eval.paramsfile import node_parameters, without_ros_parameters
-    from relloc_ros.ros.paths import share_file
+    from relloc_ros.dataio.paramsfile import node_parameters, without_ros_parameters
+    from relloc_ros.dataio.paths import share_file
+    from relloc_ros.studies.mrclam import load_dataset
+    from relloc_ros.studies.mrclam_report import markdown, run_report, write_report
     params = without_ros_parameters(
         node_parameters(args.params_file or share_file('config/mrclam.yaml')))
     variants = MRCLAM_VARIANTS if args.all else {'default (mrclam.yaml)': {}}
@@ -279,7 +326,7 @@ def cmd_mrclam_report(args: argparse.Namespace) -> int:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     """Run ``relloc bench``."""
-    from relloc_ros.eval.bench import format_report, run_benchmarks
+    from relloc_ros.bench.benchmarks import format_report, run_benchmarks
 
     def progress(name: str) -> None:
         if sys.stderr.isatty():
@@ -349,16 +396,23 @@ def build_parser() -> argparse.ArgumentParser:
     rs.set_defaults(func=cmd_record_sim)
 
     ev = sub.add_parser('eval', help='run the filters offline over a bag and score them')
-    ev.add_argument('bag')
+    ev.add_argument('bags', nargs='+', metavar='BAG',
+                    help='one or more bags, each scored on its own (start-up paid once)')
     ev.add_argument('--filter', choices=('all', 'configured', *EVAL_FILTERS), default='all',
                     help="all: iekf and ekf; configured: the params file's filter")
     ev.add_argument('--params-file', metavar='YAML',
                     help='estimator parameters, as the node takes them')
     ev.add_argument('--estimate-topic', metavar='TOPIC',
                     help='score an estimator output recorded in the bag instead')
-    ev.add_argument('--json', action='store_true', help='print one JSON object')
-    ev.add_argument('--plot', metavar='PNG', help="the paper's Fig. 2, 3 and 4 for this bag")
+    ev.add_argument('--json', action='store_true',
+                    help='print one JSON object (several bags: one per line)')
+    ev.add_argument('--plot', metavar='PNG',
+                    help="the paper's Fig. 2, 3 and 4 (several bags: PNG_BAGNAME.png each)")
     ev.set_defaults(func=cmd_eval)
+
+    wu = sub.add_parser('warm-up', help='compile the numba kernels into their cache (once, '
+                        'after an install)')
+    wu.set_defaults(func=cmd_warm_up)
 
     pl = sub.add_parser('play', help="publish a bag's messages with their timing, and /clock")
     pl.add_argument('bag')
@@ -401,7 +455,7 @@ def build_parser() -> argparse.ArgumentParser:
     mrr.add_argument('--full', action='store_true', help='print the per-pair tables too')
     mrr.set_defaults(func=cmd_mrclam_report)
 
-    from relloc_ros.eval.bench import BENCHMARK_NAMES
+    from relloc_ros.bench.benchmarks import BENCHMARK_NAMES
     be = sub.add_parser('bench', help='performance benchmarks against side-by-side baselines')
     be.add_argument('--smoke', action='store_true',
                     help='tiny inputs, only to check that the benchmarks run')

@@ -89,7 +89,7 @@ def workspace(tmp_path_factory):
     # The install space holds its own copy of the compiled kernels' source: compile them into
     # numba's cache once here (what a user's first run after a build does), not inside the
     # timed runs below.
-    warm = subprocess.run(sourced("python -c 'import relloc_ros.core.kernels'"), cwd=ws, env=env,
+    warm = subprocess.run(sourced('relloc warm-up'), cwd=ws, env=env,
                           stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=300)
     assert warm.returncode == 0, warm.stderr
     return ws, env
@@ -120,7 +120,7 @@ def test_share_files_are_installed(workspace):
 
 def test_sourced_environment_imports_the_install_space(workspace):
     ws, env = workspace
-    probe = ('import json, relloc_ros; from relloc_ros.ros.paths import share_file; '
+    probe = ('import json, relloc_ros; from relloc_ros.dataio.paths import share_file; '
              "print(json.dumps([relloc_ros.__file__, str(share_file('config/estimator.yaml'))]))")
     done = subprocess.run(sourced(f'python -c "{probe}"'), cwd=ws, env=env,
                           stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=60)

@@ -7,7 +7,10 @@ import sys
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ['relloc_ros/core', 'relloc_ros/sim', 'relloc_ros/eval']
+#: Every package but the ROS shell and the ROS load tools of bench (as mypy.ini says).
+PACKAGES = ['relloc_ros/core', 'relloc_ros/filters', 'relloc_ros/estimator', 'relloc_ros/sim',
+            'relloc_ros/dataio', 'relloc_ros/eval', 'relloc_ros/studies',
+            'relloc_ros/bench/benchmarks.py', 'relloc_ros/bench/nodeload.py']
 
 
 @pytest.mark.linter

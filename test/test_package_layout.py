@@ -12,7 +12,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 NAME = 'relloc_ros'
-EXECUTABLES = {'estimator_node', 'sim_node', 'relloc'}  # DESIGN.md section 4
+EXECUTABLES = {'estimator_node', 'sim_node', 'relloc'}  # the contract (docs/design.md section 5)
 
 
 @pytest.fixture(scope='module')

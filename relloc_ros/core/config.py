@@ -1,7 +1,7 @@
 """The estimator's configuration: one validated, frozen object for node, tools and tests.
 
 Every field is checked once, here; the filters take the object as it is. Field names are the
-ROS parameter names of the contract (DESIGN.md section 4) plus the package's own additions.
+ROS parameter names of the contract (docs/design.md section 5) plus the package's own additions.
 :func:`EstimatorConfig.from_mapping` builds the object from plain values (ROS parameters, a
 YAML params file, command-line options) and raises :class:`ConfigError` naming the field and,
 for choices, the allowed values.

@@ -15,8 +15,6 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from relloc_ros.core import kernels
-
 FloatArray = npt.NDArray[np.float64]
 
 #: ``S(e3)``: the skew matrix of the vertical axis; ``S(e3) a`` turns a's xy part by +90 deg.
@@ -34,6 +32,7 @@ def wrap_angle(angle: float) -> float:
 
     Returns:
         The same direction in [-pi, pi) rad; an angle already in range is returned as it is.
+        Plain scalar code: the compiled kernels (filters.kernels) compile this same function.
     """
     if -math.pi <= angle < math.pi:
         return angle
@@ -73,8 +72,27 @@ def arc_increment(twist: FloatArray, dt: float) -> tuple[FloatArray, float]:
     Returns:
         (d, dpsi): displacement (3,) in the robot's frame at the start (m) and yaw change (rad).
     """
-    dx, dy, dz, phi = kernels.arc(np.ascontiguousarray(twist, dtype=np.float64), 0, float(dt))
+    dx, dy, dz, phi = arc(float(twist[0]), float(twist[1]), float(twist[2]), float(twist[3]),
+                          float(dt))
     return np.array([dx, dy, dz]), phi
+
+
+def arc(vx: float, vy: float, vz: float, w: float,
+        dt: float) -> tuple[float, float, float, float]:
+    """Return :func:`arc_increment` of the twist (vx, vy, vz, w) as (dx, dy, dz, dpsi).
+
+    With phi = w dt: ``d_xy = V(phi) v_xy dt``, ``sin phi / phi`` and ``(1 - cos phi) / phi``
+    by their Taylor series below ``|phi| = 1e-6``, ``d_z = v_z dt``. Plain scalar code, so the
+    compiled kernels (filters.kernels) compile this same function.
+    """
+    phi = w * dt
+    if abs(phi) < 1e-6:
+        a = 1.0 - phi * phi / 6.0
+        b = 0.5 * phi - phi * phi * phi / 24.0
+    else:
+        a = math.sin(phi) / phi
+        b = (1.0 - math.cos(phi)) / phi
+    return (a * vx - b * vy) * dt, (b * vx + a * vy) * dt, vz * dt, phi
 
 
 def compose(p0: FloatArray, theta0: float, p: FloatArray,

@@ -20,12 +20,12 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from relloc_ros import conversions
 from relloc_ros.core.config import EstimatorConfig, MeasurementModel
 from relloc_ros.core.errors import BagError
-from relloc_ros.core.estimator import Robot
-from relloc_ros.eval import cdr, mcap, metrics
-from relloc_ros.eval.bags import BagReader, TOPIC_TYPES
+from relloc_ros.dataio import cdr, conversions, mcap
+from relloc_ros.dataio.bags import BagReader, TOPIC_TYPES
+from relloc_ros.estimator.timeline import Robot
+from relloc_ros.eval import metrics
 from relloc_ros.eval.replay import (InputEvents, merge_inputs, ODOMETRY, RECIPROCAL, replay,
                                     RunTrace, scored_trace, SIGHTING, Trace)
 
@@ -108,7 +108,7 @@ def load_bag(path: str | os.PathLike[str], model: MeasurementModel) -> BagData:
                                             msgs.log_ns, msgs.order))
                     count += msgs.offsets.size
     # The needed fields are read from the serialized bytes, all messages of a topic at once
-    # (eval.cdr.columns_at): the layouts are the contract's, checked above; full
+    # (dataio.cdr.columns_at): the layouts are the contract's, checked above; full
     # deserialization would cost more than the filter.
     # each topic's file order, over its segments
     seq = {t: _joined([s[4] for s in segments[t]]) for t in used}

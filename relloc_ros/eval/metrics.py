@@ -2,7 +2,7 @@
 
 States are ``[x, y, z, theta]``: the target's position in the local robot's frame (m) and its
 heading relative to the local robot (rad). Errors are "true minus estimate" with the heading
-wrapped to [-pi, pi), matching the filters' error convention (DESIGN.md sections 2, 3); the NEES
+wrapped to [-pi, pi), matching the filters' error convention (filters.ekf, filters.iekf); the NEES
 uses the covariance of that error in the same frame (the local frame for published
 covariances).
 
@@ -16,12 +16,12 @@ covariances).
 from __future__ import annotations
 
 from collections.abc import Sequence
+import math
 
 import numpy as np
 import numpy.typing as npt
 from relloc_ros.core.errors import ConfigError
 from relloc_ros.core.geometry import wrap_angles
-from scipy import stats
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -206,6 +206,117 @@ def nees(errors: npt.ArrayLike, covariances: npt.ArrayLike,
     return np.asarray(np.einsum('ni,ni->n', es, sol), dtype=np.float64)
 
 
+def _regularized_gamma(a: float, x: float) -> tuple[float, float]:
+    """Return (P(a, x), Q(a, x)), the regularized incomplete gamma functions, a > 0, x >= 0.
+
+    ``P(a, x) = gamma(a, x) / Gamma(a)``, ``Q = 1 - P``: by the series
+    ``P = x^a e^-x / Gamma(a + 1) sum_n x^n / ((a + 1) ... (a + n))`` below ``x = a + 1``,
+    else by the continued fraction of Q (modified Lentz), each to double precision; the
+    other is ``1 -`` it.
+    """
+    if x <= 0.0:
+        return 0.0, 1.0
+    log_front = a * math.log(x) - x - math.lgamma(a)
+    tiny = 1e-300
+    if x < a + 1.0:
+        term = total = 1.0 / a
+        n = a
+        while abs(term) > abs(total) * 1e-17:
+            n += 1.0
+            term *= x / n
+            total += term
+        p = total * math.exp(log_front)
+        return p, 1.0 - p
+    # Q = e^-x x^a / Gamma(a) * 1 / (x + 1 - a - 1 (1 - a) / (x + 3 - a - ...))
+    b = x + 1.0 - a
+    c = 1.0 / tiny
+    d = 1.0 / b
+    h = d
+    i = 0
+    while True:
+        i += 1
+        an = -i * (i - a)
+        b += 2.0
+        d = an * d + b
+        d = tiny if abs(d) < tiny else d
+        c = b + an / c
+        c = tiny if abs(c) < tiny else c
+        d = 1.0 / d
+        step = d * c
+        h *= step
+        if abs(step - 1.0) < 1e-16 or i > 100_000:
+            break
+    q = math.exp(log_front) * h
+    return 1.0 - q, q
+
+
+def chi2_quantile(prob: float, dof: float) -> float:
+    """Return the ``prob`` quantile of the chi-square distribution with ``dof`` degrees of freedom.
+
+    Solves ``P(dof / 2, x / 2) = prob`` (:func:`_regularized_gamma`) by Newton's method on
+    the cumulative distribution, kept inside a bracket that bisection narrows, from the
+    Wilson-Hilferty approximation; relative accuracy about 1e-12 (a test holds it to
+    scipy.stats.chi2.ppf, which this replaces: importing scipy.stats takes most of a second).
+
+    Args:
+        prob: in (0, 1).
+        dof: > 0.
+
+    Raises:
+        ConfigError: prob outside (0, 1) or dof not positive.
+    """
+    if not 0.0 < prob < 1.0:
+        raise ConfigError(f'prob must be in (0, 1), got {prob!r}')
+    if not dof > 0.0:
+        raise ConfigError(f'dof must be > 0, got {dof!r}')
+    a = 0.5 * dof
+    # Wilson-Hilferty: (x / k)^(1/3) is close to normal, mean 1 - 2 / 9k, variance 2 / 9k
+    z = _normal_quantile(prob)
+    v = 2.0 / (9.0 * dof)
+    x = max(dof * (1.0 - v + z * math.sqrt(v)) ** 3, 1e-8 * dof)
+    lo, hi = 0.0, math.inf
+    for _ in range(400):
+        p, q = _regularized_gamma(a, 0.5 * x)
+        # F(x) - prob, from the smaller tail (the accurate one): (1 - prob) - Q = P - prob
+        err = p - prob if p < 0.5 else (1.0 - prob) - q
+        if err == 0.0:
+            return x
+        if err < 0.0:
+            lo = x
+        else:
+            hi = x
+        pdf = math.exp((a - 1.0) * math.log(0.5 * x) - 0.5 * x - math.lgamma(a)) * 0.5
+        nxt = x - err / pdf if pdf > 0.0 else math.nan
+        if not lo < nxt < hi:  # (also NaN) Newton left the bracket: bisect, or widen it
+            nxt = 0.5 * (lo + hi) if math.isfinite(hi) else 2.0 * x
+        if abs(nxt - x) <= 1e-15 * x:
+            return nxt
+        x = nxt
+    return x
+
+
+def _normal_quantile(p: float) -> float:
+    """Return the standard normal quantile (Acklam's rational approximation, about 1e-9)."""
+    a = (-3.969683028665376e+01, 2.209460984245205e+02, -2.759285104469687e+02,
+         1.383577518672690e+02, -3.066479806614716e+01, 2.506628277459239e+00)
+    b = (-5.447609879822406e+01, 1.615858368580409e+02, -1.556989798598866e+02,
+         6.680131188771972e+01, -1.328068155288572e+01)
+    c = (-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e+00,
+         -2.549732539343734e+00, 4.374664141464968e+00, 2.938163982698783e+00)
+    d = (7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e+00,
+         3.754408661907416e+00)
+    lo = 0.02425
+    if p < lo or p > 1.0 - lo:
+        q = math.sqrt(-2.0 * math.log(p if p < lo else 1.0 - p))
+        x = (((((c[0] * q + c[1]) * q + c[2]) * q + c[3]) * q + c[4]) * q + c[5]) / \
+            ((((d[0] * q + d[1]) * q + d[2]) * q + d[3]) * q + 1.0)
+        return x if p < lo else -x
+    q = p - 0.5
+    r = q * q
+    return (((((a[0] * r + a[1]) * r + a[2]) * r + a[3]) * r + a[4]) * r + a[5]) * q / \
+        (((((b[0] * r + b[1]) * r + b[2]) * r + b[3]) * r + b[4]) * r + 1.0)
+
+
 def chi2_bounds(dof: int, n_runs: int, prob: float = 0.95) -> tuple[float, float]:
     """Return the two-sided band for the mean NEES over ``n_runs`` independent runs.
 
@@ -232,8 +343,8 @@ def chi2_bounds(dof: int, n_runs: int, prob: float = 0.95) -> tuple[float, float
     if not 0.0 < prob < 1.0:
         raise ConfigError(f'prob must be in (0, 1), got {prob!r}')
     k = int(dof) * int(n_runs)
-    lo = float(stats.chi2.ppf(0.5 * (1.0 - prob), k)) / n_runs
-    hi = float(stats.chi2.ppf(0.5 * (1.0 + prob), k)) / n_runs
+    lo = chi2_quantile(0.5 * (1.0 - prob), k) / n_runs
+    hi = chi2_quantile(0.5 * (1.0 + prob), k) / n_runs
     return lo, hi
 
 
@@ -263,7 +374,7 @@ def fraction_inside(nees_values: npt.ArrayLike, dof: int, prob: float = 0.95) ->
     v = v[~np.isnan(v)]
     if v.size == 0:
         raise ConfigError('fraction_inside needs at least one non-NaN NEES value')
-    bound = float(stats.chi2.ppf(prob, int(dof)))
+    bound = chi2_quantile(prob, int(dof))
     return float(np.count_nonzero(v <= bound)) / v.size
 
 
@@ -272,7 +383,7 @@ def gain_spread(stamps_ns: npt.ArrayLike, gains: npt.ArrayLike, window_s: float 
 
     The window is the samples stamped within the last ``window_s`` seconds of the last stamp
     (``stamp >= last - window_s``). A converged gain has a spread near 0 (about 1e-6 for the
-    IEKF position model on a permanent trajectory, DESIGN.md section 3).
+    IEKF position model on a permanent trajectory, docs/design.md section 2).
 
     Args:
         stamps_ns: (N,) int stamps of the gain samples (ns).

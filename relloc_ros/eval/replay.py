@@ -6,8 +6,9 @@ does the same over recorded or simulated inputs: at each sample time it hands ov
 arrived (``arrival_ns``) up to then, in arrival order, advances, and records the estimate
 predicted to the sample time. The bag evaluation samples at the node's tick times; the Monte
 Carlo study at the ground-truth stamps. :func:`replay_fast` computes the same with the
-inputs prepared over whole arrays and the filter run through them in one compiled loop
-(core.kernels.replay_segments); :func:`replay` picks it when it applies.
+inputs validated and calibrated over whole arrays and run through the estimator's own rules in
+one compiled loop (estimator.engine.run); :func:`replay` picks it when it applies, and
+:func:`replay_many` runs several configurations side by side, one bank of filters.
 """
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 from relloc_ros.core.config import EstimatorConfig, MeasurementModel
-from relloc_ros.core.estimator import RelativeEstimator, Robot, SightingStatus
+from relloc_ros.estimator.timeline import RelativeEstimator, Robot, SightingStatus
 from relloc_ros.eval import metrics
 
 FloatArray = npt.NDArray[np.float64]
@@ -251,49 +252,49 @@ def merge_inputs(parts: list[tuple[IntArray, int, int, IntArray, FloatArray, Flo
                        values[order], variances[order], model)
 
 
-def _periods(stamps_ns: IntArray) -> FloatArray:
-    """Return the estimator's running odometry period after each of a robot's samples (s)."""
-    from relloc_ros.core.estimator import DEFAULT_ODOM_PERIOD, PERIOD_SMOOTHING
-    from scipy.signal import lfilter
-    spacing = np.diff(stamps_ns, prepend=stamps_ns[:1]) * 1e-9
-    positive = spacing > 0.0
-    positive[0] = False
-    out = np.full(stamps_ns.size, DEFAULT_ODOM_PERIOD)
-    if np.any(positive):
-        sp = spacing[positive]
-        alpha = PERIOD_SMOOTHING
-        # y_0 = sp_0, y_n = y_{n-1} + alpha (sp_n - y_{n-1})
-        y = lfilter([alpha], [1.0, alpha - 1.0], sp, zi=[(1.0 - alpha) * sp[0]])[0]
-        idx = np.maximum.accumulate(np.where(positive, np.arange(stamps_ns.size), -1))
-        rank = np.cumsum(positive) - 1
-        has = idx >= 0
-        out[has] = y[rank[has]]
-    return out
+#: The fields of a configuration that decide how the inputs are prepared for the engine
+#: (validation, calibration, which sightings count) and whether the fast path applies;
+#: configurations equal in them run side by side in one bank (:func:`replay_many`).
+PREPARATION_FIELDS = ('measurement_model', 'use_reciprocal', 'max_speed', 'max_yaw_rate',
+                      'max_range', 'odometry_scale', 'odometry_delay', 'range_correction',
+                      'range_noise_model', 'queue_limit')
 
 
-#: status of a gated sighting that restarted the filter (beside kernels.ACCEPTED ... NON_FINITE).
-_REINITIALIZED = 5
+def _preparation_key(config: EstimatorConfig) -> tuple[object, ...]:
+    key = tuple(getattr(config, name) for name in PREPARATION_FIELDS)
+    calibrated = any(config.range_correction) or any(config.range_noise_model)
+    # calibrated sightings carry their own covariances, built from measurement_noise
+    return key + ((config.measurement_noise,) if calibrated else ())
 
 
-def replay_fast(events: InputEvents, config: EstimatorConfig,
-                sample_ns: IntArray) -> Trace | None:
-    """Compute what :func:`replay_stepwise` does, with the loop over the inputs compiled.
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Prepared:
+    """Inputs ready for engine.run, in processing order, and what was refused on the way."""
 
-    Applies when the inputs' stamps are in arrival order (or each input arrives by its stamp)
-    and no sample interval overflows the estimator's queue; returns None otherwise (then use
-    :func:`replay`). The inputs are prepared over whole arrays (the estimator's validation,
-    calibration, held twists and their noise densities), then RelativeFilter.replay_segments
-    runs the filter through them: predictions between sightings, each sighting's update with
-    its gate, the steps that reach an odometry dropout cut there (core.dropout), all compiled
-    (core.kernels.replay_segments); it hands back to this function only the restarts after a
-    run of gated sightings. Each sample is predicted from the last processed input as
-    estimate_at does (RelativeFilter.predict_rows).
+    stamps: IntArray
+    kinds: IntArray
+    robots: npt.NDArray[np.int8]
+    own: npt.NDArray[np.bool_]
+    values: FloatArray
+    variances: FloatArray
+    has_variance: npt.NDArray[np.bool_]
+    noise: FloatArray
+    noise_of: IntArray
+    prefix: IntArray
+    refused: Counter[str]
+
+
+def _prepare(events: InputEvents, config: EstimatorConfig,
+             sample_ns: IntArray) -> _Prepared | None:
+    """Validate, calibrate and order the inputs as the estimator takes them.
+
+    Returns None where the estimator would need its history (an input stamped before one that
+    arrived earlier, unless each arrives by its stamp) or its queue would overflow.
     """
-    from relloc_ros.core.estimator import initial_estimate, make_filter
-    from relloc_ros.core import dropout, kernels, validation
+    from relloc_ros.estimator import engine, validation
     keep = events.kinds != RECIPROCAL if not config.use_reciprocal else \
         np.ones(events.count, dtype=bool)
-    # The estimator's add_* refusals (core.validation), counted, and never buffered.
+    # The estimator's add_* refusals (estimator.validation), counted, and never buffered.
     refused: Counter[str] = Counter()
     is_odo = events.kinds == ODOMETRY
     codes = np.zeros(events.count, dtype=np.int8)
@@ -312,208 +313,126 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
             if code and count:
                 refused[reasons[code]] += int(count)
     keep &= codes == 0
-    # the inputs' arrays, copied (by the selection, or below) only where they change
-    owned = not bool(np.all(keep))
-    kept = events.select(keep) if owned else events
+    kept = events.select(keep)  # (copies: calibrated below in place)
     arrival, kinds, robots, stamps = kept.arrival_ns, kept.kinds, kept.robots, kept.stamps_ns
     values, variances = kept.values, kept.variances
-    own_values = owned
     n = int(stamps.size)
     if n == 0 or np.any(np.diff(arrival) < 0):
         return None
-    # The estimator's odometry calibration (add_odometry): scale, and the delay that moves
-    # each twist's stamp (skipped at their defaults: x * 1.0 is x).
     is_odo = kinds == ODOMETRY
+    has_variance = is_odo & ~np.all(np.isnan(variances), axis=1)
+    # the estimator's odometry calibration (engine.calibrated_odometry), row by row
     lin, ang = config.odometry_scale
     delay_ns = int(round(config.odometry_delay * 1e9))
-    if (lin, ang) != (1.0, 1.0):
-        scale = np.array([lin, lin, lin, ang])
-        if not own_values:
-            values, variances, own_values = values.copy(), variances.copy(), True
-        values[is_odo] *= scale
-        variances[is_odo] *= scale ** 2
-    if delay_ns:
-        stamps = stamps if owned else stamps.copy()
-        stamps[is_odo] += delay_ns
+    if (lin, ang) != (1.0, 1.0) or delay_ns:
+        engine.calibrate_rows(stamps, values, variances, np.flatnonzero(is_odo), lin, ang,
+                              delay_ns)
     pa = np.searchsorted(arrival, sample_ns, side='right')
     if np.any(np.diff(stamps) < 0):
         if np.any(arrival > stamps):
             return None
         # Every input arrives by its stamp: the estimator processes them in stamp order (ties
         # in arrival order), each once the samples reach its stamp.
-        by_stamp = np.argsort(stamps, kind='stable')
-        kinds, robots, stamps = kinds[by_stamp], robots[by_stamp], stamps[by_stamp]
-        values, variances, own_values = values[by_stamp], variances[by_stamp], True
+        order = np.argsort(stamps, kind='stable')
+        kinds, robots, stamps = kinds[order], robots[order], stamps[order]
+        values, variances, has_variance = values[order], variances[order], has_variance[order]
+        is_odo = is_odo[order]
         prefix = np.searchsorted(stamps, sample_ns, side='right')
     else:
         prefix = np.minimum(pa, np.searchsorted(stamps, sample_ns, side='right'))
     pending = pa - np.concatenate([[0], prefix[:-1]])
     if np.any(pending > config.queue_limit):
         return None
-    m = int(prefix[-1]) if prefix.size else 0
-    odo = kinds == ODOMETRY
-    # Each robot's twist as held after each input (core.estimator._set_twist): held[r, k] is
-    # the row of robot r's last odometry up to input k (-1 before its first); density holds
-    # each odometry row's noise density, its variance (the fallback when it has none) times
-    # the running period, plus the noise gain times |twist|.
-    fallback = (np.array(config.local_twist_variance), np.array(config.target_twist_variance))
-    gain = (np.array(config.local_twist_noise_gain), np.array(config.target_twist_noise_gain))
-    held = np.empty((2, n), dtype=np.int64)
-    density = np.zeros((n, 4))
-    index = np.arange(n)
-    for r in (0, 1):
-        mine = odo & (robots == r)
-        held[r] = np.maximum.accumulate(np.where(mine, index, -1))
-        if np.any(mine):
-            var = variances[mine]
-            var[~np.any(var > 0.0, axis=1)] = fallback[r]  # NaN > 0 is False
-            density[mine] = var * _periods(stamps[mine])[:, None] + gain[r] * np.abs(values[mine])
-    sighting = ~odo
-    dropout_variance = np.array(config.dropout_twist_variance)
-    # range-bearing calibration (core.estimator._sighting): corrected values, own noise
-    noise: FloatArray | None = None
-    if (any(config.range_correction) or any(config.range_noise_model)) and np.any(sighting):
-        calibrated = sighting & ((kinds == RECIPROCAL)
-                                 | (events.model is MeasurementModel.RANGE_BEARING))
-        noise = np.repeat(np.diag(config.measurement_noise)[None, :, :], n, axis=0)
-        if np.any(calibrated):
-            values = values if own_values else values.copy()
-            values[calibrated, :3], noise[calibrated] = \
-                config.range_bearing_sightings(values[calibrated, :3])
-        if events.model is MeasurementModel.POSITION:
-            noise[sighting & (kinds == SIGHTING)] = config.position_noise_matrix()
+    # the sightings' covariances: the config's per model (-1: the engine's own), or each
+    # calibrated range-bearing sighting's own (EstimatorConfig.range_bearing_sightings)
+    noise_of = np.full(n, -1, dtype=np.int64)
+    noise = np.zeros((1, 3, 3))
+    polar = (kinds == RECIPROCAL) | ((kinds == SIGHTING)
+                                     & (events.model is not MeasurementModel.POSITION))
+    if (any(config.range_correction) or any(config.range_noise_model)) and np.any(polar):
+        rows = np.flatnonzero(polar)
+        values[rows, :3], noise = config.range_bearing_sightings(values[rows, :3])
+        noise_of[rows] = np.arange(rows.size)
+    engine_kind = np.full(n, engine.ODOMETRY_INPUT, dtype=np.int64)
+    engine_kind[kinds == SIGHTING] = engine.MODEL_CODES[events.model]
+    engine_kind[kinds == RECIPROCAL] = engine.MODEL_CODES[MeasurementModel.RECIPROCAL]
+    return _Prepared(np.ascontiguousarray(stamps, dtype=np.int64), engine_kind,
+                     np.ascontiguousarray(np.maximum(robots, 0), dtype=np.int8),
+                     kinds == SIGHTING, np.ascontiguousarray(values[None], dtype=np.float64),
+                     np.ascontiguousarray(np.nan_to_num(variances)[None], dtype=np.float64),
+                     has_variance, np.ascontiguousarray(noise, dtype=np.float64), noise_of,
+                     np.ascontiguousarray(prefix, dtype=np.int64), refused)
 
-    def sighting_noise(j: int) -> FloatArray | None:
-        return None if noise is None else noise[j]
-    # where the filter starts: the first usable sighting (or input) processed
-    seen = np.flatnonzero(sighting[:m])
-    valid = np.all(np.isfinite(values[seen, :3]), axis=1)
-    if config.init_from_first_sighting:
-        can_start = valid & (kinds[seen] == SIGHTING)
-        if events.model is MeasurementModel.RANGE_BEARING:
-            can_start &= values[seen, 0] > 0.0
-        first = int(seen[np.argmax(can_start)]) if np.any(can_start) else m
-    else:
-        first = min(int(np.argmax(odo[:m])) if np.any(odo[:m]) else m,
-                    int(seen[np.argmax(valid)]) if np.any(valid) else m)
-    started = first < m
-    counters: Counter[str] = Counter(refused)
-    reciprocal: Counter[SightingStatus] = Counter()
-    updates = rejected = 0
-    # what happens to sightings before the start
-    for early, ok in zip(seen[seen < first].tolist(), valid[seen < first].tolist()):
-        if kinds[early] == RECIPROCAL and ok:
-            counters['reciprocal_before_start'] += 1
-            reciprocal[SightingStatus.STALE] += 1
-        else:
-            counters['invalid_sighting'] += 1
-            if kinds[early] == RECIPROCAL:
-                reciprocal[SightingStatus.INVALID] += 1
-            else:
-                rejected += 1
-    filt = make_filter(config)
-    # A robot's dropout onset as seen after each input (core.dropout): its last odometry
-    # stamp so far (the start stamp before its first) plus sensor_timeout.
-    start_ns = int(stamps[min(first, n - 1)])
-    timeout_ns = int(round(config.sensor_timeout * 1e9))
 
-    def held_rows(rows: IntArray) -> tuple[FloatArray, FloatArray, IntArray]:
-        """Return the held twists (K, 8), their densities (K, 8), the onsets (K, 2) at rows."""
-        u, dens = np.zeros((rows.size, 8)), np.zeros((rows.size, 8))
-        onset = np.empty((rows.size, 2), dtype=np.int64)
-        for r in (0, 1):
-            h = held[r, rows]
-            has = h >= 0
-            u[has, 4 * r:4 * r + 4] = values[h[has]]
-            dens[has, 4 * r:4 * r + 4] = density[h[has]]
-            onset[:, r] = np.where(has, stamps[np.maximum(h, 0)], start_ns) + timeout_ns
-        return u, dens, onset
+def replay_fast(events: InputEvents, config: EstimatorConfig,
+                sample_ns: IntArray) -> Trace | None:
+    """Compute what :func:`replay_stepwise` does, with the loop over the inputs compiled.
 
-    # the samples: estimate_at(T) from the last processed input, so only those inputs'
-    # states are kept (slot: where in states and covs)
-    e = prefix - 1
-    rows = np.flatnonzero((e >= first) & (e >= 0) & started)
-    ei = e[rows]
-    # the distinct rows, ascending (ei is, the samples being)
-    kept_rows = ei[np.flatnonzero(np.diff(ei, prepend=-1))] if np.all(np.diff(ei) >= 0) \
-        else np.unique(ei)
-    slot = np.full(n, -1, dtype=np.int64)
-    slot[kept_rows] = np.arange(kept_rows.size)
-    states, covs = np.empty((kept_rows.size, 4)), np.empty((kept_rows.size, 4, 4))
-    status = np.full(n, -1, dtype=np.int8)
-    own = int(np.count_nonzero(kinds[first:m] == SIGHTING))
-    gains, nis = np.empty((own, 4, 3)), np.empty(own)
-    tally = np.zeros(2, dtype=np.int64)
-    if started:
-        if config.init_from_first_sighting:
-            filt.reset(*initial_estimate(config, events.model, values[first, :3],
-                                         noise=sighting_noise(first)))
-            counters['initialized'] += 1
-        span = (first, m, not config.init_from_first_sighting and bool(sighting[first]))
-        while True:
-            why, at = filt.replay_segments(
-                stamps, kinds, values, density, held, (start_ns, timeout_ns, dropout_variance),
-                (None, events.model, MeasurementModel.RECIPROCAL), SIGHTING, noise,
-                config.reinit_after_gated, span, slot, states, covs, status, gains, nis,
-                tally)
-            if why == kernels.REPLAY_DONE:
-                break
-            # a run of gated sightings ended at input `at`: restart from it
-            filt.reset(*initial_estimate(config, events.model, values[at, :3],
-                                         float(filt.state[3]), sighting_noise(at)))
-            status[at] = _REINITIALIZED
-            span = (at, m, False)
-    # the sightings' outcomes, counted as the estimator counts them
-    outcome = status[first:m]
-    for kind in (SIGHTING, RECIPROCAL):
-        c = np.bincount(outcome[(kinds[first:m] == kind) & (outcome >= 0)],
-                        minlength=_REINITIALIZED + 1).tolist()
-        invalid = c[kernels.UNDEFINED] + c[kernels.SINGULAR] + c[kernels.NON_FINITE]
-        for key, count in (('accepted_sighting', c[kernels.ACCEPTED]),
-                           ('gated_sighting', c[kernels.GATED] + c[_REINITIALIZED]),
-                           ('invalid_sighting', invalid), ('reinitialized', c[_REINITIALIZED])):
+    Applies when the inputs' stamps are in arrival order (or each input arrives by its stamp)
+    and no sample interval overflows the estimator's queue; returns None otherwise (then use
+    :func:`replay`). The inputs are validated and calibrated over whole arrays (the
+    estimator's own rules, estimator.validation and estimator.engine), then the engine runs
+    them (estimator.engine.run: the same steps the estimator takes one input at a time).
+    """
+    traces = replay_many(events, [config], sample_ns, fast_only=True)
+    return traces[0]
+
+
+def replay_many(events: InputEvents, configs: list[EstimatorConfig], sample_ns: IntArray,
+                fast_only: bool = False) -> list[Trace | None]:
+    """Replay several configurations over the same inputs, side by side where they can be.
+
+    Configurations that prepare the inputs alike (PREPARATION_FIELDS) run in one bank of the
+    engine, one filter each; a configuration the fast path does not apply to runs step by
+    step (:func:`replay_stepwise`), or gives None with ``fast_only``.
+    """
+    from relloc_ros.estimator import engine
+    out: list[Trace | None] = [None] * len(configs)
+    groups: dict[tuple[object, ...], list[int]] = {}
+    for k, cfg in enumerate(configs):
+        groups.setdefault(_preparation_key(cfg), []).append(k)
+    for members in groups.values():
+        prep = _prepare(events, configs[members[0]], sample_ns)
+        if prep is None:
+            for k in members:
+                out[k] = None if fast_only else replay_stepwise(events, configs[k], sample_ns)
+            continue
+        bank = engine.Bank.of([configs[k] for k in members])
+        f, n, s = bank.size, prep.stamps.size, sample_ns.size
+        out_stamp = np.empty((f, s), dtype=np.int64)
+        out_x, out_p = np.empty((f, s, 4)), np.empty((f, s, 4, 4))
+        outcome = np.empty((f, n), dtype=np.int8)
+        out_nis, out_gain = np.empty((f, n)), np.empty((f, n, 4, 3))
+        engine.run(bank.fp, bank.ip, bank.fs, bank.is_, prep.stamps, prep.kinds, prep.robots,
+                   prep.own, prep.values, prep.variances, prep.has_variance, prep.noise,
+                   prep.noise_of, prep.prefix,
+                   np.require(sample_ns, np.int64, ['C_CONTIGUOUS', 'WRITEABLE']), out_stamp,
+                   out_x, out_p, outcome, out_nis, out_gain)
+        m = int(prep.prefix[-1]) if prep.prefix.size else 0
+        for row, k in enumerate(members):
+            out[k] = _trace(prep, m, out_stamp[row], out_x[row], out_p[row], outcome[row],
+                            out_nis[row], out_gain[row])
+    return out
+
+
+def _trace(prep: _Prepared, m: int, out_stamp: IntArray, out_x: FloatArray, out_p: FloatArray,
+           outcome: npt.NDArray[np.int8], nis: FloatArray, gains: FloatArray) -> Trace:
+    """Turn one filter's engine outputs into the Trace replay_stepwise records."""
+    from relloc_ros.estimator import engine
+    rows = np.flatnonzero(out_stamp != engine.NONE)
+    done = outcome[:m]
+    counters: Counter[str] = Counter(prep.refused)
+    for code, count in enumerate(np.bincount(done, minlength=engine.INVALID + 1).tolist()):
+        for reason in engine.OUTCOME_COUNTERS.get(code, ()):
             if count:
-                counters[key] += count
-        if kind == SIGHTING:
-            updates += c[kernels.ACCEPTED]
-            rejected += c[kernels.GATED] + invalid
-        else:
-            for st, count in ((SightingStatus.ACCEPTED, c[kernels.ACCEPTED]),
-                              (SightingStatus.GATED, c[kernels.GATED]),
-                              (SightingStatus.INVALID, invalid)):
-                if count:
-                    reciprocal[st] += count
-    accepted_rows = first + np.flatnonzero((kinds[first:m] == SIGHTING)
-                                           & (outcome == kernels.ACCEPTED))
-    g = int(tally[0])
-    assert accepted_rows.size == g
-    t_samples = sample_ns[rows]
-    at_rows = slot[ei]
-    x_out, p_out = states[at_rows], covs[at_rows]
-    dt = np.asarray((t_samples - stamps[ei]) * 1e-9, dtype=np.float64)
-    ahead = dt > 0.0
-    stamp_out = np.where(ahead, t_samples, stamps[ei])
-    if np.any(ahead):
-        ea = ei[ahead]
-        u_a, dens_a, on_a = held_rows(ea)
-        b = t_samples[ahead]
-        if not dropout.needs_cut(b, on_a):
-            xa, pa_ = filt.predict_rows(x_out[ahead], p_out[ahead], dt[ahead], u_a, dens_a)
-        else:
-            # estimate_at's pieces, one pass per piece rank (at most 3 per row)
-            pieces = dropout.substeps(stamps[ea], b, on_a, u_a, dropout_variance)
-            rank = np.arange(pieces.owner.size) - np.searchsorted(pieces.owner, pieces.owner)
-            xa, pa_ = x_out[ahead], p_out[ahead]
-            for k in range(int(rank.max()) + 1):
-                sel = rank == k
-                owner = pieces.owner[sel]
-                xa[owner], pa_[owner] = filt.predict_rows(xa[owner], pa_[owner], pieces.dt[sel],
-                                                          pieces.u[sel], dens_a[owner],
-                                                          pieces.dropout_density[sel])
-        x_out[ahead] = xa
-        p_out[ahead] = pa_
-    cov_out = filt.local_covariances(x_out, p_out) if rows.size else np.zeros((0, 4, 4))
-    return Trace(stamp_out.astype(np.int64), x_out, cov_out, rows,
-                 stamps[accepted_rows].astype(np.int64), gains[:g], nis[:g], updates, rejected,
-                 dict(counters), reciprocal[SightingStatus.ACCEPTED],
-                 sum(v for s, v in reciprocal.items() if s is not SightingStatus.ACCEPTED))
+                counters[reason] += count
+    own = prep.own[:m]
+    reciprocal = (prep.kinds[:m] == engine.MODEL_CODES[MeasurementModel.RECIPROCAL])
+    accepted = np.flatnonzero(own & (done == engine.ACCEPTED))
+    started = (done == engine.INITIALIZED) | (done == engine.REINITIALIZED)
+    rejected = int(np.count_nonzero(own & (done != engine.ACCEPTED) & ~started))
+    recip_ok = int(np.count_nonzero(reciprocal & (done == engine.ACCEPTED)))
+    recip_not = int(np.count_nonzero(reciprocal & (done != engine.ACCEPTED)))
+    return Trace(out_stamp[rows], out_x[rows], out_p[rows], rows.astype(np.intp),
+                 prep.stamps[accepted], gains[accepted], nis[accepted], int(accepted.size),
+                 rejected, dict(counters), recip_ok, recip_not)

@@ -22,7 +22,7 @@ import time
 from typing import Any
 
 from relloc_ros.core.errors import BagError
-from relloc_ros.eval.bags import BagReader, BagWriter
+from relloc_ros.dataio.bags import BagReader, BagWriter
 
 #: Rate (Hz) of /clock messages while playback waits between messages.
 CLOCK_RATE_HZ = 100.0
@@ -67,7 +67,7 @@ def play(bag: str, rate: float = 1.0, loop: bool = False, start_offset: float = 
     """Publish a bag's messages with their timing (see the module docstring); exit code."""
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from relloc_ros import conversions
+    from relloc_ros.dataio import conversions
 
     with BagReader(bag) as reader:
         info = reader.info()
@@ -195,7 +195,7 @@ def record(out: str, topics: Sequence[str], duration: float | None = None,
 def _discover(node: Any, topics: Sequence[str], timeout: float) -> dict[str, str]:
     """Find each topic's type on the graph (known contract types need no publisher)."""
     import rclpy
-    from relloc_ros.eval.bags import TOPIC_TYPES
+    from relloc_ros.dataio.bags import TOPIC_TYPES
     types = {t: TOPIC_TYPES[t] for t in topics if t in TOPIC_TYPES}
     deadline = time.monotonic() + timeout
     while len(types) < len(topics):

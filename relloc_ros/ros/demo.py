@@ -48,9 +48,9 @@ def run_demo(filter_name: str, model: str, duration: float, plot: str | None,
     from rclpy.qos import QoSProfile
     from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
     from nav_msgs.msg import Odometry
+    from relloc_ros.dataio import conversions
+    from relloc_ros.dataio.paths import share_file
     from relloc_ros.eval import metrics
-    from relloc_ros import conversions
-    from relloc_ros.ros.paths import share_file
 
     def params_file(name: str) -> list[str]:
         try:

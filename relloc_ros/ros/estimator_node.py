@@ -15,7 +15,7 @@ Publishes (reliable)
     relative_pose        geometry_msgs/PoseWithCovarianceStamped, frame_id = local_frame
     /diagnostics         diagnostic_msgs/DiagnosticArray at 1 Hz (node clock): one status
                          '<node name>: relative localization', hardware_id = local_frame;
-                         keys, levels and thresholds in relloc_ros.core.health
+                         keys, levels and thresholds in relloc_ros.estimator.health
 Services
     ~/reset              std_srvs/Trigger: forget the estimate; the next sighting starts it
 
@@ -26,13 +26,13 @@ is applied at the filter's current time (its stamp is not used); before the filt
 it is held and applied right after the first sighting starts it. A non-finite or not positive
 definite covariance is refused, logged and counted.
 
-Before the core's checks, each input is screened (relloc_ros.core.health): duplicates,
+Before the core's checks, each input is screened (relloc_ros.estimator.health): duplicates,
 stamps more than ``future_tolerance`` ahead of the node clock, and the sightings' frame_id
 (``frame_id_policy``).
 
 Inputs are buffered as they arrive; a timer at ``frequency`` on the node clock (so
 ``use_sim_time`` works) hands them to the core estimator in stamp order and publishes the
-estimate predicted to the tick's time (see relloc_ros.core.estimator for the time line).
+estimate predicted to the tick's time (see relloc_ros.estimator.timeline for the time line).
 Each input callback, and each tick before it estimates, also takes the messages still waiting
 in the input queues (:func:`take_queued`): at kHz rates one pass of rclpy's executor per
 message cost more than everything the node does with it, and a sighting that has arrived by the
@@ -56,10 +56,10 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
-from relloc_ros import conversions
-from relloc_ros.core import health
 from relloc_ros.core.config import MeasurementModel
-from relloc_ros.core.estimator import RelativeEstimator, Robot, SightingStatus
+from relloc_ros.dataio import conversions
+from relloc_ros.estimator import engine, health
+from relloc_ros.estimator.timeline import RelativeEstimator, Robot, SightingStatus
 from relloc_ros.ros.params import estimator_config
 from relloc_ros.ros.run import run_node
 from std_srvs.srv import Trigger
@@ -122,6 +122,10 @@ class EstimatorNode(Node):
         self._status_name = f'{self.get_name()}: relative localization'
         self._timer = self.create_timer(1.0 / self.config.frequency, self._on_tick)
         self._diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD_S, self._on_diagnostics)
+        # The filters' compiled kernels, loaded (or compiled, on a first run after an install)
+        # now that the subscriptions exist: discovery goes on meanwhile, and no input waits for
+        # a kernel's first call.
+        engine.warm_up(offline=False)
         self.get_logger().info(
             f'{self.config.filter.value} filter, {self._model.value} sightings, '
             f'{self.config.frequency:g} Hz, process noise {self.config.process_noise_mode.value}'

@@ -31,8 +31,8 @@ from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from relloc_ros import conversions
 from relloc_ros.core.errors import ConfigError
+from relloc_ros.dataio import conversions
 from relloc_ros.ros.params import ParameterError, sim_parameters
 from relloc_ros.ros.run import run_node
 from relloc_ros.sim import SimConfig, SimResult, simulate, VelocitySchedule

@@ -5,8 +5,8 @@ run; the first row starts at 0) and holds until the next row starts (the last ro
 ever). Each row gives the local robot's and the target robot's body twist ``[vx, vy, vz, wz]``
 (m/s, rad/s, in the robot's own body frame).
 
-The named scenarios are the paper's simulated study (De Silva et al. 2014, section IV and
-DESIGN.md section 1):
+The named scenarios are the paper's simulated study (De Silva et al. 2014, section IV;
+docs/design.md section 1):
 
 - ``permanent``: v_lx = 0.5 m/s, w_l = -0.5 rad/s, v_ix = 0.5 m/s, w_i = 0.5 rad/s throughout
   (the invariants v_i, w_i are constant, so the IEKF gains settle).

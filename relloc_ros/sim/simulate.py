@@ -7,7 +7,7 @@ Frames and symbols:
 - A world pose is ``[x, y, z, yaw]`` (m, rad); a body twist is ``[vx, vy, vz, wz]`` (m/s, rad/s)
   in the robot's own body frame. Rotation is about z only.
 - The relative pose is ``inverse(T_l) * T_i``: ``p = R(-yaw_l) (p_i - p_l)`` (m, in l's frame),
-  ``theta = wrap(yaw_i - yaw_l)`` (rad, in [-pi, pi)). It obeys DESIGN.md eq. 1,
+  ``theta = wrap(yaw_i - yaw_l)`` (rad, in [-pi, pi)). It obeys the paper's eq. 1,
   ``p_dot = R_theta v_i - v_l - w_l e3 x p``, ``theta_dot = w_i - w_l``.
 
 Time: stamps are int64 nanoseconds; ``start_ns`` is t = 0. Each robot's odometry sample stamped

@@ -1,7 +1,7 @@
 """Dropouts of one odometry stream or of the sightings: honest covariance, recovery in 2 s.
 
 The permanent scenario (40 s, seed 0, the default configuration) is run clean and with
-inputs removed; the estimate is the node's (core.estimator through eval.replay).
+inputs removed; the estimate is the node's (estimator.timeline through eval.replay).
 """
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 from relloc_ros.core.config import EstimatorConfig
-from relloc_ros.eval.montecarlo import sim_inputs
 from relloc_ros.eval.replay import InputEvents, ODOMETRY, replay, RunTrace, scored_trace, SIGHTING
 from relloc_ros.sim import SimConfig, simulate, VelocitySchedule
+from relloc_ros.studies.montecarlo import sim_inputs
 
 #: chi-square 99.9% quantile, 4 dof: no sample's NEES may exceed it while inputs are missing.
 CHI2_4_999 = 18.47

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from relloc_ros.core.errors import ConfigError
 from relloc_ros.eval import (
-    chi2_bounds, fraction_inside, gain_spread, heading_rmse, interpolate_truth, nees,
+    chi2_bounds, fraction_inside, gain_spread, heading_rmse, interpolate_truth, metrics, nees,
     position_rmse, state_errors)
 from scipy import stats
 
@@ -117,7 +117,7 @@ def test_chi2_bounds() -> None:
 
 
 def test_fraction_inside() -> None:
-    bound = stats.chi2.ppf(0.95, 3)
+    bound = metrics.chi2_quantile(0.95, 3)  # (held to scipy's below)
     v = np.array([0.0, bound, bound + 1e-9, np.inf, np.nan])
     assert fraction_inside(v, 3) == pytest.approx(0.5)
     with pytest.raises(ConfigError):
@@ -177,3 +177,16 @@ def test_interpolation_outside_is_nan_and_epoch_precise() -> None:
         interpolate_truth(np.array([0]), np.array([2, 1]), truth)
     with pytest.raises(ConfigError, match='nanoseconds'):
         interpolate_truth(np.array([0.5]), truth_ns, truth)
+
+
+@pytest.mark.parametrize('dof', [1, 2, 3, 4, 7, 40, 400, 4000, 40000])
+def test_chi2_quantile_matches_scipy(dof):
+    for prob in (1e-6, 0.001, 0.025, 0.05, 0.3, 0.5, 0.95, 0.975, 0.999, 1.0 - 1e-6):
+        ours = metrics.chi2_quantile(prob, dof)
+        assert ours == pytest.approx(stats.chi2.ppf(prob, dof), rel=1e-11), (prob, dof)
+
+
+def test_chi2_quantile_refuses_what_has_none():
+    for prob, dof in ((0.0, 4), (1.0, 4), (0.5, 0), (math.nan, 4)):
+        with pytest.raises(ConfigError):
+            metrics.chi2_quantile(prob, dof)

@@ -9,10 +9,10 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 from relloc_ros.core.config import EstimatorConfig, MeasurementModel
-from relloc_ros.core.estimator import make_filter
-from relloc_ros.eval.montecarlo import sim_inputs
+from relloc_ros.estimator.timeline import make_filter
 from relloc_ros.eval.replay import InputEvents, replay_fast, replay_stepwise, Trace
 from relloc_ros.sim import SimConfig, simulate, VelocitySchedule
+from relloc_ros.studies.montecarlo import sim_inputs
 
 IntArray = npt.NDArray[np.int64]
 MRCLAM6 = Path(__file__).resolve().parents[3] / 'shared' / 'data' / 'mrclam' / 'MRCLAM_Dataset6'
@@ -99,8 +99,8 @@ def test_fast_replay_out_of_order_inputs() -> None:
 @pytest.mark.parametrize('reciprocal,reinit', [(False, 0), (True, 0), (False, 2)])
 def test_fast_replay_equals_stepwise_on_real_data(reciprocal: bool, reinit: int) -> None:
     """MRCLAM Dataset 6, robots 3 -> 1, the first 120 s: gaps, bursts, gating, reciprocal."""
-    from relloc_ros.eval.mrclam import load_dataset, pair
-    from relloc_ros.eval.mrclam_report import pair_inputs, sample_times
+    from relloc_ros.studies.mrclam import load_dataset, pair
+    from relloc_ros.studies.mrclam_report import pair_inputs, sample_times
     data = pair(load_dataset(MRCLAM6), 3, 1)
     events = pair_inputs(data)
     samples = sample_times(data)
@@ -139,10 +139,6 @@ def test_predict_many_with_dropout_noise_equals_predict_steps(name: str, mode: s
         np.testing.assert_allclose(covs[j], f.error_covariance, atol=1e-12)
     np.testing.assert_allclose(states, without, atol=1e-12)  # noise only, the mean is the same
     assert np.trace(g.covariance) > np.trace(h.covariance) + 0.1
-    rows_x, rows_p = make_filter(f.config).predict_rows(states[:-1], covs[:-1], dt[1:], u[1:],
-                                                        density[1:], unknown[1:])
-    np.testing.assert_allclose(rows_x, states[1:], atol=1e-12)
-    np.testing.assert_allclose(rows_p, covs[1:], atol=1e-12)
 
 
 @pytest.mark.parametrize('name', ['iekf', 'ekf'])
@@ -203,8 +199,8 @@ def test_fast_replay_equals_stepwise_with_calibration(name: str, model: str) -> 
 
 @pytest.mark.skipif(not MRCLAM6.is_dir(), reason='shared MRCLAM data not present')
 def test_fast_replay_equals_stepwise_on_real_data_with_calibration() -> None:
-    from relloc_ros.eval.mrclam import load_dataset, pair
-    from relloc_ros.eval.mrclam_report import pair_inputs, sample_times
+    from relloc_ros.studies.mrclam import load_dataset, pair
+    from relloc_ros.studies.mrclam_report import pair_inputs, sample_times
     data = pair(load_dataset(MRCLAM6), 2, 4)
     events = pair_inputs(data)
     samples = sample_times(data)
@@ -292,13 +288,15 @@ def test_merge_inputs_follows_the_recorded_sequence(sequence: list[list[int]]) -
 
 
 @pytest.mark.skipif(os.environ.get('NUMBA_DISABLE_JIT') == '1', reason='nothing is compiled')
-def test_the_replay_kernel_is_compiled_once_at_import() -> None:
-    """The fast replay passes the argument types kernels.warm_up compiled: no compilation later.
+def test_the_replay_kernel_is_compiled_once_at_warm_up() -> None:
+    """The fast replay passes the argument types engine.warm_up compiled: no compilation later.
 
     With and without per-sighting noise, with restarts, position and range-bearing, both
     filters: one signature only.
     """
-    from relloc_ros.core import kernels
+    from relloc_ros.estimator import engine
+    engine.warm_up()
+    assert len(engine.run.signatures) == 1
     events, samples = reciprocal_case(seed=8)
     for cfg in (EstimatorConfig(filter='ekf', use_reciprocal=True, gate_threshold=9.0,
                                 reinit_after_gated=2),
@@ -309,4 +307,4 @@ def test_the_replay_kernel_is_compiled_once_at_import() -> None:
                    np.random.default_rng(9))
     cfg = EstimatorConfig(measurement_model='position')
     assert replay_fast(sim_inputs(sim, cfg.measurement_model), cfg, sim.truth_stamps_ns)
-    assert len(kernels.replay_segments.signatures) == 1
+    assert len(engine.run.signatures) == 1

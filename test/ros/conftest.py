@@ -23,8 +23,8 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from relloc_ros.eval import nodeload
-from relloc_ros.ros import conversions
+from relloc_ros.bench import nodeload
+from relloc_ros.dataio import conversions
 from ros_processes import ros_env, RosProcess, STOP_TIMEOUT_S  # noqa: F401 (re-exported)
 
 #: Largest ROS_DOMAIN_ID that keeps the DDS ports valid on Linux.
@@ -49,7 +49,7 @@ def reserve_domain_id() -> tuple[int, IO[bytes]]:
     """Return a fresh domain id and the open lock file that reserves it until it is closed.
 
     The lock (an flock on a file per id in the temporary directory, shared with the node
-    benchmark: relloc_ros.eval.nodeload) keeps two test suites running at once, e.g. by two
+    benchmark: relloc_ros.bench.nodeload) keeps two test suites running at once, e.g. by two
     developers' sessions, out of each other's domains.
     """
     candidates = [d for d in (next_domain_id() for _ in range(MAX_DOMAIN_ID + 1))

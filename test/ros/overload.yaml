@@ -1,4 +1,4 @@
-# Expected values of test_ros_overload.py (issue 7): estimator_node at 10x its default input
+# Expected values of test_ros_overload.py: estimator_node at 10x its default input
 # rates (100 Hz odometry per robot, 20 Hz sightings).
 odom_rate: 1000.0          # Hz, per robot
 sighting_rate: 200.0       # Hz

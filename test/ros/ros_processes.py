@@ -20,6 +20,8 @@ import signal
 import subprocess
 import sys
 
+from relloc_ros.bench.nodeload import NODE_PACKAGES
+
 #: Seconds a process gets to exit after SIGINT, then after SIGTERM.
 STOP_TIMEOUT_S = 5.0
 #: Where Fast DDS keeps its shared-memory files on Linux.
@@ -39,10 +41,11 @@ def ros_env(domain_id: int) -> dict[str, str]:
 
 
 class RosProcess:
-    """One node process (``python -m relloc_ros.ros.<executable>``), output in files.
+    """One node process (``python -m relloc_ros.<package>.<executable>``), output in files.
 
     Args:
-        executable: module name in relloc_ros.ros, e.g. 'estimator_node'.
+        executable: module name in relloc_ros.ros (or a load tool of relloc_ros.bench,
+            nodeload.NODE_PACKAGES), e.g. 'estimator_node'.
         domain_id: its ROS_DOMAIN_ID.
         log_dir: where its stdout and stderr go.
         ros_args: what follows ``--ros-args`` (remaps ``-r``, parameters ``-p``).
@@ -56,7 +59,8 @@ class RosProcess:
         self.name = name or executable
         self.stdout_path = log_dir / f'{self.name}.stdout.log'
         self.stderr_path = log_dir / f'{self.name}.stderr.log'
-        self.command = command or [sys.executable, '-m', f'relloc_ros.ros.{executable}',
+        package = NODE_PACKAGES.get(executable, 'ros')
+        self.command = command or [sys.executable, '-m', f'relloc_ros.{package}.{executable}',
                                    '--ros-args', *(ros_args or [])]
         with open(self.stdout_path, 'wb') as out, open(self.stderr_path, 'wb') as err:
             self.popen = subprocess.Popen(self.command, env=ros_env(domain_id), cwd=cwd,

@@ -23,9 +23,9 @@ from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 import numpy as np
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from relloc_ros.dataio import conversions
+from relloc_ros.dataio.bags import BagReader
 from relloc_ros.eval.bag_eval import score
-from relloc_ros.eval.bags import BagReader
-from relloc_ros.ros import conversions
 from ros_processes import RosProcess
 from std_msgs.msg import String
 

@@ -14,8 +14,8 @@ from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from rclpy.qos import qos_profile_sensor_data
+from relloc_ros.dataio import conversions
 from relloc_ros.eval import metrics
-from relloc_ros.ros import conversions
 import yaml
 
 TOLERANCES = yaml.safe_load((Path(__file__).parent / 'tolerances.yaml').read_text())

@@ -1,6 +1,6 @@
-"""The ROS graph of the nodes is the contract's (DESIGN.md section 4): topics, types, parameters.
+"""The ROS graph of the nodes is the contract's: topics, types, parameters.
 
-What ``ros2 topic list -t`` would show is read from the graph by this client
+The contract is docs/design.md, section 5. What ``ros2 topic list -t`` would show is read from the graph by this client
 (``get_topic_names_and_types``), the direction of each topic from the per-node queries, and the
 estimator's parameters through its rcl_interfaces parameter services.
 """

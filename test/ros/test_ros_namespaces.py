@@ -11,7 +11,7 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 import pytest
 from rclpy._rclpy_pybind11 import NodeNameNonExistentError
-from relloc_ros.ros import conversions
+from relloc_ros.dataio import conversions
 import yaml
 
 FED = yaml.safe_load((Path(__file__).parent / 'tolerances.yaml').read_text())['fed']

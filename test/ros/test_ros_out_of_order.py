@@ -30,9 +30,9 @@ from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from rclpy.qos import qos_profile_sensor_data
-from relloc_ros import conversions
 from relloc_ros.core.config import EstimatorConfig
-from relloc_ros.core.estimator import Robot
+from relloc_ros.dataio import conversions
+from relloc_ros.estimator.timeline import Robot
 from relloc_ros.eval import metrics, replay
 from rosgraph_msgs.msg import Clock
 import sim_replica

@@ -1,6 +1,6 @@
-"""Overload (issue 7): 10x the default input rates into a running estimator_node over DDS.
+"""Overload: 10x the default input rates into a running estimator_node over DDS.
 
-A separate load process (relloc_ros.ros.load, the node benchmark's load generator) publishes
+A separate load process (relloc_ros.bench.load, the node benchmark's load generator) publishes
 2 x 1 kHz odometry and 200 Hz range-bearing sightings into one estimator_node for
 ``duration`` seconds (overload.yaml; ``RELLOC_OVERLOAD_S`` sets another length, e.g. 60) and
 records every estimate and status it receives; this test samples the node's /proc entries.
@@ -15,7 +15,7 @@ Whatever the node cannot keep up with, it must stay bounded:
   in the estimate stamps, the ticks' times) is in 'missed ticks', give or take
   ``missed_tick_slack``, and estimates keep coming (no gap over ``max_estimate_gap``);
 - no falling behind without limit: the estimates' content lags the newest published sighting
-  by at most ``max_lag`` (read from the covariance, see relloc_ros.eval.nodeload) and reach
+  by at most ``max_lag`` (read from the covariance, see relloc_ros.bench.nodeload) and reach
   the test at most ``max_publication_delay`` after their stamp.
 
 Messages lost (published minus received) are reported, not asserted: the inputs are best effort.
@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from relloc_ros.eval import nodeload
+from relloc_ros.bench import nodeload
 import yaml
 
 EXPECTED = yaml.safe_load((Path(__file__).parent / 'overload.yaml').read_text())

@@ -14,7 +14,7 @@ from __future__ import annotations
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 import pytest
-from relloc_ros.ros import conversions
+from relloc_ros.dataio import conversions
 
 POSITION = np.array([1.5, -0.5, 0.0])
 #: Measured sightings, sent every PERIOD_S.

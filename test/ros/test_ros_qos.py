@@ -12,7 +12,7 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 import pytest
 from rclpy.qos import ReliabilityPolicy
-from relloc_ros.ros import conversions
+from relloc_ros.dataio import conversions
 import yaml
 
 FED = yaml.safe_load((Path(__file__).parent / 'tolerances.yaml').read_text())['fed']

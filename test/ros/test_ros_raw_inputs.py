@@ -12,8 +12,8 @@ from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
-from relloc_ros import conversions
-from relloc_ros.core.estimator import Estimate
+from relloc_ros.dataio import conversions
+from relloc_ros.estimator.timeline import Estimate
 
 FRAMES = ['base_link', '', 'a', 'robot_1/base_link_with_a_long_name', 'caméra']
 

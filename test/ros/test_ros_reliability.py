@@ -21,9 +21,9 @@ from hypothesis import given, HealthCheck, Phase, settings, strategies as st
 import numpy as np
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from relloc_ros import conversions
-from relloc_ros.core.estimator import Estimate
-from relloc_ros.core.health import SIGHTINGS
+from relloc_ros.dataio import conversions
+from relloc_ros.estimator.health import SIGHTINGS
+from relloc_ros.estimator.timeline import Estimate
 from std_srvs.srv import Trigger
 
 STATUS_NAME = 'estimator_node: relative localization'

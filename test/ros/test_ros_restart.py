@@ -29,7 +29,7 @@ from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from rclpy.qos import qos_profile_sensor_data
-from relloc_ros import conversions
+from relloc_ros.dataio import conversions
 from relloc_ros.eval import metrics
 from ros_processes import (fastdds_files_of, fastdds_lock_files, fastdds_lock_holders,
                            remove_zombie_fastdds_files)

@@ -14,7 +14,7 @@ from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from relloc_ros.ros import conversions
+from relloc_ros.dataio import conversions
 from rosgraph_msgs.msg import Clock
 import yaml
 

@@ -6,7 +6,7 @@ receives as it arrives (finite, covariance symmetric positive definite, stamps i
 samples the estimator's VmRSS from /proc, and compares the estimates with the ground truth of the
 run, simulated again here from the same parameters (sim_replica) rather than sent over DDS at
 tens of times real time. Missed ticks are counted from the estimate stamps: on sim time
-/diagnostics does not count them (core.health: the wall rate is no measure of the sim rate).
+/diagnostics does not count them (estimator.health: the wall rate is no measure of the sim rate).
 
 CI runs ``soak.duration`` simulated seconds (tolerances.yaml); the environment variable
 ``RELLOC_SOAK_S`` sets another length, e.g. ``RELLOC_SOAK_S=3600`` for the full hour.
@@ -23,7 +23,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 import pytest
-from relloc_ros import conversions
+from relloc_ros.dataio import conversions
 from relloc_ros.eval import metrics
 import sim_replica
 import yaml

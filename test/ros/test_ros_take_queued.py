@@ -13,7 +13,7 @@ from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
-from relloc_ros import conversions
+from relloc_ros.dataio import conversions
 from relloc_ros.ros.estimator_node import take_queued
 
 QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)

@@ -1,0 +1,604 @@
+"""The estimator's rules, written once and compiled: one step per input, for F filters at once.
+
+Every path runs this code: the live estimator (estimator.timeline, one filter, one input at a
+time between the node's ticks), ``relloc eval`` (eval.replay, every configuration of a bag
+side by side), ``relloc mc`` (studies.montecarlo, every run and filter of a study side by
+side) and ``relloc mrclam-report``. The live path calls :func:`odometry` and :func:`sighting`
+for each input it takes from its queue; the offline paths call :func:`run`, which loops over
+the same two functions, compiled. Nothing here is derived a second time.
+
+A bank of F filters
+    Each filter is a row of four arrays with a leading axis F (:class:`Bank`): its settings
+    (``fp`` floats, ``ip`` integers, from its EstimatorConfig, :func:`settings`) and its
+    state (``fs`` floats, ``is_`` integers). The state row holds everything processing an input
+    may change, so a copy of the two state rows is a checkpoint (the live estimator's history)
+    and filters with different settings step side by side.
+
+    fs: x (4) | P (16, the filter's error coordinates) | gain (12, the last accepted update's,
+        4 x 3) | u (8, each robot's held twist) | var (8) | density (8, the twists' noise
+        density) | period (2, each robot's running odometry period, s)
+    is_: time (ns, NONE before the first) | start (ns) | last odometry stamp per robot (2) |
+        started | gated run | period seen per robot (2)
+
+The rules (the time line)
+    Odometry: predict to the sample's stamp with the twists held so far, then hold its twist
+        from there (a sample stamped before the filter's time is late: its twist holds from
+        the filter's time, counted as LATE_ODOMETRY). Its noise density is its variance (else
+        the configured ``*_twist_variance``) times the robot's running mean odometry period,
+        plus ``*_twist_noise_gain * |twist|``; the period's running mean takes each new
+        spacing with weight PERIOD_SMOOTHING (the first spacing as it is).
+    Dropout: from ``sensor_timeout`` after a robot's last sample (after the start, before its
+        first) its twist is unknown: the prediction is cut at that onset, and past it the
+        robot's twist is zero with the dropout density ``(dropout_twist_variance + u^2)
+        (tau_a + tau_b)`` over a piece [a, b] (estimator.dropout explains the model).
+    Start: with ``init_from_first_sighting`` at the first usable own sighting (position from
+        it, covariance R or J R J^T, heading ``initial_state[3]`` with
+        ``init_heading_variance``); otherwise at ``initial_state`` at the first input's stamp.
+        A reciprocal sighting before the start is refused (BEFORE_START).
+    Sightings: one older than the filter's time is STALE; else predict to it and update
+        (filters.kernels.update: gate, Joseph form). ``reinit_after_gated`` own sightings gated
+        in a row restart the filter from the last of them, keeping its heading estimate
+        (REINITIALIZED).
+    Estimates: :func:`estimate_at` predicts a copy of the state to a later time and gives its
+        local-frame covariance; the state itself stays at the last input.
+
+Validation and calibration of the inputs come before (estimator.validation,
+EstimatorConfig.range_bearing_sightings, :func:`calibrated_odometry`), the order of the inputs
+and the history of late ones are the live estimator's (estimator.timeline); both offline paths
+take inputs whose order needs no history (eval.replay says when).
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+import dataclasses
+import math
+
+import numpy as np
+import numpy.typing as npt
+from relloc_ros.core.compiled import jit
+from relloc_ros.core.config import (EstimatorConfig, FilterKind, MeasurementModel,
+                                    ProcessNoiseMode, RangeBearingForm)
+from relloc_ros.estimator import validation
+from relloc_ros.filters import kernels
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+Int8Array = npt.NDArray[np.int8]
+
+#: Odometry period (s) assumed for a robot until two of its samples have been seen.
+DEFAULT_ODOM_PERIOD = 0.02
+#: Weight of the newest spacing in the running mean of a robot's odometry period.
+PERIOD_SMOOTHING = 0.05
+#: A time not set (ns).
+NONE = np.iinfo(np.int64).min
+
+# --- the state row: floats --------------------------------------------------------------------
+X, P, GAIN, U, VAR, DENSITY, PERIOD = 0, 4, 20, 32, 40, 48, 56
+STATE_FLOATS = 58
+# --- the state row: integers ------------------------------------------------------------------
+TIME, START, LAST_ODOM, STARTED, GATED_RUN, SEEN_PERIOD = 0, 1, 2, 4, 5, 6
+STATE_INTS = 8
+# --- the settings row: floats -----------------------------------------------------------------
+(F_Q, F_Q_FLOOR, F_FALLBACK, F_NOISE_GAIN, F_DROPOUT, F_R_POSITION, F_R_RANGE_BEARING, F_GATE,
+ F_INITIAL_STATE, F_INITIAL_COVARIANCE, F_HEADING_VARIANCE) = (0, 16, 32, 40, 48, 52, 61, 70, 71,
+                                                               75, 79)
+SETTING_FLOATS = 80
+# --- the settings row: integers ---------------------------------------------------------------
+I_KIND, I_DIRECT, I_MODE, I_REINIT, I_FROM_SIGHTING, I_TIMEOUT = 0, 1, 2, 3, 4, 5
+SETTING_INTS = 6
+
+#: Robots, as estimator.timeline.Robot numbers them.
+LOCAL, TARGET = 0, 1
+#: What became of an input (odometry: OK or LATE_ODOMETRY; sightings: the others).
+OK, LATE_ODOMETRY, ACCEPTED, INITIALIZED, REINITIALIZED, GATED, STALE, BEFORE_START, INVALID = \
+    range(9)
+#: The estimator's counter each outcome adds to (REINITIALIZED adds to both of its).
+OUTCOME_COUNTERS: dict[int, tuple[str, ...]] = {
+    LATE_ODOMETRY: ('late_odometry',), ACCEPTED: ('accepted_sighting',),
+    INITIALIZED: ('initialized',), REINITIALIZED: ('gated_sighting', 'reinitialized'),
+    GATED: ('gated_sighting',), STALE: ('stale_sighting',),
+    BEFORE_START: ('reciprocal_before_start',), INVALID: ('invalid_sighting',)}
+#: Input kinds of :func:`run`: odometry, or a sighting of a kernels model code (POSITION, ...).
+ODOMETRY_INPUT = -1
+
+_KINDS = {FilterKind.IEKF: kernels.IEKF_KIND, FilterKind.EKF: kernels.EKF_KIND}
+_MODES = {ProcessNoiseMode.FIXED: kernels.FIXED, ProcessNoiseMode.ODOMETRY: kernels.ODOMETRY,
+          ProcessNoiseMode.AUTO: kernels.AUTO}
+#: kernels' model code of each measurement model.
+MODEL_CODES = {MeasurementModel.POSITION: kernels.POSITION,
+               MeasurementModel.RANGE_BEARING: kernels.RANGE_BEARING,
+               MeasurementModel.RECIPROCAL: kernels.RECIPROCAL}
+
+
+def settings(config: EstimatorConfig) -> tuple[FloatArray, IntArray]:
+    """Return a filter's settings rows (fp (SETTING_FLOATS,), ip (SETTING_INTS,)) from config."""
+    fp = np.zeros(SETTING_FLOATS)
+    fp[F_Q:F_Q + 16] = np.diag(config.process_noise).ravel()
+    fp[F_Q_FLOOR:F_Q_FLOOR + 16] = np.diag(config.process_noise_floor).ravel()
+    fp[F_FALLBACK:F_FALLBACK + 8] = config.local_twist_variance + config.target_twist_variance
+    fp[F_NOISE_GAIN:F_NOISE_GAIN + 8] = (config.local_twist_noise_gain
+                                         + config.target_twist_noise_gain)
+    fp[F_DROPOUT:F_DROPOUT + 4] = config.dropout_twist_variance
+    fp[F_R_POSITION:F_R_POSITION + 9] = config.position_noise_matrix().ravel()
+    fp[F_R_RANGE_BEARING:F_R_RANGE_BEARING + 9] = config.range_bearing_noise_matrix().ravel()
+    fp[F_GATE] = config.gate_threshold
+    fp[F_INITIAL_STATE:F_INITIAL_STATE + 4] = config.initial_state
+    fp[F_INITIAL_COVARIANCE:F_INITIAL_COVARIANCE + 4] = config.initial_covariance
+    fp[F_HEADING_VARIANCE] = config.init_heading_variance
+    ip = np.zeros(SETTING_INTS, dtype=np.int64)
+    ip[I_KIND] = _KINDS[config.filter]
+    ip[I_DIRECT] = int(config.range_bearing_form is RangeBearingForm.DIRECT)
+    ip[I_MODE] = _MODES[config.process_noise_mode]
+    ip[I_REINIT] = config.reinit_after_gated
+    ip[I_FROM_SIGHTING] = int(config.init_from_first_sighting)
+    ip[I_TIMEOUT] = int(round(config.sensor_timeout * 1e9))
+    return fp, ip
+
+
+@dataclasses.dataclass(eq=False)
+class Bank:
+    """F filters' settings and states, one row each (module docstring).
+
+    Attributes:
+        fp: (F, SETTING_FLOATS) settings, floats.
+        ip: (F, SETTING_INTS) settings, integers.
+        fs: (F, STATE_FLOATS) states, floats.
+        is_: (F, STATE_INTS) states, integers.
+    """
+
+    fp: FloatArray
+    ip: IntArray
+    fs: FloatArray
+    is_: IntArray
+
+    @classmethod
+    def of(cls, configs: Sequence[EstimatorConfig]) -> Bank:
+        """Return a bank of one filter per config, each waiting for data (:meth:`reset`)."""
+        rows = [settings(c) for c in configs]
+        bank = cls(np.array([r[0] for r in rows]).reshape(len(rows), SETTING_FLOATS),
+                   np.array([r[1] for r in rows], dtype=np.int64).reshape(len(rows),
+                                                                          SETTING_INTS),
+                   np.zeros((len(rows), STATE_FLOATS)),
+                   np.zeros((len(rows), STATE_INTS), dtype=np.int64))
+        for f in range(len(rows)):
+            bank.reset(f)
+        return bank
+
+    @property
+    def size(self) -> int:
+        """Return F, the number of filters."""
+        return int(self.fp.shape[0])
+
+    def reset(self, f: int) -> None:
+        """Forget filter f's state: at the configured start, no twist held, no time."""
+        reset_state(self.fp[f], self.ip[f], self.fs[f], self.is_[f])
+
+    def state(self, f: int) -> FloatArray:
+        """(4,) filter f's estimate [x, y, z, theta], local frame (a copy)."""
+        return self.fs[f, X:X + 4].copy()
+
+    def error_covariance(self, f: int) -> FloatArray:
+        """(4, 4) filter f's covariance in its own error coordinates (a copy)."""
+        return self.fs[f, P:P + 16].reshape(4, 4).copy()
+
+    def covariance(self, f: int) -> FloatArray:
+        """(4, 4) filter f's covariance in the local frame."""
+        out = np.empty((4, 4))
+        local_covariance(int(self.ip[f, I_KIND]), self.fs[f, X:X + 4],
+                         self.fs[f, P:P + 16].reshape(4, 4), out)
+        return out
+
+    def gain(self, f: int) -> FloatArray:
+        """(4, 3) the gain of filter f's last accepted update, error coordinates (a copy)."""
+        return self.fs[f, GAIN:GAIN + 12].reshape(4, 3).copy()
+
+    def time_ns(self, f: int) -> int | None:
+        """Return the stamp of filter f's state, None before its first input."""
+        t = int(self.is_[f, TIME])
+        return None if t == NONE else t
+
+    def started(self, f: int) -> bool:
+        """Tell whether filter f is running: whether an estimate exists."""
+        return bool(self.is_[f, STARTED])
+
+
+# --- the rules, compiled ----------------------------------------------------------------------
+
+@jit
+def calibrated_odometry(stamp: int, twist: FloatArray, variance: FloatArray, lin: float,
+                        ang: float, delay_ns: int) -> int:
+    """Apply the odometry calibration in place; return the stamp the twist holds from.
+
+    ``odometry_scale`` = (lin, ang) multiplies the twist (the variances by the square) and the
+    twist stamped s holds from ``s + odometry_delay``.
+    """
+    for c in range(4):
+        scale = ang if c == 3 else lin
+        twist[c] *= scale
+        variance[c] *= scale * scale
+    return stamp + delay_ns
+
+
+@jit
+def reset_state(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray) -> None:
+    """Set a state row to the start: initial_state, initial_covariance, nothing held."""
+    fs[:] = 0.0
+    x0 = np.empty(4)
+    p0 = np.zeros((4, 4))
+    for i in range(4):
+        x0[i] = fp[F_INITIAL_STATE + i]
+        p0[i, i] = fp[F_INITIAL_COVARIANCE + i]
+    set_estimate(ip[I_KIND], fs, x0, p0)
+    fs[PERIOD] = fs[PERIOD + 1] = DEFAULT_ODOM_PERIOD
+    is_[:] = 0
+    is_[TIME] = is_[START] = is_[LAST_ODOM] = is_[LAST_ODOM + 1] = NONE
+
+
+@jit
+def set_estimate(kind: int, fs: FloatArray, x: FloatArray, p_local: FloatArray) -> None:
+    """Restart the filter at x (4,) with a local-frame covariance (4, 4); the gain is cleared.
+
+    The heading is wrapped; the IEKF stores ``T^T P_l T`` (T = diag(R(theta), 1)), the EKF
+    P_l itself, both exactly symmetric.
+    """
+    for i in range(3):
+        fs[X + i] = x[i]
+    theta = kernels.wrap(x[3])
+    fs[X + 3] = theta
+    p = fs[P:P + 16].reshape((4, 4))
+    if kind == kernels.IEKF_KIND:
+        t = np.eye(4)
+        c, s = math.cos(theta), math.sin(theta)
+        t[0, 0], t[0, 1], t[1, 0], t[1, 1] = c, s, -s, c  # T^T
+        kernels.abat(t, p_local, p)
+    else:
+        for i in range(4):
+            for j in range(4):
+                p[i, j] = 0.5 * (p_local[i, j] + p_local[j, i])
+    fs[GAIN:GAIN + 12] = 0.0
+
+
+@jit
+def local_covariance(kind: int, x: FloatArray, p: FloatArray, out: FloatArray) -> None:
+    """Write the local-frame covariance of an error covariance p at x into out (4, 4).
+
+    IEKF: ``T P T^T``, T = diag(R(theta_hat), 1); EKF: P (its error is already local).
+    """
+    if kind == kernels.IEKF_KIND:
+        t = np.eye(4)
+        c, s = math.cos(x[3]), math.sin(x[3])
+        t[0, 0], t[0, 1], t[1, 0], t[1, 1] = c, -s, s, c
+        kernels.abat(t, p, out)
+    else:
+        out[:, :] = p
+
+
+@jit
+def dropout_onset(fp: FloatArray, ip: IntArray, is_: IntArray, robot: int) -> int:
+    """Return when the robot's twist is (or will be) unknown: its last stamp + sensor_timeout.
+
+    Before its first sample the reference is the start; NONE when neither exists yet.
+    """
+    ref = is_[LAST_ODOM + robot]
+    if ref == NONE:
+        ref = is_[START]
+    if ref == NONE:
+        return NONE
+    return int(ref + ip[I_TIMEOUT])
+
+
+@jit
+def predict_span(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, x: FloatArray,
+                 p: FloatArray, t0: int, t1: int) -> None:
+    """Predict (x, P) from t0 to t1 (ns) with the held twists, cut where a dropout starts.
+
+    Without an onset before t1 one prediction; otherwise the pieces of
+    kernels.predict_through_dropouts.
+    """
+    kind, mode = ip[I_KIND], ip[I_MODE]
+    q = fp[F_Q:F_Q + 16].reshape((4, 4))
+    q_floor = fp[F_Q_FLOOR:F_Q_FLOOR + 16].reshape((4, 4))
+    u = fs[U:U + 8]
+    density = fs[DENSITY:DENSITY + 8]
+    big = np.iinfo(np.int64).max
+    on0 = dropout_onset(fp, ip, is_, 0)
+    on1 = dropout_onset(fp, ip, is_, 1)
+    on0 = big if on0 == NONE else on0
+    on1 = big if on1 == NONE else on1
+    if on0 >= t1 and on1 >= t1:
+        dt = (t1 - t0) * 1e-9
+        if dt > 0.0:
+            kernels.predict(kind, x, p, u, dt, q, q_floor, mode, density, True, density, False)
+        return
+    kernels.predict_through_dropouts(kind, x, p, q, q_floor, mode, t0, t1, on0, on1, u,
+                                     density, fp[F_DROPOUT:F_DROPOUT + 4])
+
+
+@jit
+def predict_to(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, t: int) -> None:
+    """Move the filter's state forward to t (ns); nothing when t is not after its time."""
+    if is_[TIME] == NONE:
+        if is_[STARTED]:
+            is_[TIME] = t
+        return
+    if t <= is_[TIME]:
+        return
+    predict_span(fp, ip, fs, is_, fs[X:X + 4], fs[P:P + 16].reshape((4, 4)), is_[TIME], t)
+    is_[TIME] = t
+
+
+@jit
+def _start_here(ip: IntArray, is_: IntArray, stamp: int) -> None:
+    """Start a filter that starts at its first input (not from a sighting) at this stamp."""
+    if not is_[STARTED] and not ip[I_FROM_SIGHTING]:
+        is_[STARTED] = 1
+        is_[TIME] = is_[START] = stamp
+
+
+@jit
+def odometry(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamp: int,
+             holds_from: int, robot: int, twist: FloatArray, variance: FloatArray,
+             has_variance: bool) -> int:
+    """Take one (calibrated) odometry sample: predict to its stamp, then hold its twist.
+
+    Args:
+        fp, ip, fs, is_: the filter's rows.
+        stamp: where it stands in the input order (ns); holds_from: the stamp from which its
+            twist holds (differs once the live estimator requeued it, too late to replay).
+        robot: LOCAL or TARGET.
+        twist: (4,) [vx, vy, vz, wz]; variance: (4,) its variances, if has_variance.
+
+    Returns:
+        OK, or LATE_ODOMETRY for a twist stamped before the filter's time.
+    """
+    predict_to(fp, ip, fs, is_, stamp)
+    _start_here(ip, is_, holds_from)
+    outcome = OK
+    if is_[TIME] != NONE and holds_from < is_[TIME]:
+        outcome = LATE_ODOMETRY
+    last = is_[LAST_ODOM + robot]
+    if last != NONE and holds_from > last:
+        spacing = (holds_from - last) * 1e-9
+        if is_[SEEN_PERIOD + robot]:
+            fs[PERIOD + robot] += PERIOD_SMOOTHING * (spacing - fs[PERIOD + robot])
+        else:
+            fs[PERIOD + robot] = spacing
+            is_[SEEN_PERIOD + robot] = 1
+    is_[LAST_ODOM + robot] = holds_from if last == NONE else max(last, holds_from)
+    given = False
+    if has_variance:
+        for c in range(4):
+            given = given or variance[c] > 0.0
+    for c in range(4):
+        i = 4 * robot + c
+        fs[U + i] = twist[c]
+        var = variance[c] if given else fp[F_FALLBACK + i]
+        fs[VAR + i] = var
+        fs[DENSITY + i] = var * fs[PERIOD + robot] + fp[F_NOISE_GAIN + i] * abs(twist[c])
+    return outcome
+
+
+@jit
+def first_estimate(fp: FloatArray, model: int, z: FloatArray, noise: FloatArray,
+                   heading: float, x0: FloatArray, p0: FloatArray) -> None:
+    """Write the start (x0 (4,), P0 (4, 4), local frame) from a first sighting z.
+
+    Position from the sighting, its covariance the noise (for range-bearing, the polar
+    conversion and J R J^T, kernels.polar_position), the heading given with variance
+    init_heading_variance, uncorrelated.
+    """
+    y = np.empty(3)
+    r = np.empty((3, 3))
+    if model == kernels.POSITION:
+        y[:] = z
+        r[:, :] = noise
+    else:
+        kernels.polar_position(z, noise, y, r)
+    p0[:, :] = 0.0
+    for i in range(3):
+        x0[i] = y[i]
+        for j in range(3):
+            p0[i, j] = r[i, j]
+    x0[3] = heading
+    p0[3, 3] = fp[F_HEADING_VARIANCE]
+
+
+@jit
+def sighting(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamp: int,
+             model: int, own: bool, z: FloatArray, noise: FloatArray, nu: FloatArray,
+             s: FloatArray, k: FloatArray) -> tuple[int, float]:
+    """Take one (validated, calibrated) sighting at its stamp (module docstring's rules).
+
+    Args:
+        fp, ip, fs, is_: the filter's rows.
+        stamp: its stamp (ns).
+        model: kernels.POSITION, RANGE_BEARING or RECIPROCAL.
+        own: whether it is the local sensor's (a restart after gated ones counts only those).
+        z: (3,) its values; noise: (3, 3) its covariance.
+        nu, s, k: the update's innovation (3,), S (3, 3) and gain (4, 3), written when an
+            update was computed.
+
+    Returns:
+        (outcome, NIS): NIS is NaN unless an update was computed (ACCEPTED, GATED,
+        REINITIALIZED).
+    """
+    for c in range(3):
+        if not math.isfinite(z[c]):
+            return INVALID, math.nan
+    _start_here(ip, is_, stamp)
+    x = fs[X:X + 4]
+    p = fs[P:P + 16].reshape((4, 4))
+    kind = ip[I_KIND]
+    if not is_[STARTED]:
+        if model == kernels.RECIPROCAL:
+            # Without the heading the target's sighting says nothing about p.
+            return BEFORE_START, math.nan
+        if model == kernels.RANGE_BEARING and z[0] <= 0.0:
+            return INVALID, math.nan
+        x0, p0 = np.empty(4), np.empty((4, 4))
+        first_estimate(fp, model, z, noise, fp[F_INITIAL_STATE + 3], x0, p0)
+        set_estimate(kind, fs, x0, p0)
+        is_[STARTED] = 1
+        is_[TIME] = is_[START] = stamp
+        return INITIALIZED, math.nan
+    if stamp < is_[TIME]:
+        return STALE, math.nan
+    predict_to(fp, ip, fs, is_, stamp)
+    outcome, nis = kernels.update(kind, x, p, model, bool(ip[I_DIRECT]), z, noise,
+                                  fp[F_GATE], nu, s, k)
+    if outcome == kernels.ACCEPTED:
+        fs[GAIN:GAIN + 12] = k.ravel()
+        if own:
+            is_[GATED_RUN] = 0
+        return ACCEPTED, nis
+    if outcome != kernels.GATED:
+        return INVALID, math.nan
+    if own:
+        is_[GATED_RUN] += 1
+        limit = ip[I_REINIT]
+        if limit > 0 and is_[GATED_RUN] >= limit:
+            # Lost: the sightings keep disagreeing with a confident estimate.
+            x0, p0 = np.empty(4), np.empty((4, 4))
+            first_estimate(fp, model, z, noise, x[3], x0, p0)
+            set_estimate(kind, fs, x0, p0)
+            is_[GATED_RUN] = 0
+            return REINITIALIZED, nis
+    return GATED, nis
+
+
+@jit
+def estimate_at(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, t: int,
+                x_out: FloatArray, p_local_out: FloatArray) -> int:
+    """Write the estimate predicted to t with the held twists; the state stays put.
+
+    Returns:
+        The estimate's stamp (the filter's time when t is not after it), NONE before the start
+        (nothing written).
+    """
+    if not is_[STARTED] or is_[TIME] == NONE:
+        return NONE
+    x_out[:] = fs[X:X + 4]
+    p = fs[P:P + 16].reshape((4, 4)).copy()
+    if t <= is_[TIME]:
+        local_covariance(ip[I_KIND], x_out, p, p_local_out)
+        return int(is_[TIME])
+    predict_span(fp, ip, fs, is_, x_out, p, is_[TIME], t)
+    local_covariance(ip[I_KIND], x_out, p, p_local_out)
+    return t
+
+
+@jit
+def own_noise(fp: FloatArray, model: int) -> FloatArray:
+    """(3, 3) the configured covariance of a sighting of a model (position or range-bearing)."""
+    if model == kernels.POSITION:
+        return fp[F_R_POSITION:F_R_POSITION + 9].reshape((3, 3))
+    return fp[F_R_RANGE_BEARING:F_R_RANGE_BEARING + 9].reshape((3, 3))
+
+
+@jit
+def calibrate_rows(stamps: IntArray, values: FloatArray, variances: FloatArray,
+                   rows: IntArray, lin: float, ang: float, delay_ns: int) -> None:
+    """Apply :func:`calibrated_odometry` to the odometry rows of (N,) stamps and (N, 4) arrays."""
+    for r in rows:
+        stamps[r] = calibrated_odometry(stamps[r], values[r], variances[r], lin, ang, delay_ns)
+
+
+@jit
+def run(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamps: IntArray,
+        kinds: IntArray, robots: Int8Array, own: npt.NDArray[np.bool_], values: FloatArray,
+        variances: FloatArray, has_variance: npt.NDArray[np.bool_], noise: FloatArray,
+        noise_of: IntArray, prefix: IntArray, sample_ns: IntArray, out_stamp: IntArray,
+        out_x: FloatArray, out_p: FloatArray, outcome: Int8Array, out_nis: FloatArray,
+        out_gain: FloatArray) -> None:
+    """Run N inputs in order through each of F filters, with an estimate at each of S samples.
+
+    Every filter sees the same inputs (stamps, kinds, robots); their values may differ per
+    filter (a study's runs). Filter f's rows are fp[f], ip[f], fs[f], is_[f], updated in place.
+
+    Args:
+        fp: (F, SETTING_FLOATS) the filters' settings, floats.
+        ip: (F, SETTING_INTS) the filters' settings, integers.
+        fs: (F, STATE_FLOATS) the filters' states, floats, updated.
+        is_: (F, STATE_INTS) the filters' states, integers, updated.
+        stamps: (N,) the inputs' stamps, in processing order (ns).
+        kinds: (N,) ODOMETRY_INPUT or the sighting's kernels model code.
+        robots: (N,) the robot of each odometry input.
+        own: (N,) whether a sighting is the local sensor's.
+        values: (V, N, 4) twists or sightings (3 values then unused), V = 1 (shared) or F.
+        variances: (V, N, 4) twist variances where has_variance.
+        has_variance: (N,) whether an odometry input carries variances.
+        noise: (W, 3, 3) sighting covariances.
+        noise_of: (N,) the row of noise of each sighting, -1 for the filter's own
+            (position_noise or measurement_noise, :func:`own_noise`).
+        prefix: (S,) how many inputs have been processed when sample j is taken
+            (non-decreasing); inputs after prefix[-1] are not processed.
+        sample_ns: (S,) the sample times.
+        out_stamp: (F, S) each estimate's stamp, NONE where none exists yet.
+        out_x: (F, S, 4) the estimates, written where they exist.
+        out_p: (F, S, 4, 4) their local-frame covariances, written where they exist.
+        outcome: (F, N) written: each input's outcome.
+        out_nis: (F, N) each sighting's NIS where an update was computed (else NaN).
+        out_gain: (F, N, 4, 3) the gain of each accepted sighting (the rest left as it is).
+    """
+    shared = values.shape[0] == 1
+    nu, s, k = np.empty(3), np.empty((3, 3)), np.zeros((4, 3))
+    for f in range(fp.shape[0]):
+        v = 0 if shared else f
+        fpf, ipf, fsf, isf = fp[f], ip[f], fs[f], is_[f]
+        i = 0
+        for j in range(prefix.shape[0]):
+            while i < prefix[j]:
+                if kinds[i] == ODOMETRY_INPUT:
+                    outcome[f, i] = odometry(fpf, ipf, fsf, isf, stamps[i], stamps[i],
+                                             robots[i], values[v, i], variances[v, i],
+                                             has_variance[i])
+                    out_nis[f, i] = math.nan
+                else:
+                    nz = noise[noise_of[i]] if noise_of[i] >= 0 else own_noise(fpf, kinds[i])
+                    code, nis = sighting(fpf, ipf, fsf, isf, stamps[i], kinds[i], own[i],
+                                         values[v, i, :3], nz, nu, s, k)
+                    outcome[f, i] = code
+                    out_nis[f, i] = nis
+                    if code == ACCEPTED:
+                        out_gain[f, i] = k
+                i += 1
+            out_stamp[f, j] = estimate_at(fpf, ipf, fsf, isf, sample_ns[j], out_x[f, j],
+                                          out_p[f, j])
+
+
+def warm_up(offline: bool = True) -> None:
+    """Compile (or load from numba's cache) the engine for the argument types its callers use.
+
+    Args:
+        offline: also :func:`run`, :func:`calibrate_rows` and the vectorized input checks
+            (estimator.validation), which only the offline paths call (the node passes False).
+    """
+    kernels.warm_up()
+    bank = Bank.of([EstimatorConfig()])
+    fp, ip, fs, is_ = bank.fp[0], bank.ip[0], bank.fs[0], bank.is_[0]
+    tw, var = np.zeros(4), np.zeros(4)
+    calibrated_odometry(1, tw, var, 1.0, 1.0, 0)
+    odometry(fp, ip, fs, is_, 1, 1, 0, tw, var, False)
+    nu, s, k = np.empty(3), np.empty((3, 3)), np.zeros((4, 3))
+    sighting(fp, ip, fs, is_, 2, kernels.RANGE_BEARING, True, np.array([1.0, 0.0, 0.0]),
+             np.eye(3), nu, s, k)
+    estimate_at(fp, ip, fs, is_, 3, np.empty(4), np.empty((4, 4)))
+    set_estimate(0, fs, np.zeros(4), np.eye(4))
+    reset_state(fp, ip, fs, is_)
+    if not offline:
+        return
+    validation.warm_up()
+    # run() with the argument types of eval.replay and studies.montecarlo: odometry, a
+    # sighting, odometry; samples after each
+    n = m = 3
+    stamps = np.array([1, 2, 3], dtype=np.int64)
+    kinds = np.array([ODOMETRY_INPUT, kernels.RANGE_BEARING, ODOMETRY_INPUT], dtype=np.int64)
+    values = np.array([[[0.1, 0.0, 0.0, 0.1], [1.0, 0.1, 0.0, 0.0], [0.1, 0.0, 0.0, 0.0]]])
+    calibrate_rows(stamps.copy(), values[0].copy(), values[0].copy(),
+                   np.array([0, 2], dtype=np.int64), 1.0, 1.0, 0)
+    run(bank.fp, bank.ip, bank.fs, bank.is_, stamps, kinds, np.zeros(n, dtype=np.int8),
+        kinds == kernels.RANGE_BEARING, values, np.zeros((1, n, 4)), np.zeros(n, dtype=bool),
+        np.eye(3)[None], np.full(n, -1, dtype=np.int64), np.arange(1, m + 1, dtype=np.int64),
+        stamps.copy(), np.empty((1, m), dtype=np.int64), np.empty((1, m, 4)),
+        np.empty((1, m, 4, 4)), np.empty((1, n), dtype=np.int8), np.empty((1, n)),
+        np.empty((1, n, 4, 3)))

@@ -1,0 +1,501 @@
+"""Compiled single-step kernels of the filters: one predict, one update, in place.
+
+The filters (iekf.py, ekf.py, kalman.py) state the mathematics; this module is that same
+mathematics written out over 4x4 and 3x3 arrays with loops, compiled by numba, because at this
+size numpy's per-call overhead (about 1 us per operation, some 40 operations per step) is the
+whole cost. Symbols as in the filters: x = [p, theta], P the error covariance (the IEKF's in the
+invariant frame, the EKF's in the local frame), u = [v_l, w_l, v_i, w_i], ``R = R(theta_hat)``,
+``T = diag(R, 1)``, Phi/F the discrete transition, G = df/du (models.J_f_u).
+
+Two loops over those steps are compiled too: many predictions (predict_steps, for
+RelativeFilter.predict_many) and one prediction cut at the dropout onsets inside it
+(predict_through_dropouts, for estimator.engine, whose time line runs these kernels).
+
+With ``NUMBA_DISABLE_JIT=1`` the same functions run as plain Python (for debugging).
+The tests check every kernel against the numpy models (models.py) and finite differences
+through the filters.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+from relloc_ros.core import geometry
+from relloc_ros.core.compiled import jit
+from relloc_ros.core.models import MIN_HORIZONTAL_RANGE
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+Int8Array = npt.NDArray[np.int8]
+
+#: Filter kinds and measurement models as the kernels number them.
+IEKF_KIND, EKF_KIND = 0, 1
+POSITION, RANGE_BEARING, RECIPROCAL = 0, 1, 2
+#: Process-noise modes (config.ProcessNoiseMode): fixed, odometry, auto.
+FIXED, ODOMETRY, AUTO = 0, 1, 2
+#: Update outcomes.
+ACCEPTED, GATED, UNDEFINED, SINGULAR, NON_FINITE = 0, 1, 2, 3, 4
+
+
+#: geometry.wrap_angle, compiled: wrap an angle to [-pi, pi).
+wrap = jit(geometry.wrap_angle)
+_arc = jit(geometry.arc)
+
+
+@jit
+def arc(u: FloatArray, off: int, dt: float) -> tuple[float, float, float, float]:
+    """Return geometry.arc of the twist u[off:off + 4]: (dx, dy, dz, dpsi)."""
+    return _arc(u[off], u[off + 1], u[off + 2], u[off + 3], dt)
+
+
+@jit
+def abat(a: FloatArray, b: FloatArray, out: FloatArray) -> None:
+    """Write a b a^T (square a, b, n x n) into out, exactly symmetric."""
+    n = a.shape[0]
+    ab = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            s = 0.0
+            for k in range(n):
+                s += a[i, k] * b[k, j]
+            ab[i, j] = s
+    for i in range(n):
+        for j in range(i, n):
+            s = 0.0
+            for k in range(n):
+                s += ab[i, k] * a[j, k]
+            out[i, j] = s
+            out[j, i] = s
+
+
+@jit
+def _input_noise(g: FloatArray, density: FloatArray, dt: float, out: FloatArray) -> None:
+    """Add G diag(density) G^T dt (G (4, 8)) to out."""
+    for i in range(4):
+        for j in range(i, 4):
+            s = 0.0
+            for k in range(8):
+                s += g[i, k] * density[k] * g[j, k]
+            s *= dt
+            out[i, j] += s
+            if j != i:
+                out[j, i] += s
+
+
+@jit
+def _error_input_jacobian(kind: int, x: FloatArray) -> FloatArray:
+    """G in the filter's error coordinates: J_f_u (EKF) or T^T J_f_u (IEKF), (4, 8).
+
+    J_f_u = [[-I3, -S(e3) p, R, 0], [0, -1, 0, 1]]; T^T J_f_u = [[-R^T, -R^T S(e3) p, I3, 0],
+    [0, -1, 0, 1]].
+    """
+    c, s = math.cos(x[3]), math.sin(x[3])
+    g = np.zeros((4, 8))
+    # -S(e3) p = [y, -x, 0]
+    sp0, sp1 = x[1], -x[0]
+    if kind == EKF_KIND:
+        g[0, 0] = -1.0
+        g[1, 1] = -1.0
+        g[2, 2] = -1.0
+        g[0, 3] = sp0
+        g[1, 3] = sp1
+        g[0, 4], g[0, 5] = c, -s
+        g[1, 4], g[1, 5] = s, c
+        g[2, 6] = 1.0
+    else:
+        g[0, 0], g[0, 1] = -c, -s
+        g[1, 0], g[1, 1] = s, -c
+        g[2, 2] = -1.0
+        g[0, 3] = c * sp0 + s * sp1
+        g[1, 3] = -s * sp0 + c * sp1
+        g[0, 4] = 1.0
+        g[1, 5] = 1.0
+        g[2, 6] = 1.0
+    g[3, 3] = -1.0
+    g[3, 7] = 1.0
+    return g
+
+
+@jit
+def predict(kind: int, x: FloatArray, p: FloatArray, u: FloatArray, dt: float, q: FloatArray,
+            q_floor: FloatArray, mode: int, density: FloatArray, has_density: bool,
+            dropout: FloatArray, has_dropout: bool) -> None:
+    """One prediction over dt with u held, in place on x (4,) and P (4, 4).
+
+    Args:
+        kind: IEKF_KIND or EKF_KIND.
+        x: (4,) state, overwritten.
+        p: (4, 4) error covariance, overwritten.
+        u: (8,) twists held over the step.
+        dt: duration (s), > 0.
+        q: (4, 4) fixed density, target frame (diagonal).
+        q_floor: (4, 4) density added to the odometry noise, target frame (diagonal).
+        mode: FIXED, ODOMETRY or AUTO (odometry noise when both density blocks are > 0).
+        density: (8,) twist noise density.
+        has_density: whether density is given (else the fixed density in every mode).
+        dropout: (8,) density of unmeasured twists.
+        has_dropout: whether dropout is given; it enters in every mode.
+    """
+    theta = x[3]
+    c, s = math.cos(theta), math.sin(theta)
+    dlx, dly, dlz, psil = arc(u, 0, dt)
+    dix, diy, diz, psii = arc(u, 4, dt)
+    use_odo = False
+    if has_density and mode != FIXED:
+        if mode == ODOMETRY:
+            use_odo = True
+        else:
+            left = right = False
+            for k in range(4):
+                left = left or density[k] > 0.0
+                right = right or density[4 + k] > 0.0
+            use_odo = left and right
+    # (1) the transition: IEKF Phi = [[R(-psi_i), R(-psi_i) S(e3) d_i], [0, 1]];
+    #     EKF F = [[R(-psi_l), R(-psi_l) S(e3) R d_i], [0, 1]]
+    rdx, rdy = c * dix - s * diy, s * dix + c * diy  # R d_i
+    phi = np.eye(4)
+    if kind == IEKF_KIND:
+        cr, sr, ax, ay = math.cos(psii), -math.sin(psii), -diy, dix  # S(e3) d_i
+    else:
+        cr, sr, ax, ay = math.cos(psil), -math.sin(psil), -rdy, rdx  # S(e3) R d_i
+    phi[0, 0], phi[0, 1], phi[1, 0], phi[1, 1] = cr, -sr, sr, cr
+    phi[0, 3], phi[1, 3] = cr * ax - sr * ay, sr * ax + cr * ay
+    # (3) process noise, linearized at the estimate before the step
+    qd = np.zeros((4, 4))
+    if use_odo or has_dropout:
+        g = _error_input_jacobian(kind, x)
+        if use_odo:
+            _input_noise(g, density, dt, qd)
+        if has_dropout:
+            _input_noise(g, dropout, dt, qd)
+    fixed = q_floor if use_odo else q
+    if kind == IEKF_KIND:
+        for i in range(4):
+            for j in range(4):
+                qd[i, j] += fixed[i, j] * dt
+    else:
+        m = np.eye(4)
+        m[0, 0], m[0, 1], m[1, 0], m[1, 1] = c, -s, s, c
+        mq = np.empty((4, 4))
+        abat(m, fixed, mq)
+        for i in range(4):
+            for j in range(4):
+                qd[i, j] += mq[i, j] * dt
+    # (2) x <- propagate(x, u, dt) = (R(-psi_l) (p + R d_i - d_l), theta + psi_i - psi_l)
+    px, py, pz = x[0] + rdx - dlx, x[1] + rdy - dly, x[2] + diz - dlz
+    cl, sl = math.cos(psil), math.sin(psil)
+    x[0] = cl * px + sl * py
+    x[1] = -sl * px + cl * py
+    x[2] = pz
+    x[3] = wrap(theta + psii - psil)
+    # (4) P <- Phi P Phi^T + Qd, symmetric
+    pp = np.empty((4, 4))
+    abat(phi, p, pp)
+    for i in range(4):
+        for j in range(4):
+            p[i, j] = pp[i, j] + 0.5 * (qd[i, j] + qd[j, i])
+
+
+@jit
+def _range_bearing(px: float, py: float, pz: float) -> tuple[float, float, float]:
+    rho = math.hypot(px, py)
+    return math.sqrt(rho * rho + pz * pz), math.atan2(py, px), math.atan2(pz, rho)
+
+
+@jit
+def _j_rb_p(px: float, py: float, pz: float, out: FloatArray) -> bool:
+    """models.J_rb_p into out (3, 3); False where the azimuth is undefined."""
+    rho2 = px * px + py * py
+    rho = math.sqrt(rho2)
+    if rho < MIN_HORIZONTAL_RANGE:
+        return False
+    r2 = rho2 + pz * pz
+    r = math.sqrt(r2)
+    out[0, 0], out[0, 1], out[0, 2] = px / r, py / r, pz / r
+    out[1, 0], out[1, 1], out[1, 2] = -py / rho2, px / rho2, 0.0
+    out[2, 0], out[2, 1], out[2, 2] = -px * pz / (rho * r2), -py * pz / (rho * r2), rho / r2
+    return True
+
+
+@jit
+def polar_position(z: FloatArray, noise: FloatArray, y: FloatArray, r: FloatArray) -> None:
+    """models.converted_position: y = polar(z) (3,) and R_p = J R J^T (3, 3), J at z.
+
+    ``y = r [cos b cos a, cos b sin a, sin b]`` of z = [r, a, b]; J = models.J_position_rb.
+    """
+    r_, a_, b_ = z[0], z[1], z[2]
+    ca, sa, cb, sb = math.cos(a_), math.sin(a_), math.cos(b_), math.sin(b_)
+    y[0], y[1], y[2] = r_ * cb * ca, r_ * cb * sa, r_ * sb
+    jac = np.empty((3, 3))
+    jac[0, 0], jac[0, 1], jac[0, 2] = cb * ca, -r_ * cb * sa, -r_ * sb * ca
+    jac[1, 0], jac[1, 1], jac[1, 2] = cb * sa, r_ * cb * ca, -r_ * sb * sa
+    jac[2, 0], jac[2, 1], jac[2, 2] = sb, 0.0, r_ * cb
+    abat(jac, noise, r)
+
+
+@jit
+def linearize(kind: int, x: FloatArray, model: int, direct: bool, z: FloatArray,
+              noise: FloatArray, nu: FloatArray, h: FloatArray, n: FloatArray) -> bool:
+    """Write the filters' linearization into nu (3,), H (3, 4), N (3, 3); False if undefined.
+
+    IEKF: position E = R^T (y - p_hat), H = [I3, 0], N = R^T R_z R ('converted' range-bearing:
+    y, R_z from the polar conversion, J R_rb J^T); direct range-bearing nu = z - h(p_hat),
+    H = [J_rb_p(p_hat) R, 0]; reciprocal nu = z - h(q_hat), H = J_rb_p(q_hat) [-I3, -S(e3) q_hat].
+    EKF: position nu = y - p_hat, H = [I3, 0]; range-bearing H = [J_rb_p(p_hat), 0];
+    reciprocal H = J_rb_p(q) J_q_x. Angles of range-bearing innovations wrapped.
+    """
+    c, s = math.cos(x[3]), math.sin(x[3])
+    for i in range(3):
+        for b in range(4):
+            h[i, b] = 0.0
+    jac = np.empty((3, 3))
+    if model == RECIPROCAL:
+        # q = R^T (-p); dq/dp = -R^T, dq/dtheta = -S(e3) q
+        qx, qy, qz = -(c * x[0] + s * x[1]), -(-s * x[0] + c * x[1]), -x[2]
+        if not _j_rb_p(qx, qy, qz, jac):
+            return False
+        hq = np.zeros((3, 4))
+        if kind == IEKF_KIND:
+            hq[0, 0] = hq[1, 1] = hq[2, 2] = -1.0
+        else:
+            hq[0, 0], hq[0, 1], hq[1, 0], hq[1, 1], hq[2, 2] = -c, -s, s, -c, -1.0
+        hq[0, 3], hq[1, 3] = qy, -qx
+        for a in range(3):
+            for b in range(4):
+                acc = 0.0
+                for k in range(3):
+                    acc += jac[a, k] * hq[k, b]
+                h[a, b] = acc
+        r_, az, el = _range_bearing(qx, qy, qz)
+        nu[0], nu[1], nu[2] = z[0] - r_, wrap(z[1] - az), wrap(z[2] - el)
+        n[:, :] = noise
+        return True
+    if model == RANGE_BEARING and (direct or kind == EKF_KIND):
+        if not _j_rb_p(x[0], x[1], x[2], jac):
+            return False
+        for a in range(3):
+            if kind == IEKF_KIND:  # J R
+                h[a, 0] = jac[a, 0] * c + jac[a, 1] * s
+                h[a, 1] = -jac[a, 0] * s + jac[a, 1] * c
+            else:
+                h[a, 0], h[a, 1] = jac[a, 0], jac[a, 1]
+            h[a, 2] = jac[a, 2]
+        r_, az, el = _range_bearing(x[0], x[1], x[2])
+        nu[0], nu[1], nu[2] = z[0] - r_, wrap(z[1] - az), wrap(z[2] - el)
+        n[:, :] = noise
+        return True
+    y = np.empty(3)
+    rz = np.empty((3, 3))
+    if model == RANGE_BEARING:
+        # the paper's conversion: y = polar(z), R_z = J R_rb J^T (J at the measurement)
+        polar_position(z, noise, y, rz)
+    else:
+        y[:] = z
+        rz[:, :] = noise
+    h[0, 0] = h[1, 1] = h[2, 2] = 1.0
+    ex, ey, ez = y[0] - x[0], y[1] - x[1], y[2] - x[2]
+    if kind == IEKF_KIND:
+        nu[0], nu[1], nu[2] = c * ex + s * ey, -s * ex + c * ey, ez
+        rt = np.eye(3)
+        rt[0, 0], rt[0, 1], rt[1, 0], rt[1, 1] = c, s, -s, c
+        abat(rt, rz, n)
+    else:
+        nu[0], nu[1], nu[2] = ex, ey, ez
+        n[:, :] = rz
+    return True
+
+
+@jit
+def _cholesky_solve(s: FloatArray, rhs: FloatArray) -> bool:
+    """Overwrite rhs (3, m) with S^-1 rhs, S (3, 3) symmetric positive definite.
+
+    Returns False when S is not positive definite (or not finite).
+    """
+    el = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(i + 1):
+            acc = s[i, j]
+            for k in range(j):
+                acc -= el[i, k] * el[j, k]
+            if i == j:
+                if not acc > 0.0:
+                    return False
+                el[i, i] = math.sqrt(acc)
+            else:
+                el[i, j] = acc / el[j, j]
+    m = rhs.shape[1]
+    for c in range(m):
+        # L y = b, then L^T x = y
+        for i in range(3):
+            acc = rhs[i, c]
+            for k in range(i):
+                acc -= el[i, k] * rhs[k, c]
+            rhs[i, c] = acc / el[i, i]
+        for i in range(2, -1, -1):
+            acc = rhs[i, c]
+            for k in range(i + 1, 3):
+                acc -= el[k, i] * rhs[k, c]
+            rhs[i, c] = acc / el[i, i]
+    return True
+
+
+@jit
+def update(kind: int, x: FloatArray, p: FloatArray, model: int, direct: bool, z: FloatArray,
+           noise: FloatArray, gate: float, nu: FloatArray, s: FloatArray,
+           k: FloatArray) -> tuple[int, float]:
+    """Fuse one sighting in place (kalman.RelativeFilter.update): (outcome, NIS).
+
+    Fills nu (3,), S (3, 3) and, when accepted, K (4, 3); x and P change only when accepted.
+    """
+    if not (math.isfinite(z[0]) and math.isfinite(z[1]) and math.isfinite(z[2])):
+        return NON_FINITE, math.nan
+    h = np.empty((3, 4))
+    n = np.empty((3, 3))
+    if not linearize(kind, x, model, direct, z, noise, nu, h, n):
+        return UNDEFINED, math.nan
+    # (1) S = H P H^T + N
+    ph_t = np.empty((4, 3))
+    for a in range(4):
+        for b in range(3):
+            acc = 0.0
+            for c in range(4):
+                acc += p[a, c] * h[b, c]
+            ph_t[a, b] = acc
+    for a in range(3):
+        for b in range(3):
+            acc = n[a, b]
+            for c in range(4):
+                acc += h[a, c] * ph_t[c, b]
+            s[a, b] = acc
+    # (2) one solve: S^-1 [nu, H P] by Cholesky (S = L L^T); NIS = nu^T S^-1 nu, gate
+    rhs = np.empty((3, 5))
+    for a in range(3):
+        rhs[a, 0] = nu[a]
+        for b in range(4):
+            rhs[a, 1 + b] = ph_t[b, a]
+    if not _cholesky_solve(s, rhs):
+        return SINGULAR, math.nan
+    sol = rhs
+    nis = nu[0] * sol[0, 0] + nu[1] * sol[1, 0] + nu[2] * sol[2, 0]
+    if not math.isfinite(nis):
+        return SINGULAR, nis
+    if gate > 0.0 and nis > gate:
+        return GATED, nis
+    # (3) K = P H^T S^-1 = (S^-1 H P)^T
+    for a in range(4):
+        for b in range(3):
+            k[a, b] = sol[b, 1 + a]
+    # (4) d = K nu, applied on the estimate
+    d = np.empty(4)
+    for a in range(4):
+        d[a] = k[a, 0] * nu[0] + k[a, 1] * nu[1] + k[a, 2] * nu[2]
+    if kind == IEKF_KIND:
+        c_, s_ = math.cos(x[3]), math.sin(x[3])
+        x[0] += c_ * d[0] - s_ * d[1]
+        x[1] += s_ * d[0] + c_ * d[1]
+        x[2] += d[2]
+    else:
+        x[0] += d[0]
+        x[1] += d[1]
+        x[2] += d[2]
+    x[3] = wrap(x[3] + d[3])
+    # (5) Joseph form (I - K H) P (I - K H)^T + K N K^T, symmetric
+    ikh = np.eye(4)
+    for a in range(4):
+        for b in range(4):
+            ikh[a, b] -= k[a, 0] * h[0, b] + k[a, 1] * h[1, b] + k[a, 2] * h[2, b]
+    joseph = np.empty((4, 4))
+    abat(ikh, p, joseph)
+    for a in range(4):
+        for b in range(a, 4):
+            acc = 0.0
+            for i in range(3):
+                for j in range(3):
+                    acc += k[a, i] * n[i, j] * k[b, j]
+            p[a, b] = joseph[a, b] + acc
+            p[b, a] = p[a, b]
+    return ACCEPTED, nis
+
+
+@jit
+def predict_steps(kind: int, x: FloatArray, p: FloatArray, dt: FloatArray, u: FloatArray,
+                  q: FloatArray, q_floor: FloatArray, mode: int, density: FloatArray,
+                  has_density: bool, dropout: FloatArray, has_dropout: bool,
+                  states: FloatArray, covariances: FloatArray) -> None:
+    """K predictions in sequence from (x, P), in place; the state after each into the outputs.
+
+    dt (K,) are the durations (a step with dt <= 0 changes nothing); u, density and dropout
+    are (K, 8), one row per step; states (K, 4) and covariances (K, 4, 4) are written; the
+    other arguments are those of :func:`predict`.
+    """
+    for k in range(dt.shape[0]):
+        if dt[k] > 0.0:
+            predict(kind, x, p, u[k], dt[k], q, q_floor, mode, density[k], has_density,
+                    dropout[k], has_dropout)
+        states[k, :] = x
+        covariances[k, :, :] = p
+
+
+@jit
+def predict_through_dropouts(kind: int, x: FloatArray, p: FloatArray, q: FloatArray,
+                             q_floor: FloatArray, mode: int, a: int, b: int, on0: int,
+                             on1: int, u: FloatArray, u_density: FloatArray,
+                             variance: FloatArray) -> None:
+    """Predict from stamp a to b (ns) cut at the dropout onsets inside (dropout.substeps).
+
+    The pieces between a, the onsets strictly inside (a, b), and b, in time order (the first
+    kept even when empty, the others when not); in each piece a robot whose onset is at or
+    before the piece's start has a zero twist and the dropout density
+    ``(variance + u^2) ((s - t_k) + (e - t_k))`` (per ns, times 1e-9) of the piece [s, e].
+    Every piece's predict takes a dropout density (zero for a robot not lost), as
+    RelativeFilter.predict_many with one.
+    """
+    m0 = on0 if a < on0 < b else b
+    m1 = on1 if a < on1 < b else b
+    bounds = (a, min(m0, m1), max(m0, m1), b)
+    onsets = (on0, on1)
+    piece_u = np.empty(8)
+    dens = np.empty(8)
+    for k in range(3):
+        s, e = bounds[k], bounds[k + 1]
+        if k > 0 and not e > s:
+            continue
+        for r in range(2):
+            on = onsets[r]
+            for c in range(4):
+                i = 4 * r + c
+                if on <= s:
+                    sigma = variance[c] + u[i] * u[i]
+                    dens[i] = sigma * ((s - on) + (e - on)) * 1e-9
+                    piece_u[i] = 0.0
+                else:
+                    dens[i] = 0.0
+                    piece_u[i] = u[i]
+        dt = (e - s) * 1e-9
+        if dt > 0.0:
+            predict(kind, x, p, piece_u, dt, q, q_floor, mode, u_density, True, dens, True)
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the kernels for the argument types the filters use.
+
+    Importing this module compiles nothing: numba compiles a kernel at its first call, several
+    seconds the first time on a machine and a cache load afterwards. The node calls this at
+    its start (through estimator.engine.warm_up), before it takes any input, so that it never
+    stalls on a first call mid-run; ``relloc warm-up`` (which ``./dev`` runs after installing)
+    fills the cache once.
+    """
+    x, p, u, z8 = np.zeros(4), np.eye(4), np.zeros(8), np.zeros(8)
+    q = np.eye(4)
+    arc(u, 0, 0.01)
+    predict(IEKF_KIND, x, p, u, 0.01, q, q, AUTO, z8, True, z8, True)
+    nu, s, k = np.empty(3), np.empty((3, 3)), np.zeros((4, 3))
+    x[0] = 1.0
+    update(IEKF_KIND, x, p, RANGE_BEARING, False, np.array([1.0, 0.0, 0.0]), np.eye(3), 0.0,
+           nu, s, k)
+    linearize(EKF_KIND, x, POSITION, False, np.ones(3), np.eye(3), nu, np.empty((3, 4)), s)
+    predict_through_dropouts(IEKF_KIND, x, p, q, q, AUTO, 0, 20, 10, 30, u, z8, np.zeros(4))
+    dt, rows = np.full(2, 0.01), np.zeros((2, 8))
+    predict_steps(EKF_KIND, x, p, dt, rows, q, q, FIXED, rows, False, rows, False,
+                  np.empty((2, 4)), np.empty((2, 4, 4)))

@@ -1,0 +1,207 @@
+"""``relloc mrclam-report``: every ordered pair of an MRCLAM dataset through the estimator.
+
+Each pair (observer L, target I) is replayed through the node's code path
+(:func:`relloc_ros.eval.replay.replay`) with inputs arriving at their stamps, sampled every
+1 / SAMPLE_HZ seconds over the odometry overlap, and scored against the Vicon relative pose.
+
+Columns, per pair and as medians over the pairs
+    after-sighting position / heading error: RMS over the samples within AFTER_SIGHTING_S
+        after one of L's sightings of I (what a user sees right after an observation);
+    all-time position / heading error: RMS over every sample with ground truth;
+    NEES: of (x, y, heading), dof 3 (the data are planar: z is not scored), mean over the
+        after-sighting samples, and the fraction of them inside the 95% chi-square bound;
+    used / rejected: L's sightings of I that were applied / refused (gate, stale, invalid);
+        reciprocal ones (I's sightings of L) likewise when use_reciprocal is on.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+import csv
+import dataclasses
+import io
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from relloc_ros.core.config import EstimatorConfig, MeasurementModel
+from relloc_ros.estimator.timeline import Robot
+from relloc_ros.eval import metrics
+from relloc_ros.eval.replay import (merge_inputs, ODOMETRY, RECIPROCAL, replay, RunTrace,
+                                    scored_trace, SIGHTING)
+from relloc_ros.studies.mrclam import Dataset, pair, PairData, ROBOTS
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+#: Rate (Hz) at which the estimate is sampled for scoring.
+SAMPLE_HZ = 10.0
+#: The window (s) after a sighting that "after-sighting" figures cover.
+AFTER_SIGHTING_S = 1.0
+#: The dimensions NEES is computed on: x, y, heading.
+NEES_DIMS = (0, 1, 3)
+
+
+def pair_inputs(data: PairData) -> Any:
+    """Return the pair's inputs (odometry, sightings, reciprocal ones) arriving at their stamps."""
+    nan = np.full((1, 4), np.nan)
+    return merge_inputs([
+        (data.local_ns, ODOMETRY, int(Robot.LOCAL), data.local_ns, data.local_twist,
+         np.repeat(nan, data.local_ns.size, 0)),
+        (data.target_ns, ODOMETRY, int(Robot.TARGET), data.target_ns, data.target_twist,
+         np.repeat(nan, data.target_ns.size, 0)),
+        (data.sighting_ns, SIGHTING, -1, data.sighting_ns, data.sightings,
+         np.repeat(nan, data.sighting_ns.size, 0)),
+        (data.reciprocal_ns, RECIPROCAL, -1, data.reciprocal_ns, data.reciprocal,
+         np.repeat(nan, data.reciprocal_ns.size, 0)),
+    ], MeasurementModel.RANGE_BEARING)
+
+
+def sample_times(data: PairData, rate_hz: float = SAMPLE_HZ) -> IntArray:
+    """Sample stamps every 1/rate over the overlap of both robots' odometry."""
+    start = max(int(data.local_ns[0]), int(data.target_ns[0]))
+    end = min(int(data.local_ns[-1]), int(data.target_ns[-1]))
+    step = int(round(1e9 / rate_hz))
+    return start + step * np.arange(max(0, (end - start) // step + 1), dtype=np.int64)
+
+
+def after_sighting_mask(stamps_ns: IntArray, sighting_ns: IntArray,
+                        window_s: float = AFTER_SIGHTING_S) -> npt.NDArray[np.bool_]:
+    """Select the samples at or within window_s after a sighting (stamps ascending)."""
+    if sighting_ns.size == 0:
+        return np.zeros(stamps_ns.size, dtype=bool)
+    idx = np.searchsorted(sighting_ns, stamps_ns, side='right') - 1
+    ok = idx >= 0
+    out = np.zeros(stamps_ns.size, dtype=bool)
+    out[ok] = stamps_ns[ok] - sighting_ns[idx[ok]] <= int(window_s * 1e9)
+    return out
+
+
+def _rms(x: FloatArray) -> float:
+    return float(math.sqrt(np.mean(x ** 2))) if x.size else math.nan
+
+
+def score_pair(tr: RunTrace, sighting_ns: IntArray) -> dict[str, float]:
+    """Figures of one pair (module docstring)."""
+    err = tr.errors
+    pos = np.linalg.norm(err[:, :2], axis=1)
+    head = np.abs(err[:, 3])
+    after = after_sighting_mask(tr.stamps_ns, sighting_ns)
+    nees = metrics.nees(err, tr.covariance, dims=list(NEES_DIMS))
+    q95 = metrics.chi2_quantile(0.95, len(NEES_DIMS))
+    return {
+        'pos_after_m': _rms(pos[after]), 'head_after_deg': math.degrees(_rms(head[after])),
+        'pos_all_m': _rms(pos), 'head_all_deg': math.degrees(_rms(head)),
+        'nees_after': float(np.mean(nees[after])) if np.any(after) else math.nan,
+        'in95_after': float(np.mean(nees[after] <= q95)) if np.any(after) else math.nan,
+        'samples_after': int(after.sum()),
+    }
+
+
+def evaluate_pair(data: PairData, config: EstimatorConfig,
+                  rate_hz: float = SAMPLE_HZ) -> tuple[dict[str, float], RunTrace]:
+    """Run one configuration on one pair; return its figures and the scored trace."""
+    trace = replay(pair_inputs(data), config, sample_times(data, rate_hz))
+    scored = scored_trace(trace, data.truth_ns, data.truth)
+    figures = score_pair(scored, data.sighting_ns)
+    figures.update(used=trace.updates, rejected=trace.rejected,
+                   reciprocal_used=trace.reciprocal_updates,
+                   reciprocal_rejected=trace.reciprocal_rejected)
+    return figures, scored
+
+
+COLUMNS = ('pos_after_m', 'head_after_deg', 'pos_all_m', 'head_all_deg', 'nees_after',
+           'in95_after', 'used', 'rejected', 'reciprocal_used', 'reciprocal_rejected')
+
+
+@dataclasses.dataclass(frozen=True)
+class Report:
+    """Per configuration: per-pair figures and the medians; traces of the best/worst pair."""
+
+    rows: dict[str, dict[tuple[int, int], dict[str, float]]]
+    medians: dict[str, dict[str, float]]
+    extremes: dict[str, dict[str, tuple[tuple[int, int], RunTrace]]]
+
+
+def run_report(dataset: Dataset, configs: Mapping[str, EstimatorConfig],
+               progress: Callable[[int, int], None] | None = None) -> Report:
+    """Every ordered pair through every configuration."""
+    pairs = [(a, b) for a in ROBOTS for b in ROBOTS if a != b]
+    rows: dict[str, dict[tuple[int, int], dict[str, float]]] = {k: {} for k in configs}
+    traces: dict[str, dict[tuple[int, int], RunTrace]] = {k: {} for k in configs}
+    total = len(pairs) * len(configs)
+    done = 0
+    for a, b in pairs:
+        data = pair(dataset, a, b)
+        for label, cfg in configs.items():
+            figures, tr = evaluate_pair(data, cfg)
+            rows[label][(a, b)] = figures
+            traces[label][(a, b)] = tr
+            done += 1
+            if progress is not None:
+                progress(done, total)
+    medians = {label: {c: float(np.nanmedian([r[c] for r in rows[label].values()]))
+                       for c in COLUMNS} for label in configs}
+    extremes = {}
+    for label in configs:
+        ranked = sorted(rows[label], key=lambda k: rows[label][k]['pos_after_m'])
+        extremes[label] = {'best': (ranked[0], traces[label][ranked[0]]),
+                           'worst': (ranked[-1], traces[label][ranked[-1]])}
+    return Report(rows, medians, extremes)
+
+
+_HEAD = ('pair', 'pos after m', 'head after deg', 'pos all m', 'head all deg', 'NEES after',
+         'in 95%', 'used', 'rejected', 'recip used', 'recip rejected')
+
+
+def _cells(values: Mapping[str, float]) -> list[str]:
+    return [f'{values["pos_after_m"]:.3f}', f'{values["head_after_deg"]:.1f}',
+            f'{values["pos_all_m"]:.3f}', f'{values["head_all_deg"]:.1f}',
+            f'{values["nees_after"]:.2f}', f'{100 * values["in95_after"]:.0f}%',
+            f'{values["used"]:.0f}', f'{values["rejected"]:.0f}',
+            f'{values["reciprocal_used"]:.0f}', f'{values["reciprocal_rejected"]:.0f}']
+
+
+def markdown(report: Report, title: str) -> str:
+    """Format the report as markdown: medians of every configuration, then per-pair tables."""
+    out = [f'# {title}', '', '## Medians over the 20 ordered pairs', '',
+           '| configuration | ' + ' | '.join(_HEAD[1:]) + ' |',
+           '|---' * len(_HEAD) + '|']
+    for label, med in report.medians.items():
+        out.append(f'| {label} | ' + ' | '.join(_cells(med)) + ' |')
+    for label, rows in report.rows.items():
+        out += ['', f'## {label}', '', '| ' + ' | '.join(_HEAD) + ' |', '|---' * len(_HEAD) + '|']
+        for (a, b), r in rows.items():
+            out.append(f'| {a}->{b} | ' + ' | '.join(_cells(r)) + ' |')
+    return '\n'.join(out) + '\n'
+
+
+def to_csv(report: Report) -> str:
+    """Format the per-pair figures of every configuration as CSV."""
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(['configuration', 'observer', 'target', *COLUMNS])
+    for label, rows in report.rows.items():
+        for (a, b), r in rows.items():
+            w.writerow([label, a, b, *(r[c] for c in COLUMNS)])
+    return buf.getvalue()
+
+
+def write_report(report: Report, out_dir: str | os.PathLike[str], title: str,
+                 plot_label: str | None = None) -> list[Path]:
+    """Write report.md, report.csv and the best/worst pair plots of one configuration."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = [out / 'report.md', out / 'report.csv']
+    files[0].write_text(markdown(report, title))
+    files[1].write_text(to_csv(report))
+    label = plot_label or next(iter(report.rows))
+    from relloc_ros.eval.plots import plot_errors_and_gains
+    for which, ((a, b), tr) in report.extremes[label].items():
+        path = out / f'{which}_pair_{a}_{b}.png'
+        plot_errors_and_gains({label: tr}, str(path),
+                              f'{title}: {which} pair {a} -> {b} ({label})')
+        files.append(path)
+    return files

@@ -1,0 +1,139 @@
+"""``relloc bench --smoke``: the benchmarks run, their output is well formed, the checks hold.
+
+No figure here is compared with a speed: the machine is noisy and CI runs these only so that
+the benchmarks keep working. What is checked is the structure of the output and the
+correctness checks (our EKF equals filterpy's to 1e-9 after every step).
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import math
+from typing import Any
+
+import pytest
+from relloc_ros import cli
+from relloc_ros.bench import benchmarks
+from relloc_ros.core.config import MeasurementModel
+
+ROW_KEYS = {'benchmark', 'case', 'figure', 'unit', 'baseline', 'baseline_label', 'ratio',
+            'ratio_label', 'target', 'met', 'note', 'details', 'machine', 'date'}
+
+
+def _relloc(*args: str) -> tuple[int, str]:
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        code = cli.main(list(args))
+    return code, out.getvalue()
+
+
+@pytest.fixture(scope='module')
+def smoke() -> dict[str, Any]:
+    """One ``relloc bench --smoke --json`` run, shared by the tests of this module."""
+    code, text = _relloc('bench', '--smoke', '--json')
+    assert code == 0
+    result: dict[str, Any] = json.loads(text)
+    return result
+
+
+def test_every_benchmark_gives_rows_with_absolute_figures(smoke: dict[str, Any]) -> None:
+    assert smoke['smoke'] is True
+    assert {'cpu', 'cores', 'date', 'python', 'numpy'} <= set(smoke['machine'])
+    assert smoke['machine']['cores'] >= 1
+    names = [r['benchmark'] for r in smoke['rows']]
+    assert set(names) == set(benchmarks.BENCHMARK_NAMES)
+    for row in smoke['rows']:
+        assert set(row) == ROW_KEYS, row
+        assert row['machine'] and row['date']
+        if row['benchmark'] == 'mrclam_report' and row['note'].startswith('skipped'):
+            continue
+        assert math.isfinite(row['figure']), row
+        # a fitted slope over the smoke run's few and small inputs may come out at or below
+        # zero (the eval-vs-length one did: -0.37 s per M over 5 k to 20 k messages, each
+        # timed in a new process); every measured figure is positive
+        if 'r2' not in row['details']:
+            assert row['figure'] > 0.0, row
+        if row['baseline'] is not None:
+            assert math.isfinite(row['baseline']) and row['baseline'] > 0.0, row
+        if row['target']:
+            assert row['met'] in (True, False), row
+
+
+def test_filter_step_rows_cover_both_filters_and_models(smoke: dict[str, Any]) -> None:
+    rows = {r['case']: r for r in smoke['rows'] if r['benchmark'] == 'filter_step'}
+    assert {'ekf position', 'iekf position', 'ekf range_bearing',
+            'iekf range_bearing (converted)', 'iekf range_bearing (direct)'} <= set(rows)
+    for row in rows.values():
+        assert row['baseline_label'] == 'filterpy ExtendedKalmanFilter'
+        assert row['ratio'] == pytest.approx(row['baseline'] / row['figure'])
+    for case in ('ekf position', 'ekf range_bearing'):
+        check = rows[case]['details']['filterpy_check']
+        assert check['steps'] == rows[case]['details']['steps'] > 0
+        assert check['max_state_diff'] <= benchmarks.FILTERPY_TOLERANCE
+        assert check['max_covariance_diff'] <= benchmarks.FILTERPY_TOLERANCE
+
+
+@pytest.mark.parametrize('model', [MeasurementModel.POSITION, MeasurementModel.RANGE_BEARING])
+def test_our_ekf_equals_filterpy_after_every_step(model: MeasurementModel) -> None:
+    steps = benchmarks.simulated_steps(3.0, seed=4)
+    worst = benchmarks.compare_with_filterpy(benchmarks.step_config('ekf', model, steps), steps)
+    assert worst['steps'] == len(steps.dt) == 300
+    assert worst['max_state_diff'] <= 1e-9
+    assert worst['max_covariance_diff'] <= 1e-9
+
+
+def test_the_filterpy_check_catches_a_different_filter() -> None:
+    """A process noise off by one part in a thousand is caught, so the check is not vacuous."""
+    steps = benchmarks.simulated_steps(1.0)
+    cfg = benchmarks.step_config('ekf', MeasurementModel.RANGE_BEARING, steps)
+    with pytest.raises(benchmarks.BenchmarkCheckError, match='differ at step'):
+        benchmarks.compare_with_filterpy(cfg, steps, q_scale=1.001)
+
+
+def test_eval_and_scaling_rows_report_their_measurements(smoke: dict[str, Any]) -> None:
+    rows = [r for r in smoke['rows'] if r['benchmark'] == 'eval_throughput']
+    rate, split = rows
+    assert rate['details']['bag_messages'] > 10_000
+    assert 0 < rate['details']['eval_messages'] <= rate['details']['bag_messages']
+    assert rate['ratio'] == pytest.approx(rate['figure'] / rate['baseline'])
+    assert 0.0 < split['ratio'] < 1.0
+    fresh, shared = [r for r in smoke['rows'] if r['case'].startswith('eval time vs bag length')]
+    for lengths in (fresh, shared):
+        assert len(lengths['details']['messages']) == 4  # smoke: 4 lengths, best of 2 each
+        assert lengths['details']['repeats'] == 2
+        assert lengths['details']['messages'] == sorted(lengths['details']['messages'])
+        assert all(s > 0.0 for s in lengths['details']['seconds'])
+    # the same bags read in both; the target is on one process per bag (as relloc eval runs)
+    assert fresh['details']['messages'] == shared['details']['messages']
+    assert fresh['details']['new_process_per_bag'] and fresh['met'] is not None
+    assert not shared['details']['new_process_per_bag'] and shared['met'] is None
+    targets, = [r for r in smoke['rows'] if r['case'].startswith('targets tracked')]
+    assert targets['details']['targets'] == [1, 2, 4, 8, 16]
+    assert len(targets['details']['us_per_sample']) == 5
+    mc, = [r for r in smoke['rows'] if r['benchmark'] == 'batch_mc']
+    assert 'extrapolated' in mc['note']
+
+
+def test_linear_fit_recovers_a_line() -> None:
+    slope, intercept, r2 = benchmarks.linear_fit([1, 2, 4, 8], [3.0, 5.0, 9.0, 17.0])
+    assert slope == pytest.approx(2.0)
+    assert intercept == pytest.approx(1.0)
+    assert r2 == pytest.approx(1.0)
+
+
+def test_only_runs_the_named_benchmark_and_prints_a_table() -> None:
+    code, text = _relloc('bench', '--smoke', '--only', 'batch_mc')
+    assert code == 0
+    head, table = text.splitlines()[0], text.splitlines()[1:]
+    assert 'SMOKE' in head and 'cores' in head
+    assert table[0].split()[:2] == ['benchmark', 'case']
+    body = [line for line in table[2:] if line.strip() and not line.startswith('batch_mc /')]
+    assert len(body) == 1 and body[0].startswith('batch_mc')
+
+
+def test_an_unknown_benchmark_is_refused() -> None:
+    with pytest.raises(SystemExit):
+        cli.build_parser().parse_args(['bench', '--only', 'nonsense'])
+    with pytest.raises(ValueError, match='unknown benchmark'):
+        benchmarks.run_benchmarks(['nonsense'], smoke=True)
