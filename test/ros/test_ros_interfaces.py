@@ -1,8 +1,9 @@
 """The ROS graph of the nodes is the contract's: topics, types, parameters.
 
-The contract is docs/design.md, section 5. What ``ros2 topic list -t`` would show is read from the graph by this client
-(``get_topic_names_and_types``), the direction of each topic from the per-node queries, and the
-estimator's parameters through its rcl_interfaces parameter services.
+The contract is docs/design.md, section 5. What ``ros2 topic list -t`` would show is read
+from the graph by this client (``get_topic_names_and_types``), the direction of each topic from
+the per-node queries, and the estimator's parameters through its rcl_interfaces parameter
+services.
 """
 from __future__ import annotations
 
