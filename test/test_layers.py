@@ -23,7 +23,8 @@ PACKAGE = ROOT / 'relloc_ros'
 LAYERS = ('core', 'filters', 'estimator', 'sim', 'dataio', 'eval', 'studies', 'ros', 'bench',
           'cli')
 #: Modules that are ROS programs themselves (besides the ros package).
-ROS_MODULES = ('relloc_ros.bench.load', 'relloc_ros.bench.bare_subscriber')
+ROS_MODULES = ('relloc_ros.bench.load', 'relloc_ros.bench.bare_subscriber',
+               'relloc_ros.bench.startup_probe')
 BLOCKED = (
     'rclpy', 'rcl_interfaces', 'rosidl_runtime_py', 'builtin_interfaces', 'std_msgs',
     'geometry_msgs', 'nav_msgs', 'sensor_msgs', 'diagnostic_msgs', 'std_srvs',

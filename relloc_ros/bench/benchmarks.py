@@ -37,6 +37,10 @@ Benchmarks (``--only NAME``)
                      messages received (no loss), sighting latency p50/p99 (target p99 <= timer
                      period + 2 ms); relloc_ros.bench.nodeload explains each figure. First, how
                      late this machine wakes a thread from 1 ms sleeps (10 s; smoke 0.5 s).
+    startup          whole processes, median of 7 (smoke 2): ``relloc --help`` (target
+                     <= 0.3 s), ``relloc eval`` on a 5-minute 102 k-message bag (target
+                     <= 1.5 s), estimator_node from exec until its inputs are matched (target
+                     <= 1.2 s, timed by relloc_ros.bench.startup_probe).
 
 Smoke mode (``--smoke``) runs every benchmark on small inputs so that CI keeps them working;
 its figures are not meant to be read (extrapolations say so).
@@ -896,6 +900,77 @@ def _node_rows(name: str, load: str, node: Any, bare: Any) -> list[Row]:
     ]
 
 
+# --- 7. start-up, whole processes --------------------------------------------------------------
+
+#: Start-up targets (s): ``relloc --help``, ``relloc eval`` on a 5-minute 100 k-message bag,
+#: estimator_node from exec until its three inputs are matched.
+HELP_TARGET_S, EVAL_TARGET_S, NODE_START_TARGET_S = 0.3, 1.5, 1.2
+
+
+def _process_seconds(command: list[str], runs: int) -> list[float]:
+    """Wall seconds of ``command`` as a new process, ``runs`` times (after one untimed run).
+
+    Raises:
+        BenchmarkCheckError: the command failed.
+    """
+    out = []
+    for k in range(runs + 1):
+        start = time.perf_counter()
+        done = subprocess.run(command, capture_output=True, text=True, timeout=600)
+        seconds = time.perf_counter() - start
+        if done.returncode != 0:
+            raise BenchmarkCheckError(f'{" ".join(command)} failed: {done.stderr[-2000:]}')
+        if k:
+            out.append(seconds)
+    return out
+
+
+def bench_startup(smoke: bool, workdir: Path) -> list[Row]:
+    """Whole-process start-up: relloc --help, relloc eval on a 5-minute bag, the node's start.
+
+    Each is the median of new processes (the first run untimed: it may fill numba's cache).
+    The node's start is timed by a separate ROS process (relloc_ros.bench.startup_probe) from
+    just before it starts the node until the node's three input subscriptions are matched
+    with its publishers, on a domain of its own.
+    """
+    from relloc_ros.bench import nodeload
+    from relloc_ros.dataio.bags import write_sim_bag
+    from relloc_ros.sim import SimConfig, simulate, VelocitySchedule
+    runs = 2 if smoke else 7
+    relloc = [sys.executable, '-m', 'relloc_ros.cli']
+    rows = []
+    help_s = _process_seconds([*relloc, '--help'], runs)
+    rows.append(Row('startup', 'relloc --help', float(np.median(help_s)), 's', target=(
+        f'<= {HELP_TARGET_S:g} s'), met=float(np.median(help_s)) <= HELP_TARGET_S,
+        note=f'median of {runs} processes; ' + ', '.join(f'{s:.3f}' for s in help_s)))
+    duration = 30.0 if smoke else 300.0
+    bag = workdir / 'startup_bag'
+    sim = simulate(VelocitySchedule.by_name('permanent', duration), SimConfig(duration_s=duration),
+                   np.random.default_rng(3))
+    messages = write_sim_bag(bag, sim)
+    eval_s = _process_seconds([*relloc, 'eval', str(bag)], max(runs // 2, 1) + 1)
+    rows.append(Row('startup', f'relloc eval, {duration:g} s bag ({messages} messages, both '
+                    'filters)', float(np.median(eval_s)), 's',
+                    target='' if smoke else f'<= {EVAL_TARGET_S:g} s',
+                    met=None if smoke else float(np.median(eval_s)) <= EVAL_TARGET_S,
+                    note=f'median of {len(eval_s)} processes; '
+                    + ', '.join(f'{s:.2f}' for s in eval_s)))
+    with nodeload.reserved_domain() as domain:
+        done = subprocess.run([sys.executable, '-m', 'relloc_ros.bench.startup_probe',
+                               str(runs)], env=nodeload.ros_env(domain), capture_output=True,
+                              text=True, timeout=120 + 40 * runs)
+    if done.returncode != 0:
+        raise BenchmarkCheckError(f'startup_probe failed: {done.stderr[-2000:]}')
+    probe = json.loads(done.stdout.strip().splitlines()[-1])
+    node_s = [float(s) for s in probe['seconds']]
+    median = float(np.median(node_s)) if node_s else math.inf
+    rows.append(Row('startup', 'estimator_node, exec to inputs matched', median, 's',
+                    target=f'<= {NODE_START_TARGET_S:g} s', met=median <= NODE_START_TARGET_S,
+                    note=f'median of {len(node_s)} starts ({probe["timeouts"]} timed out); '
+                    + ', '.join(f'{s:.2f}' for s in node_s)))
+    return rows
+
+
 BENCHMARKS: dict[str, Callable[[bool, Path], list[Row]]] = {
     'filter_step': bench_filter_step,
     'batch_mc': bench_batch_mc,
@@ -903,6 +978,7 @@ BENCHMARKS: dict[str, Callable[[bool, Path], list[Row]]] = {
     'mrclam_report': bench_mrclam_report,
     'scaling': bench_scaling,
     'node': bench_node,
+    'startup': bench_startup,
 }
 #: What ``relloc bench --only`` takes.
 BENCHMARK_NAMES = tuple(BENCHMARKS)

@@ -137,3 +137,13 @@ def test_an_unknown_benchmark_is_refused() -> None:
         cli.build_parser().parse_args(['bench', '--only', 'nonsense'])
     with pytest.raises(ValueError, match='unknown benchmark'):
         benchmarks.run_benchmarks(['nonsense'], smoke=True)
+
+
+def test_startup_rows_time_the_three_processes(smoke: dict[str, Any]) -> None:
+    rows = {r['case']: r for r in smoke['rows'] if r['benchmark'] == 'startup'}
+    assert 'relloc --help' in rows and 'estimator_node, exec to inputs matched' in rows
+    assert any(case.startswith('relloc eval, 30 s bag') for case in rows)
+    for row in rows.values():
+        assert row['unit'] == 's' and 0.0 < row['figure'] < 60.0, row
+    node = rows['estimator_node, exec to inputs matched']
+    assert node['note'].startswith('median of 2 starts (0 timed out)'), node
