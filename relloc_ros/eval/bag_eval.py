@@ -27,7 +27,7 @@ from relloc_ros.dataio.bags import BagReader, TOPIC_TYPES
 from relloc_ros.estimator.timeline import Robot
 from relloc_ros.eval import metrics
 from relloc_ros.eval.replay import (InputEvents, merge_inputs, ODOMETRY, RECIPROCAL, replay,
-                                    RunTrace, scored_trace, SIGHTING, Trace)
+                                    replay_many, RunTrace, scored_trace, SIGHTING, Trace)
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -178,6 +178,19 @@ def run_on_bag(data: BagData, config: EstimatorConfig) -> Trace:
     return replay(data.inputs, config, tick_times(data, config.frequency))
 
 
+def run_all_on_bag(data: BagData, configs: list[EstimatorConfig]) -> list[Trace]:
+    """Run several filters over decoded bag data, those that tick alike side by side."""
+    out: list[Trace | None] = [None] * len(configs)
+    by_rate: dict[float, list[int]] = {}
+    for k, cfg in enumerate(configs):
+        by_rate.setdefault(cfg.frequency, []).append(k)
+    for rate, members in by_rate.items():
+        traces = replay_many(data.inputs, [configs[k] for k in members], tick_times(data, rate))
+        for k, trace in zip(members, traces):
+            out[k] = trace
+    return [t for t in out if t is not None]
+
+
 def load_truth(path: str | os.PathLike[str]) -> tuple[IntArray, FloatArray]:
     """Read the ground truth (stamps (K,), poses (K, 4)) from a bag; empty when absent."""
     with BagReader(path) as reader:
@@ -256,12 +269,17 @@ def evaluate(path: str | os.PathLike[str], configs: dict[str, EstimatorConfig],
                       'estimates': int(stamps.size)}
         return {**out, 'messages': int(stamps.size + truth_ns.size),
                 'seconds': time.perf_counter() - start, 'has_ground_truth': truth_ns.size >= 2}
+    labels = list(configs)
+    for model in dict.fromkeys(cfg.measurement_model for cfg in configs.values()):
+        cache[model] = load_bag(path, model)
+    runs: dict[str, Trace] = {}
+    for model, data in cache.items():
+        mine = [label for label in labels if configs[label].measurement_model is model]
+        runs.update(zip(mine, run_all_on_bag(data, [configs[label] for label in mine])))
     for label, cfg in configs.items():
-        if cfg.measurement_model not in cache:
-            cache[cfg.measurement_model] = load_bag(path, cfg.measurement_model)
         data = cache[cfg.measurement_model]
         has_truth = data.truth_ns.size >= 2
-        trace = run_on_bag(data, cfg)
+        trace = runs[label]
         if keep_traces and data.truth_ns.size >= 2:
             traces[label] = scored_trace(trace, data.truth_ns, data.truth)
         out[label] = {**score(trace.stamps_ns, trace.estimate, trace.covariance,

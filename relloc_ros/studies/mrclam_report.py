@@ -29,8 +29,8 @@ import numpy.typing as npt
 from relloc_ros.core.config import EstimatorConfig, MeasurementModel
 from relloc_ros.estimator.timeline import Robot
 from relloc_ros.eval import metrics
-from relloc_ros.eval.replay import (merge_inputs, ODOMETRY, RECIPROCAL, replay, RunTrace,
-                                    scored_trace, SIGHTING)
+from relloc_ros.eval.replay import (merge_inputs, ODOMETRY, RECIPROCAL, replay, replay_many,
+                                    RunTrace, scored_trace, SIGHTING, Trace)
 from relloc_ros.studies.mrclam import Dataset, pair, PairData, ROBOTS
 
 FloatArray = npt.NDArray[np.float64]
@@ -103,7 +103,11 @@ def score_pair(tr: RunTrace, sighting_ns: IntArray) -> dict[str, float]:
 def evaluate_pair(data: PairData, config: EstimatorConfig,
                   rate_hz: float = SAMPLE_HZ) -> tuple[dict[str, float], RunTrace]:
     """Run one configuration on one pair; return its figures and the scored trace."""
-    trace = replay(pair_inputs(data), config, sample_times(data, rate_hz))
+    return pair_figures(data, replay(pair_inputs(data), config, sample_times(data, rate_hz)))
+
+
+def pair_figures(data: PairData, trace: Trace) -> tuple[dict[str, float], RunTrace]:
+    """Score one configuration's trace on one pair: its figures and the scored trace."""
     scored = scored_trace(trace, data.truth_ns, data.truth)
     figures = score_pair(scored, data.sighting_ns)
     figures.update(used=trace.updates, rejected=trace.rejected,
@@ -135,8 +139,14 @@ def run_report(dataset: Dataset, configs: Mapping[str, EstimatorConfig],
     done = 0
     for a, b in pairs:
         data = pair(dataset, a, b)
-        for label, cfg in configs.items():
-            figures, tr = evaluate_pair(data, cfg)
+        labels = list(configs)
+        # every configuration of the pair side by side (replay_many: one bank where they
+        # prepare the inputs alike)
+        pair_traces = replay_many(pair_inputs(data), [configs[k] for k in labels],
+                                  sample_times(data, SAMPLE_HZ))
+        for label, trace in zip(labels, pair_traces):
+            assert trace is not None
+            figures, tr = pair_figures(data, trace)
             rows[label][(a, b)] = figures
             traces[label][(a, b)] = tr
             done += 1
