@@ -224,7 +224,14 @@ class BagReader:
             self._reader.open()
         except Exception as err:  # rosbags raises its own ReaderError and others
             raise BagError(f'{self.path}: cannot read bag: {err}') from err
-        self.store = typestore()
+        self._store: Any = None
+
+    @property
+    def store(self) -> Any:
+        """Return the rosbags type store, built at first use (it takes most of a second)."""
+        if self._store is None:
+            self._store = typestore()
+        return self._store
 
     def __enter__(self) -> BagReader:
         """Enter the context."""
