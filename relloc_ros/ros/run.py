@@ -31,6 +31,7 @@ from rclpy.executors import (Executor, ExternalShutdownException, MultiThreadedE
                              SingleThreadedExecutor)
 from rclpy.node import Node
 from relloc_ros.ros.params import ParameterError
+from relloc_ros.ros.transport import apply_fastdds_profile
 
 N = TypeVar('N', bound=Node)
 
@@ -76,8 +77,11 @@ def run_node(name: str, make: Callable[[], N], args: list[str] | None = None,
     """Run a node until Ctrl-C/SIGTERM (or until ``done(node)``); return the exit code.
 
     A ParameterError while building the node (or a bad RELLOC_EXECUTOR) prints
-    ``name: message`` on stderr and gives exit code 1, with no traceback.
+    ``name: message`` on stderr and gives exit code 1, with no traceback. Under Fast DDS the
+    node's endpoints listen on UDP only, so that a node restarted after a crash is heard again
+    (relloc_ros.ros.transport).
     """
+    apply_fastdds_profile()
     rclpy.init(args=args)
     node = None
     executor = None

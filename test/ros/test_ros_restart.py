@@ -6,15 +6,16 @@ again with the same parameters while the run goes on. The new process must be ma
 topic of the estimator (new endpoints in the graph), converge again within a bounded time, and
 after a crash a following run (test_ros_end_to_end's) must be as accurate as ever.
 
-Fast DDS files: a participant holds an flock on the lock file of its segment and of each of its
-ports in /dev/shm while it lives, and removes them when it exits cleanly. Killed, it leaves them
-unlocked: zombies. The test finds the process's files from its locks before the kill
-(ros_processes.fastdds_lock_files), follows what becomes of them (observed: a port is taken over
-by the next participant given the same port number, here often the restarted estimator; the
-segment and the other ports were removed by Fast DDS in the live peers, within about 2 s or
-when the dead participant's lease ran out, 20 s; with no peer alive the segment stays), and
-removes whatever is still a zombie at the end, whatever the outcome (as ``fastdds shm clean``
-would, but only this process's files).
+Fast DDS files: a participant holds an flock on the lock file of its segment (and of each
+shared-memory port it listens on) in /dev/shm while it lives, and removes them when it exits
+cleanly. Killed, it leaves them unlocked: zombies. The nodes listen on UDP only
+(relloc_ros.ros.transport: a peer could otherwise go on writing into the dead process's port,
+unheard by the restarted node, which is what failed here once), so the estimator holds the
+lock of its segment only. The test finds the process's files from its locks before the kill
+(ros_processes.fastdds_lock_files), follows what becomes of them (the segment is removed by
+Fast DDS in the live peers, within about 2 s or when the dead participant's lease ran out,
+20 s; with no peer alive it stays), and removes whatever is still a zombie at the end,
+whatever the outcome (as ``fastdds shm clean`` would, but only this process's files).
 """
 from __future__ import annotations
 
