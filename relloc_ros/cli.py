@@ -202,7 +202,9 @@ def cmd_eval(args: argparse.Namespace) -> int:
         try:
             result = evaluate(bag, configs, args.estimate_topic, keep_traces=bool(args.plot))
         except RellocError as err:
-            print(f'relloc eval: error: {bag}: {err}', file=sys.stderr)
+            text = str(err)  # (a bag's errors name the bag already)
+            print(f'relloc eval: error: {text if text.startswith(bag) else f"{bag}: {text}"}',
+                  file=sys.stderr)
             failed += 1
             continue
         traces = result.pop('traces', None)

@@ -299,3 +299,22 @@ def test_record_sim_writes_a_bag_eval_reads(tmp_path, capsys):
     assert cli.main(['eval', str(out), '--json']) == 0
     result = json.loads(capsys.readouterr().out)
     assert 90 <= result['iekf']['updates'] <= 100
+
+
+def test_eval_takes_several_bags_in_one_process(default_result, tmp_path):
+    """One JSON object per bag and line; a bag that cannot be read is reported, the rest run."""
+    non_permanent = ROOT / 'bags' / 'non_permanent'
+    proc = relloc('eval', PERMANENT, tmp_path / 'missing', non_permanent, '--json')
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stdout.strip().splitlines()
+    assert len(lines) == 2
+    first, second = (json.loads(line) for line in lines)
+    assert first['bag'] == str(PERMANENT) and second['bag'] == str(non_permanent)
+    for label in ('iekf', 'ekf'):  # each bag scored as when it is evaluated alone
+        assert first[label] == default_result[label]
+    assert second['iekf']['position_rmse_m'] != first['iekf']['position_rmse_m']
+    assert proc.stderr.count('relloc eval: error:') == 1
+    assert f'{tmp_path / "missing"}: no such bag' in proc.stderr
+    table = relloc('eval', PERMANENT, non_permanent)
+    assert table.returncode == 0, table.stderr
+    assert table.stdout.count('relloc eval ') == 2
