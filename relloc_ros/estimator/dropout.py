@@ -14,8 +14,10 @@ Model
     same input Jacobian G = df/du as the odometry noise. The first sample after the gap ends
     the dropout; the covariance then shrinks with the next sightings.
 
-A prediction step that contains a t_k is cut there; :func:`substeps` gives the pieces, for one
-step (the live estimator) or many (the vectorized replay), so both compute the same numbers.
+A prediction step that contains a t_k is cut there. The engine cuts it compiled
+(filters.kernels.predict_through_dropouts, through estimator.engine.predict_span);
+:func:`substeps` gives the same pieces in numpy for many steps at once, the reference the
+engine's tests hold it to.
 """
 from __future__ import annotations
 
