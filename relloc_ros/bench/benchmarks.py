@@ -552,9 +552,13 @@ def write_long_bag(path: Path, messages: int, seed: int = 0) -> int:
     Returns:
         The number of messages written.
     """
+    return write_sim_seconds(path, max(2.0, round(messages / _SIM_BAG_RATE)), seed)
+
+
+def write_sim_seconds(path: Path, duration: float, seed: int = 0) -> int:
+    """Write a simulated bag of ``duration`` seconds (permanent trajectory); return its count."""
     from relloc_ros.dataio.bags import write_sim_bag
     from relloc_ros.sim import SimConfig, simulate, VelocitySchedule
-    duration = max(2.0, round(messages / _SIM_BAG_RATE))
     sim = simulate(VelocitySchedule.permanent(), SimConfig(duration_s=duration),
                    np.random.default_rng(seed))
     return write_sim_bag(path, sim)
@@ -934,8 +938,6 @@ def bench_startup(smoke: bool, workdir: Path) -> list[Row]:
     with its publishers, on a domain of its own.
     """
     from relloc_ros.bench import nodeload
-    from relloc_ros.dataio.bags import write_sim_bag
-    from relloc_ros.sim import SimConfig, simulate, VelocitySchedule
     runs = 2 if smoke else 7
     relloc = [sys.executable, '-m', 'relloc_ros.cli']
     rows = []
@@ -945,9 +947,7 @@ def bench_startup(smoke: bool, workdir: Path) -> list[Row]:
         note=f'median of {runs} processes; ' + ', '.join(f'{s:.3f}' for s in help_s)))
     duration = 30.0 if smoke else 300.0
     bag = workdir / 'startup_bag'
-    sim = simulate(VelocitySchedule.by_name('permanent', duration), SimConfig(duration_s=duration),
-                   np.random.default_rng(3))
-    messages = write_sim_bag(bag, sim)
+    messages = write_sim_seconds(bag, duration, seed=3)
     eval_s = _process_seconds([*relloc, 'eval', str(bag)], max(runs // 2, 1) + 1)
     rows.append(Row('startup', f'relloc eval, {duration:g} s bag ({messages} messages, both '
                     'filters)', float(np.median(eval_s)), 's',

@@ -56,10 +56,9 @@ import math
 import numpy as np
 import numpy.typing as npt
 from relloc_ros.core.compiled import jit
-from relloc_ros.core.config import (EstimatorConfig, FilterKind, MeasurementModel,
-                                    ProcessNoiseMode, RangeBearingForm)
+from relloc_ros.core.config import EstimatorConfig, FilterKind, RangeBearingForm
 from relloc_ros.estimator import validation
-from relloc_ros.filters import kernels
+from relloc_ros.filters import kalman, kernels
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -102,12 +101,8 @@ OUTCOME_COUNTERS: dict[int, tuple[str, ...]] = {
 ODOMETRY_INPUT = -1
 
 _KINDS = {FilterKind.IEKF: kernels.IEKF_KIND, FilterKind.EKF: kernels.EKF_KIND}
-_MODES = {ProcessNoiseMode.FIXED: kernels.FIXED, ProcessNoiseMode.ODOMETRY: kernels.ODOMETRY,
-          ProcessNoiseMode.AUTO: kernels.AUTO}
-#: kernels' model code of each measurement model.
-MODEL_CODES = {MeasurementModel.POSITION: kernels.POSITION,
-               MeasurementModel.RANGE_BEARING: kernels.RANGE_BEARING,
-               MeasurementModel.RECIPROCAL: kernels.RECIPROCAL}
+#: kernels' model code of each measurement model (the filters').
+MODEL_CODES = kalman.MODEL_CODES
 
 
 def settings(config: EstimatorConfig) -> tuple[FloatArray, IntArray]:
@@ -128,7 +123,7 @@ def settings(config: EstimatorConfig) -> tuple[FloatArray, IntArray]:
     ip = np.zeros(SETTING_INTS, dtype=np.int64)
     ip[I_KIND] = _KINDS[config.filter]
     ip[I_DIRECT] = int(config.range_bearing_form is RangeBearingForm.DIRECT)
-    ip[I_MODE] = _MODES[config.process_noise_mode]
+    ip[I_MODE] = kalman.MODE_CODES[config.process_noise_mode]
     ip[I_REINIT] = config.reinit_after_gated
     ip[I_FROM_SIGHTING] = int(config.init_from_first_sighting)
     ip[I_TIMEOUT] = int(round(config.sensor_timeout * 1e9))

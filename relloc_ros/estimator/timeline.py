@@ -59,10 +59,8 @@ from typing import cast
 
 import numpy as np
 import numpy.typing as npt
-from relloc_ros.core import models
 from relloc_ros.core.config import EstimatorConfig, FilterKind, MeasurementModel
 from relloc_ros.estimator import engine, validation
-from relloc_ros.estimator.engine import DEFAULT_ODOM_PERIOD, PERIOD_SMOOTHING  # noqa: F401
 from relloc_ros.filters.ekf import EKF
 from relloc_ros.filters.iekf import IEKF
 from relloc_ros.filters.kalman import RelativeFilter, UpdateResult
@@ -117,26 +115,6 @@ class Estimate:
 def make_filter(config: EstimatorConfig) -> RelativeFilter:
     """Build the filter the config names ('iekf' or 'ekf')."""
     return IEKF(config) if config.filter is FilterKind.IEKF else EKF(config)
-
-
-def initial_estimate(config: EstimatorConfig, model: MeasurementModel, z: FloatArray,
-                     heading: float | None = None,
-                     noise: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
-    """Return the start (x0 (4,), P0 (4, 4), local frame) from a first sighting z.
-
-    Position from the sighting (covariance R, or J R J^T for range-bearing; noise, when given,
-    replaces the config's R), heading ``heading`` (default ``initial_state[3]``) with variance
-    ``init_heading_variance``, uncorrelated (engine.first_estimate).
-    """
-    if noise is None:
-        noise = (config.position_noise_matrix() if model is MeasurementModel.POSITION
-                 else config.range_bearing_noise_matrix())
-    fp, _ = engine.settings(config)
-    theta = config.initial_state[models.ITHETA] if heading is None else heading
-    x0, p0 = np.empty(4), np.empty((4, 4))
-    engine.first_estimate(fp, engine.MODEL_CODES[model], np.asarray(z, dtype=np.float64),
-                          np.asarray(noise, dtype=np.float64), float(theta), x0, p0)
-    return x0, p0
 
 
 class FilterView:
@@ -210,10 +188,9 @@ class RelativeEstimator:
                        MeasurementModel.RANGE_BEARING: config.range_bearing_noise_matrix(),
                        MeasurementModel.RECIPROCAL: config.range_bearing_noise_matrix()}
         self._scale = tuple(config.odometry_scale)
-        self._scaled = self._scale != (1.0, 1.0)
         self._odometry_delay_ns = int(round(config.odometry_delay * 1e9))
-        self._timeout_ns = int(round(config.sensor_timeout * 1e9))
-        self._nu, self._s = np.empty(3), np.empty((3, 3))
+        # whether engine.calibrated_odometry changes anything (at the defaults it is skipped)
+        self._calibrate_odometry = self._scale != (1.0, 1.0) or self._odometry_delay_ns != 0
         self.counters: Counter[str] = Counter()
         self.reset()
 
@@ -241,13 +218,12 @@ class RelativeEstimator:
     @property
     def started(self) -> bool:
         """Whether the filter has been initialized (an estimate exists)."""
-        return bool(self._is[engine.STARTED])
+        return self._bank.started(0)
 
     @property
     def time_ns(self) -> int | None:
         """Stamp of the current estimate, None before the start."""
-        t = int(self._is[engine.TIME])
-        return None if t == engine.NONE else t
+        return self._bank.time_ns(0)
 
     @property
     def pending(self) -> int:
@@ -320,12 +296,11 @@ class RelativeEstimator:
             reason = validation.ODOMETRY_REASONS[code]
             self.counters[reason] += 1
             return reason
-        stamp = int(stamp_ns) + self._odometry_delay_ns
-        if self._scaled:
-            var_ = _NO_VARIANCE.copy() if var is None else var
-            stamp = engine.calibrated_odometry(int(stamp_ns), tw, var_, self._scale[0],
-                                               self._scale[1], self._odometry_delay_ns)
-            var = None if var is None else var_
+        stamp = int(stamp_ns)
+        if self._calibrate_odometry:
+            stamp = engine.calibrated_odometry(stamp, tw, _NO_VARIANCE.copy() if var is None
+                                               else var, self._scale[0], self._scale[1],
+                                               self._odometry_delay_ns)
         self._push(stamp, _ODOM, (robot, tw, var, stamp))
         return None
 
@@ -367,9 +342,8 @@ class RelativeEstimator:
             stamp, seq, kind, payload = heapq.heappop(events)
             now = self.time_ns
             late = now is not None and stamp < now
-            if late and self._rewind(stamp, seq):
+            if late and self._rewind(stamp, seq):  # (the state rows restored in place)
                 heapq.heappush(events, (stamp, seq, kind, payload))
-                fs, is_ = self._fs, self._is
                 continue
             if late and kind == _ODOM:
                 # Too old to replay: its twist holds from the filter's time. It goes back into
@@ -415,8 +389,8 @@ class RelativeEstimator:
         self._count(code)
         result = None
         if code in (engine.ACCEPTED, engine.GATED, engine.REINITIALIZED):
-            accepted = code == engine.ACCEPTED
-            result = UpdateResult(accepted, nu, s, float(nis), k if accepted else np.zeros((4, 3)))
+            # (kernels.update writes K only when it accepts: zeros otherwise)
+            result = UpdateResult(code == engine.ACCEPTED, nu, s, float(nis), k)
         return SightingOutcome(stamp, _STATUS[code], result, model)
 
     # --- history: late inputs are applied at their stamp and the later ones replayed ---

@@ -50,14 +50,15 @@ FloatArray = npt.NDArray[np.float64]
 #: Passed for a density that is absent (writable: numba dispatches read-only arrays slower;
 #: the kernels never write it).
 _ZERO8 = np.zeros(8)
-_MODE_CODES = {ProcessNoiseMode.FIXED: kernels.FIXED, ProcessNoiseMode.ODOMETRY: kernels.ODOMETRY,
-               ProcessNoiseMode.AUTO: kernels.AUTO}
+#: The kernels' code of each process-noise mode and of each measurement model.
+MODE_CODES = {ProcessNoiseMode.FIXED: kernels.FIXED, ProcessNoiseMode.ODOMETRY: kernels.ODOMETRY,
+              ProcessNoiseMode.AUTO: kernels.AUTO}
 #: (dt, u, q, q_floor, mode, density, has_density, dropout, has_dropout) of the kernels.
 _KernelRows = tuple[FloatArray, FloatArray, FloatArray, FloatArray, int, FloatArray, bool,
                     FloatArray, bool]
-_MODEL_CODES = {MeasurementModel.POSITION: kernels.POSITION,
-                MeasurementModel.RANGE_BEARING: kernels.RANGE_BEARING,
-                MeasurementModel.RECIPROCAL: kernels.RECIPROCAL}
+MODEL_CODES = {MeasurementModel.POSITION: kernels.POSITION,
+               MeasurementModel.RANGE_BEARING: kernels.RANGE_BEARING,
+               MeasurementModel.RECIPROCAL: kernels.RECIPROCAL}
 
 
 class UpdateResult(NamedTuple):
@@ -100,7 +101,7 @@ class RelativeFilter(abc.ABC):
         self._r_range_bearing = config.range_bearing_noise_matrix()
         self._gate = config.gate_threshold
         self._mode = config.process_noise_mode
-        self._mode_code = _MODE_CODES[config.process_noise_mode]
+        self._mode_code = MODE_CODES[config.process_noise_mode]
         self._x = np.array(config.initial_state, dtype=np.float64)
         self._x[models.ITHETA] = wrap_angle(float(self._x[models.ITHETA]))
         self._p = np.zeros((4, 4))
@@ -193,7 +194,7 @@ class RelativeFilter(abc.ABC):
             MeasurementError: the model is undefined at the estimate (target overhead).
         """
         nu, h, n = np.empty(3), np.empty((3, 4)), np.empty((3, 3))
-        if not kernels.linearize(self._KIND, self._x, _MODEL_CODES[model], self._direct,
+        if not kernels.linearize(self._KIND, self._x, MODEL_CODES[model], self._direct,
                                  np.asarray(z, dtype=np.float64),
                                  np.asarray(noise, dtype=np.float64), nu, h, n):
             raise MeasurementError('range-bearing undefined at the estimate (target overhead)')
@@ -221,7 +222,7 @@ class RelativeFilter(abc.ABC):
                      else self._r_range_bearing)
         # (1)-(5) in filters.kernels.update; x and P change only when accepted
         nu, sm, k = np.empty(3), np.empty((3, 3)), np.zeros((4, 3))
-        outcome, nis = kernels.update(self._KIND, self._x, self._p, _MODEL_CODES[model],
+        outcome, nis = kernels.update(self._KIND, self._x, self._p, MODEL_CODES[model],
                                       self._direct, z, np.asarray(noise, dtype=np.float64),
                                       self._gate, nu, sm, k)
         if outcome == kernels.NON_FINITE:

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from relloc_ros.core import models
 from relloc_ros.core.config import EstimatorConfig, MeasurementModel
-from relloc_ros.estimator.timeline import (DEFAULT_ODOM_PERIOD, RelativeEstimator, Robot,
-                                           SightingStatus)
+from relloc_ros.estimator.engine import DEFAULT_ODOM_PERIOD
+from relloc_ros.estimator.timeline import RelativeEstimator, Robot, SightingStatus
 from relloc_ros.filters.iekf import IEKF
 
 MS = 1_000_000
