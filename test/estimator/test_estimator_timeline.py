@@ -201,15 +201,23 @@ def test_any_delays_within_the_history_give_the_in_order_result(
     in_order = RelativeEstimator(cfg)
     _feed_run(in_order, list(range(len(events))), events, 0, T0 + 2_500 * MS)
     delayed = RelativeEstimator(cfg)
+    inverted = []  # whether the history ever held inputs taken out of order (before the start)
 
     def bookkept(est: RelativeEstimator) -> None:
         assert est._inversions == _history_inversions(est)
+        inverted.append(est._inversions > 0)
     _feed_by_arrival(delayed, events, [e[1] + int(d) for e, d in zip(events, pattern)],
                      bookkept)
     delayed.advance(T0 + 2_500 * MS)
     a, b = in_order.estimate(), delayed.estimate()
     assert a is not None and b is not None and a.stamp_ns == b.stamp_ns
-    if not first_sighting or delayed._inversions == 0 and delayed.counters['initialized'] == 1:
+    # Inputs taken out of order before the start are not replayed (there is no time to replay
+    # from): odometry among them gives another running period, a sighting another start. The
+    # history's count of them drops as they are pruned, so it is followed during the run: with
+    # delays [0 x 6, 9 ms, 0 x 5] and seed 1467928 the end count was 0, but up to two inputs had
+    # been held out of order before the start, and the heading differed by 4e-8 rad (the same
+    # with the code before the engine).
+    if not first_sighting or not any(inverted) and delayed.counters['initialized'] == 1:
         # (started from a sighting taken after later odometry, the start differs: checked
         # only for its bookkeeping)
         np.testing.assert_allclose(b.state, a.state, atol=1e-9)
