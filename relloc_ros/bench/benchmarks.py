@@ -670,7 +670,7 @@ def scaling_inputs(duration_s: float, seed: int = 0) -> list[tuple[int, Any, int
     from relloc_ros.estimator.timeline import Robot
     from relloc_ros.eval.replay import ODOMETRY
     from relloc_ros.sim import SimConfig, simulate, VelocitySchedule
-    from relloc_ros.studies.montecarlo import sim_inputs
+    from relloc_ros.eval.replay import sim_inputs
     sim = simulate(VelocitySchedule.permanent(), SimConfig(duration_s=duration_s),
                    np.random.default_rng(seed))
     ev = sim_inputs(sim, MeasurementModel.RANGE_BEARING)

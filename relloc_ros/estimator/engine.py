@@ -499,12 +499,29 @@ def calibrate_rows(stamps: IntArray, values: FloatArray, variances: FloatArray,
 
 
 @jit
+def _log_step(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, time: IntArray,
+              held: FloatArray, onset: IntArray) -> None:
+    """Write what :func:`run` logs after an input: time, held twists and density, onset."""
+    time[0] = is_[TIME]
+    held[:8] = fs[U:U + 8]
+    held[8:] = fs[DENSITY:DENSITY + 8]
+    on0, on1 = dropout_onset(fp, ip, is_, 0), dropout_onset(fp, ip, is_, 1)
+    if on0 == NONE:
+        onset[0] = on1
+    elif on1 == NONE:
+        onset[0] = on0
+    else:
+        onset[0] = min(on0, on1)
+
+
+@jit
 def run(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamps: IntArray,
         kinds: IntArray, robots: Int8Array, own: npt.NDArray[np.bool_], values: FloatArray,
         variances: FloatArray, has_variance: npt.NDArray[np.bool_], noise: FloatArray,
         noise_of: IntArray, prefix: IntArray, sample_ns: IntArray, out_stamp: IntArray,
         out_x: FloatArray, out_p: FloatArray, outcome: Int8Array, out_nis: FloatArray,
-        out_gain: FloatArray) -> None:
+        out_gain: FloatArray, log_time: IntArray, log_held: FloatArray,
+        log_onset: IntArray) -> None:
     """Run N inputs in order through each of F filters, with an estimate at each of S samples.
 
     Every filter sees the same inputs (stamps, kinds, robots); their values may differ per
@@ -534,8 +551,17 @@ def run(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamps: Int
         outcome: (F, N) written: each input's outcome.
         out_nis: (F, N) each sighting's NIS where an update was computed (else NaN).
         out_gain: (F, N, 4, 3) the gain of each accepted sighting (the rest left as it is).
+        log_time: the steps taken, logged when the second axis of the three logs is N (else
+            (F, 0, ...): nothing is logged). (F, N) the filter's time after input i (NONE
+            before the start). Input i predicts from log_time[i - 1] to log_time[i] with what
+            was held after input i - 1, cut where that onset falls before log_time[i].
+        log_held: (F, N, 16) after input i, the twists held from then on and their noise
+            density (the state row's u and density).
+        log_onset: (F, N) after input i, the earlier of the robots' dropout onsets
+            (:func:`dropout_onset`), NONE when neither is set.
     """
     shared = values.shape[0] == 1
+    logged = log_time.shape[1] == stamps.shape[0]
     nu, s, k = np.empty(3), np.empty((3, 3)), np.zeros((4, 3))
     for f in range(fp.shape[0]):
         v = 0 if shared else f
@@ -556,6 +582,9 @@ def run(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamps: Int
                     out_nis[f, i] = nis
                     if code == ACCEPTED:
                         out_gain[f, i] = k
+                if logged:
+                    _log_step(fpf, ipf, fsf, isf, log_time[f, i:i + 1], log_held[f, i],
+                              log_onset[f, i:i + 1])
                 i += 1
             out_stamp[f, j] = estimate_at(fpf, ipf, fsf, isf, sample_ns[j], out_x[f, j],
                                           out_p[f, j])
@@ -596,4 +625,5 @@ def warm_up(offline: bool = True) -> None:
         np.eye(3)[None], np.full(n, -1, dtype=np.int64), np.arange(1, m + 1, dtype=np.int64),
         stamps.copy(), np.empty((1, m), dtype=np.int64), np.empty((1, m, 4)),
         np.empty((1, m, 4, 4)), np.empty((1, n), dtype=np.int8), np.empty((1, n)),
-        np.empty((1, n, 4, 3)))
+        np.empty((1, n, 4, 3)), np.empty((1, n), dtype=np.int64), np.empty((1, n, 16)),
+        np.empty((1, n), dtype=np.int64))

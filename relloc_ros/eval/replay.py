@@ -21,6 +21,7 @@ import numpy.typing as npt
 from relloc_ros.core.config import EstimatorConfig, MeasurementModel
 from relloc_ros.estimator.timeline import RelativeEstimator, Robot, SightingStatus
 from relloc_ros.eval import metrics
+from relloc_ros.sim import OdomSeries, SimResult
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -252,6 +253,28 @@ def merge_inputs(parts: list[tuple[IntArray, int, int, IntArray, FloatArray, Flo
                        values[order], variances[order], model)
 
 
+def sim_inputs(sim: SimResult, model: MeasurementModel) -> InputEvents:
+    """Return a simulated run's inputs: both robots' odometry and the sightings of one model.
+
+    Each input arrives at its stamp.
+    """
+    lo, to = sim.local_odom, sim.target_odom
+    nan4 = np.full((1, 4), np.nan)
+
+    def variances(odom: OdomSeries) -> FloatArray:
+        known = np.any(odom.variance > 0.0)
+        return np.repeat(odom.variance.reshape(1, 4) if known else nan4, odom.stamps_ns.size, 0)
+
+    z = sim.position if model is MeasurementModel.POSITION else sim.range_bearing
+    m = sim.sighting_stamps_ns.size
+    return merge_inputs([
+        (lo.stamps_ns, ODOMETRY, int(Robot.LOCAL), lo.stamps_ns, lo.twist, variances(lo)),
+        (to.stamps_ns, ODOMETRY, int(Robot.TARGET), to.stamps_ns, to.twist, variances(to)),
+        (sim.sighting_stamps_ns, SIGHTING, -1, sim.sighting_stamps_ns, z,
+         np.repeat(nan4, m, 0)),
+    ], model)
+
+
 #: The fields of a configuration that decide how the inputs are prepared for the engine
 #: (validation, calibration, which sightings count) and whether the fast path applies;
 #: configurations equal in them run side by side in one bank (:func:`replay_many`).
@@ -386,7 +409,6 @@ def replay_many(events: InputEvents, configs: list[EstimatorConfig], sample_ns: 
     engine, one filter each; a configuration the fast path does not apply to runs step by
     step (:func:`replay_stepwise`), or gives None with ``fast_only``.
     """
-    from relloc_ros.estimator import engine
     out: list[Trace | None] = [None] * len(configs)
     groups: dict[tuple[object, ...], list[int]] = {}
     for k, cfg in enumerate(configs):
@@ -397,22 +419,73 @@ def replay_many(events: InputEvents, configs: list[EstimatorConfig], sample_ns: 
             for k in members:
                 out[k] = None if fast_only else replay_stepwise(events, configs[k], sample_ns)
             continue
-        bank = engine.Bank.of([configs[k] for k in members])
-        f, n, s = bank.size, prep.stamps.size, sample_ns.size
-        out_stamp = np.empty((f, s), dtype=np.int64)
-        out_x, out_p = np.empty((f, s, 4)), np.empty((f, s, 4, 4))
-        outcome = np.empty((f, n), dtype=np.int8)
-        out_nis, out_gain = np.empty((f, n)), np.empty((f, n, 4, 3))
-        engine.run(bank.fp, bank.ip, bank.fs, bank.is_, prep.stamps, prep.kinds, prep.robots,
-                   prep.own, prep.values, prep.variances, prep.has_variance, prep.noise,
-                   prep.noise_of, prep.prefix,
-                   np.require(sample_ns, np.int64, ['C_CONTIGUOUS', 'WRITEABLE']), out_stamp,
-                   out_x, out_p, outcome, out_nis, out_gain)
-        m = int(prep.prefix[-1]) if prep.prefix.size else 0
+        ran = _run_bank(prep, [configs[k] for k in members], sample_ns, logged=False)
         for row, k in enumerate(members):
-            out[k] = _trace(prep, m, out_stamp[row], out_x[row], out_p[row], outcome[row],
-                            out_nis[row], out_gain[row])
+            out[k] = _trace(prep, ran.processed, ran.out_stamp[row], ran.out_x[row],
+                            ran.out_p[row], ran.outcome[row], ran.out_nis[row],
+                            ran.out_gain[row])
     return out
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class EngineRun:
+    """What engine.run wrote for a bank of F filters over prepared inputs (engine.run's args).
+
+    Attributes:
+        prepared: the inputs, in processing order.
+        processed: how many of them were processed (those before the last sample).
+        start_ns: (F,) each filter's start stamp, engine.NONE where it has not started.
+        out_stamp, out_x, out_p: the estimates at the samples; outcome, out_nis, out_gain:
+            per input; log_time, log_held, log_onset: the steps taken (empty unless logged).
+    """
+
+    prepared: _Prepared
+    processed: int
+    start_ns: IntArray
+    out_stamp: IntArray
+    out_x: FloatArray
+    out_p: FloatArray
+    outcome: npt.NDArray[np.int8]
+    out_nis: FloatArray
+    out_gain: FloatArray
+    log_time: IntArray
+    log_held: FloatArray
+    log_onset: IntArray
+
+
+def _run_bank(prep: _Prepared, configs: list[EstimatorConfig], sample_ns: IntArray,
+              logged: bool) -> EngineRun:
+    """Run prepared inputs through one bank of the engine, a filter per config."""
+    from relloc_ros.estimator import engine
+    bank = engine.Bank.of(configs)
+    f, n, s = bank.size, prep.stamps.size, sample_ns.size
+    out_stamp = np.empty((f, s), dtype=np.int64)
+    out_x, out_p = np.empty((f, s, 4)), np.empty((f, s, 4, 4))
+    outcome = np.empty((f, n), dtype=np.int8)
+    out_nis, out_gain = np.empty((f, n)), np.empty((f, n, 4, 3))
+    nl = n if logged else 0
+    log_time, log_onset = np.empty((f, nl), dtype=np.int64), np.empty((f, nl), dtype=np.int64)
+    log_held = np.empty((f, nl, 16))
+    engine.run(bank.fp, bank.ip, bank.fs, bank.is_, prep.stamps, prep.kinds, prep.robots,
+               prep.own, prep.values, prep.variances, prep.has_variance, prep.noise,
+               prep.noise_of, prep.prefix,
+               np.require(sample_ns, np.int64, ['C_CONTIGUOUS', 'WRITEABLE']), out_stamp,
+               out_x, out_p, outcome, out_nis, out_gain, log_time, log_held, log_onset)
+    start = np.where(bank.is_[:, engine.STARTED] != 0, bank.is_[:, engine.START], engine.NONE)
+    return EngineRun(prep, int(prep.prefix[-1]) if prep.prefix.size else 0, start, out_stamp,
+                     out_x, out_p, outcome, out_nis, out_gain, log_time, log_held, log_onset)
+
+
+def run_logged(events: InputEvents, config: EstimatorConfig,
+               sample_ns: IntArray) -> EngineRun | None:
+    """Run one configuration through the engine as :func:`replay_fast` does, logging its steps.
+
+    What the estimator did, step by step (engine.run's log): the batch Monte Carlo path
+    (studies.batch_mc) takes its time line from this. None where :func:`replay_fast` does not
+    apply.
+    """
+    prep = _prepare(events, config, sample_ns)
+    return None if prep is None else _run_bank(prep, [config], sample_ns, logged=True)
 
 
 def _trace(prep: _Prepared, m: int, out_stamp: IntArray, out_x: FloatArray, out_p: FloatArray,

@@ -7,8 +7,8 @@ twists; they differ in their starts and sightings. This module computes the same
 summary for all N runs together (filters.batch.BatchFilter), equal to the per-run path to rounding
 (test/studies/test_studies_batch_mc.py checks 1e-9):
 
-    (1) timeline: the estimator's prediction steps (between consecutive distinct input stamps,
-        the twists held at each step's start) from the filter's start to the last sample,
+    (1) timeline: the prediction steps the estimator takes on one run (estimator.engine.run's
+        step log: from the filter's start to the last sample, each with the twists held),
         grouped into segments that end at the updates; one for all runs (:func:`timeline`)
     (2) composites of every segment's steps, all segments at once, the filter's own noise
         included (BatchFilter.composites; zero-length padding steps change nothing)
@@ -25,8 +25,9 @@ summary for all N runs together (filters.batch.BatchFilter), equal to the per-ru
 It declines (:class:`BatchUnsupported`, the caller falls back to the per-run path) whatever it
 does not reproduce: runs whose odometry differs, twist noise densities in the process noise
 (mode odometry, or auto with twist variances), reciprocal sightings, gating with
-reinit_after_gated, inputs the estimator refuses, odometry dropouts, an overflowing queue,
-samples between inputs, sightings where the model is undefined. Gating alone is batched (a
+reinit_after_gated, calibrated range-bearing sightings, inputs the estimator refuses,
+odometry dropouts, an overflowing queue, samples between inputs, sightings where the model is
+undefined. Gating alone is batched (a
 rejected run keeps its estimate).
 """
 from __future__ import annotations
@@ -40,14 +41,15 @@ import numpy as np
 import numpy.typing as npt
 from relloc_ros.core.config import EstimatorConfig, MeasurementModel, ProcessNoiseMode
 from relloc_ros.core.errors import MeasurementError, RellocError
-from relloc_ros.estimator import validation
-from relloc_ros.eval import metrics
+from relloc_ros.estimator import engine, validation
+from relloc_ros.eval import metrics, replay
 from relloc_ros.eval.replay import RunTrace
+from relloc_ros.filters import kalman
 from relloc_ros.filters.batch import (BatchFilter, BatchUpdate, Composite,
                                       converted_position_rows, quadratic_inverse4,
                                       start_frame_covariances, start_frame_sample_errors,
                                       start_frame_states)
-from relloc_ros.sim import OdomSeries, SimResult
+from relloc_ros.sim import SimResult
 from relloc_ros.studies.summary import (CONVERGED_HEADING_RAD, CONVERGED_POSITION_M,
                                         FilterSummary, FINAL_WINDOW_S, start_state)
 
@@ -105,21 +107,13 @@ def config_decline(config: EstimatorConfig) -> str | None:
     return None
 
 
-def _held_rows(stamps_ns: IntArray, at_ns: IntArray) -> IndexArray:
-    """Index of the last sample stamped at or before each time, -1 before the first."""
-    return np.asarray(np.searchsorted(stamps_ns, at_ns, side='right') - 1, dtype=np.intp)
-
-
-def _noise_positive(odom: OdomSeries, fallback: tuple[float, ...],
-                    gain: tuple[float, ...]) -> BoolArray:
-    """Per sample: whether its twist noise density (estimator._set_twist) has a positive entry."""
-    var = odom.variance if np.any(odom.variance > 0.0) else np.asarray(fallback)
-    moving = np.any(np.asarray(gain)[None, :] * np.abs(odom.twist) > 0.0, axis=1)
-    return np.asarray(moving | bool(np.any(var > 0.0)))
-
-
 def timeline(sim: SimResult, config: EstimatorConfig) -> Timeline:
-    """Build the shared timeline from one run (its stamps and odometry are every run's).
+    """Take the shared timeline from the estimator's run over one run (every run's stamps).
+
+    The engine runs the reference run as the fast replay does (eval.replay.run_logged: the
+    estimator's own validation, calibration, start, odometry hold, dropout onsets and noise
+    density), logging each step it takes; the timeline is those steps, grouped into segments
+    at the sightings it updates with. What the batch cannot reproduce from them is declined.
 
     Raises:
         BatchUnsupported: the configuration or the inputs need the per-run path (module
@@ -128,77 +122,74 @@ def timeline(sim: SimResult, config: EstimatorConfig) -> Timeline:
     reason = config_decline(config)
     if reason is not None:
         raise BatchUnsupported(reason)
-    lo, to = sim.local_odom, sim.target_odom
-    for name, odom in (('local', lo), ('target', to)):
-        given = np.any(odom.variance > 0.0)
-        var = np.repeat((odom.variance if given else np.full(4, np.nan))[None, :],
-                        odom.stamps_ns.size, 0)
-        codes = validation.odometry_rejections(odom.stamps_ns, odom.twist, var, config)
-        if np.any(codes):
-            raise BatchUnsupported(f'the estimator refuses some {name} odometry '
-                                   f'({validation.ODOMETRY_REASONS[int(codes.max())]})')
+    if any(config.range_correction) or any(config.range_noise_model):
+        raise BatchUnsupported('calibrated range-bearing sightings (range_correction, '
+                               'range_noise_model: a covariance per sighting) are not batched')
     sight_ns = np.asarray(sim.sighting_stamps_ns, dtype=np.int64)
     if np.any(np.diff(sight_ns) <= 0):
         raise BatchUnsupported('sightings must have distinct, ascending stamps')
     truth_ns = np.asarray(sim.truth_stamps_ns, dtype=np.int64)
-    last = int(truth_ns[-1])
-    # the filter's start: the first sighting, or the first input
-    if config.init_from_first_sighting:
-        if sight_ns.size == 0 or sight_ns[0] > last:
-            raise BatchUnsupported('no sighting to start from')
-        start, start_sighting = int(sight_ns[0]), 0
-        updates = np.flatnonzero((sight_ns > start) & (sight_ns <= last))
-    else:
-        firsts = [int(s[0]) for s in (lo.stamps_ns, to.stamps_ns, sight_ns) if s.size]
-        start, start_sighting = min(firsts), -1
-        updates = np.flatnonzero(sight_ns <= last)
+    ran = replay.run_logged(replay.sim_inputs(sim, config.measurement_model), config, truth_ns)
+    if ran is None:
+        raise BatchUnsupported('the estimator would need its history or overflow its queue '
+                               '(more inputs between two samples than queue_limit)')
+    prep, m = ran.prepared, ran.processed
+    if prep.refused:
+        raise BatchUnsupported('the estimator refuses some inputs ('
+                               + ', '.join(sorted(prep.refused)) + ')')
+    done = ran.outcome[0, :m]
+    allowed = (engine.OK, engine.ACCEPTED, engine.GATED, engine.INITIALIZED)
+    odd = sorted(set(np.unique(done).tolist()) - set(allowed))
+    if odd:
+        names = sorted({c for code in odd for c in engine.OUTCOME_COUNTERS.get(code, ('?',))})
+        raise BatchUnsupported(f'inputs the batch does not reproduce ({", ".join(names)})')
+    start = int(ran.start_ns[0])
+    if start == engine.NONE:
+        raise BatchUnsupported('no sighting to start from')
+    sighting = prep.kinds[:m] != engine.ODOMETRY_INPUT
+    ordinal = np.cumsum(sighting) - 1  # each input's sighting number (sim's order)
+    initialized = np.flatnonzero(done == engine.INITIALIZED)
+    start_sighting = int(ordinal[initialized[0]]) if initialized.size else -1
+    updated = sighting & ((done == engine.ACCEPTED) | (done == engine.GATED))
+    updates = np.asarray(ordinal[updated], dtype=np.intp)
     update_ns = sight_ns[updates]
-    # every input is handed over by the first sample at or after its stamp: the queue
-    inputs = np.sort(np.concatenate([lo.stamps_ns, to.stamps_ns, sight_ns]))
-    pending = np.diff(np.searchsorted(inputs, truth_ns, side='right'), prepend=0)
-    if np.any(pending > config.queue_limit):
-        raise BatchUnsupported('more inputs between two samples than queue_limit')
-    # the steps: between consecutive distinct input stamps from the start to the last sample
-    tau = np.unique(inputs)
-    tau = tau[(tau >= start) & (tau <= last)]
-    a, b = tau[:-1], tau[1:]
-    keep = truth_ns >= start
-    sample_ns, sample_index = truth_ns[keep], np.flatnonzero(keep)
-    where = np.searchsorted(tau, sample_ns)
-    if np.any(where >= tau.size) or np.any(tau[np.minimum(where, tau.size - 1)] != sample_ns):
-        raise BatchUnsupported('a sample stamp between inputs (an estimate_at step) is not '
-                               'batched')
-    # the twists held over each step, the dropout onsets (estimator.dropout) and the noise mode
-    timeout_ns = int(round(config.sensor_timeout * 1e9))
-    u = np.zeros((a.size, 8))
-    positive = np.ones(a.size, dtype=bool)
-    for k, (odom, fallback, gain) in enumerate((
-            (lo, config.local_twist_variance, config.local_twist_noise_gain),
-            (to, config.target_twist_variance, config.target_twist_noise_gain))):
-        rows = _held_rows(odom.stamps_ns, a)
-        seen = rows >= 0
-        u[seen, 4 * k:4 * k + 4] = odom.twist[rows[seen]]
-        ref = np.where(seen, odom.stamps_ns[np.maximum(rows, 0)], start)
-        if np.any(b > ref + timeout_ns):
-            raise BatchUnsupported('an odometry dropout (a robot silent for sensor_timeout) '
-                                   'is not batched')
-        positive &= seen & _noise_positive(odom, fallback, gain)[np.maximum(rows, 0)]
-    if config.process_noise_mode is ProcessNoiseMode.AUTO and np.any(positive):
+    # the steps the engine took: input i predicted from the time after input i - 1 to the
+    # time after it, with what was held after input i - 1
+    time, held, onset = ran.log_time[0, :m], ran.log_held[0, :m], ran.log_onset[0, :m]
+    step = np.flatnonzero((time[:-1] != engine.NONE) & (time[1:] > time[:-1]))
+    a, b = time[step], time[step + 1]
+    if np.any((onset[step] != engine.NONE) & (onset[step] < b)):
+        raise BatchUnsupported('an odometry dropout (a robot silent for sensor_timeout) '
+                               'is not batched')
+    u = held[step, :8]
+    if config.process_noise_mode is not ProcessNoiseMode.FIXED and any(
+            kalman.uses_odometry_noise(config.process_noise_mode, d)
+            for d in np.unique(held[step, 8:], axis=0)):
         raise BatchUnsupported('process_noise_mode auto with twist noise densities is not '
                                'batched')
+    tau = np.concatenate([[start], b])
+    # the samples: after the inputs up to each, at the filter's time (not predicted past it)
+    sampled = ran.out_stamp[0] != engine.NONE
+    sample_index = np.flatnonzero(sampled)
+    sample_ns = truth_ns[sample_index]
+    at = prep.prefix[sample_index] - 1
+    if np.any(time[at] != sample_ns):
+        raise BatchUnsupported('a sample stamp between inputs (an estimate_at step) is not '
+                               'batched')
+    where = np.searchsorted(tau, sample_ns)
     # the segments: a step belongs to the segment of the updates at or before its start
-    m = update_ns.size
+    n_updates = update_ns.size
     seg = np.searchsorted(update_ns, a, side='right')
     seg_start = np.searchsorted(tau, np.concatenate([[start], update_ns]))
     rank = np.arange(a.size) - seg_start[seg]
     width = int(rank.max()) + 1 if rank.size else 0
-    dt = np.zeros((m + 1, width + 1))
-    grid_u = np.zeros((m + 1, width + 1, 8))
+    dt = np.zeros((n_updates + 1, width + 1))
+    grid_u = np.zeros((n_updates + 1, width + 1, 8))
     dt[seg, rank + 1] = (b - a) * 1e-9
     grid_u[seg, rank + 1] = u
     sample_segment = np.searchsorted(update_ns, sample_ns, side='right')
-    return Timeline(start, start_sighting, np.asarray(updates, dtype=np.intp), update_ns, dt,
-                    grid_u, sample_ns, np.asarray(sample_index, dtype=np.intp),
+    return Timeline(start, start_sighting, updates, update_ns, dt, grid_u, sample_ns,
+                    np.asarray(sample_index, dtype=np.intp),
                     np.asarray(sample_segment, dtype=np.intp),
                     np.asarray(where - seg_start[sample_segment], dtype=np.intp))
 

@@ -11,14 +11,11 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 import dataclasses
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from relloc_ros.core.config import EstimatorConfig, MeasurementModel
-from relloc_ros.estimator.timeline import Robot
-from relloc_ros.eval.replay import (InputEvents, merge_inputs, ODOMETRY, replay, RunTrace,
-                                    SIGHTING)
+from relloc_ros.core.config import EstimatorConfig
+from relloc_ros.eval.replay import replay, RunTrace, sim_inputs
 from relloc_ros.sim import SimConfig, SimResult, simulate, simulate_runs, VelocitySchedule
 from relloc_ros.studies import batch_mc
 from relloc_ros.studies.summary import FilterSummary, INIT_MODES, start_state, summarize
@@ -28,25 +25,6 @@ IntArray = npt.NDArray[np.int64]
 
 #: Runs simulated together (sim.simulate_runs), a few at a time to keep the arrays small.
 SIM_CHUNK = 32
-
-
-def sim_inputs(sim: SimResult, model: MeasurementModel) -> InputEvents:
-    """Both robots' odometry and the sightings of one model, arriving at their stamps."""
-    lo, to = sim.local_odom, sim.target_odom
-    nan4 = np.full((1, 4), np.nan)
-
-    def variances(odom: Any) -> FloatArray:
-        known = np.any(odom.variance > 0.0)
-        return np.repeat(odom.variance.reshape(1, 4) if known else nan4, odom.stamps_ns.size, 0)
-
-    z = sim.position if model is MeasurementModel.POSITION else sim.range_bearing
-    m = sim.sighting_stamps_ns.size
-    return merge_inputs([
-        (lo.stamps_ns, ODOMETRY, int(Robot.LOCAL), lo.stamps_ns, lo.twist, variances(lo)),
-        (to.stamps_ns, ODOMETRY, int(Robot.TARGET), to.stamps_ns, to.twist, variances(to)),
-        (sim.sighting_stamps_ns, SIGHTING, -1, sim.sighting_stamps_ns, z,
-         np.repeat(nan4, m, 0)),
-    ], model)
 
 
 def run_filter(sim: SimResult, config: EstimatorConfig) -> RunTrace:

@@ -25,6 +25,7 @@ from relloc_ros.core.config import EstimatorConfig, MeasurementModel
 from relloc_ros.core.errors import MeasurementError
 from relloc_ros.estimator import dropout, engine
 from relloc_ros.estimator.timeline import make_filter
+from relloc_ros.filters import kernels
 
 FloatArray = npt.NDArray[np.float64]
 ODO, OWN, RECIPROCAL = 0, 1, 2
@@ -220,15 +221,18 @@ def engine_run(config: EstimatorConfig, inp: dict[str, Any]) -> dict[str, Any]:
     outcome, nis = np.empty((1, n), dtype=np.int8), np.empty((1, n))
     gains = np.zeros((1, n, 4, 3))
     stamps = inp['stamps'].copy()
+    log_time, log_onset = np.empty((1, n), dtype=np.int64), np.empty((1, n), dtype=np.int64)
+    log_held = np.empty((1, n, 16))
     engine.run(bank.fp, bank.ip, bank.fs, bank.is_, stamps, kinds, inp['robots'],
                inp['kinds'] == OWN, inp['values'][None].copy(), inp['variances'][None].copy(),
                inp['has_variance'].copy(), np.eye(3)[None], np.full(n, -1, dtype=np.int64),
                np.arange(1, n + 1, dtype=np.int64), stamps.copy(), out_stamp, out_x, out_p,
-               outcome, nis, gains)
+               outcome, nis, gains, log_time, log_held, log_onset)
     none = out_stamp[0] == engine.NONE
     out_x[0, none], out_p[0, none] = np.nan, np.nan
     return {'xs': out_x[0], 'ps': out_p[0], 'outcome': outcome[0], 'nis': nis[0],
-            'gains': gains[0]}
+            'gains': gains[0], 'log_time': log_time[0], 'log_held': log_held[0],
+            'log_onset': log_onset[0]}
 
 
 def assert_same(a: dict[str, Any], b: dict[str, Any]) -> None:
@@ -284,6 +288,44 @@ def test_engine_through_a_dropout(name: str, mode: str) -> None:
     assert np.trace(fast['ps'][340]) > np.trace(quiet['ps'][340]) + 1e-3
 
 
+@pytest.mark.parametrize('name', ['iekf', 'ekf'])
+def test_the_step_log_is_what_the_engine_did(name: str) -> None:
+    """Each logged step, predicted again from the state before it, gives the state after it.
+
+    Between two odometry inputs the engine only predicts: from the logged time before to the
+    logged time after, with the logged held twists (a wrong time, twist or order would not
+    reproduce the state). The onset is each robot's last stamp plus sensor_timeout.
+    """
+    cfg = EstimatorConfig(filter=name, sensor_timeout=0.1, init_from_first_sighting=False,
+                          dropout_twist_variance=(0.3, 0.1, 0.0, 0.2))
+    inp = make_inputs(cfg.measurement_model, seed=7, gap=(150, 350))
+    fast = engine_run(cfg, inp)
+    time, held, onset = fast['log_time'], fast['log_held'], fast['log_onset']
+    assert np.all(time == inp['stamps'])  # started at the first input, no late ones
+    odo = inp['kinds'] == ODO
+    q = np.diag(cfg.process_noise)
+    kind = int(engine.Bank.of([cfg]).ip[0, engine.I_KIND])
+    checked = 0
+    for i in np.flatnonzero(odo[1:] & odo[:-1]) + 1:
+        dt = (time[i] - time[i - 1]) * 1e-9
+        if dt <= 0.0 or onset[i - 1] < time[i]:
+            continue
+        x = fast['xs'][i - 1].copy()
+        kernels.predict(kind, x, np.eye(4),
+                        held[i - 1, :8].copy(), dt, q, q, kernels.FIXED, held[i - 1, 8:].copy(),
+                        True, np.zeros(8), False)
+        np.testing.assert_allclose(x, fast['xs'][i], atol=1e-12, rtol=0)
+        checked += 1
+    assert checked > 100
+    last = np.full(2, engine.NONE)
+    for i in range(inp['stamps'].size):
+        if odo[i]:
+            last[inp['robots'][i]] = max(last[inp['robots'][i]], inp['stamps'][i])
+        refs = [t if t != engine.NONE else time[0] for t in last]
+        assert onset[i] == min(refs) + int(round(cfg.sensor_timeout * 1e9))
+    assert np.any(onset[:-1] < time[1:])  # the gap: robot 1's dropout
+
+
 def test_engine_marks_an_undefined_sighting_invalid() -> None:
     """Range-bearing with the estimate overhead: INVALID, the filter untouched."""
     cfg = EstimatorConfig(filter='ekf', init_from_first_sighting=False,
@@ -315,7 +357,8 @@ def test_a_bank_steps_filters_side_by_side() -> None:
                inp['kinds'] == OWN, inp['values'][None].copy(), inp['variances'][None].copy(),
                inp['has_variance'].copy(), np.eye(3)[None], np.full(n, -1, dtype=np.int64),
                np.arange(1, n + 1, dtype=np.int64), inp['stamps'].copy(), out_stamp, out_x,
-               out_p, outcome, nis, gains)
+               out_p, outcome, nis, gains, np.empty((2, 0), dtype=np.int64),
+               np.empty((2, 0, 16)), np.empty((2, 0), dtype=np.int64))
     for f in range(2):
         ok = out_stamp[f] != engine.NONE
         np.testing.assert_array_equal(outcome[f], alone[f]['outcome'])

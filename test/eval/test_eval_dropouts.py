@@ -12,8 +12,8 @@ import numpy.typing as npt
 import pytest
 from relloc_ros.core.config import EstimatorConfig
 from relloc_ros.eval.replay import InputEvents, ODOMETRY, replay, RunTrace, scored_trace, SIGHTING
+from relloc_ros.eval.replay import sim_inputs
 from relloc_ros.sim import SimConfig, simulate, VelocitySchedule
-from relloc_ros.studies.montecarlo import sim_inputs
 
 #: chi-square 99.9% quantile, 4 dof: no sample's NEES may exceed it while inputs are missing.
 CHI2_4_999 = 18.47

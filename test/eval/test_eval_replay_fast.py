@@ -11,8 +11,8 @@ import pytest
 from relloc_ros.core.config import EstimatorConfig, MeasurementModel
 from relloc_ros.estimator.timeline import make_filter
 from relloc_ros.eval.replay import InputEvents, replay_fast, replay_stepwise, Trace
+from relloc_ros.eval.replay import sim_inputs
 from relloc_ros.sim import SimConfig, simulate, VelocitySchedule
-from relloc_ros.studies.montecarlo import sim_inputs
 
 IntArray = npt.NDArray[np.int64]
 MRCLAM6 = Path(__file__).resolve().parents[3] / 'shared' / 'data' / 'mrclam' / 'MRCLAM_Dataset6'

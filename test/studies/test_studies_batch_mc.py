@@ -93,6 +93,35 @@ def test_gated_sightings_are_batched() -> None:
     assert_same_study(batch, per_run)
 
 
+def test_calibrated_odometry_is_batched_as_the_estimator_calibrates_it() -> None:
+    """odometry_scale: the batch takes the twists as the estimator scales them."""
+    filters = _filters('range_bearing', odometry_scale=(1.05, 0.97))
+    batch, per_run = _both(filters, VelocitySchedule.non_permanent(3.0),
+                           SimConfig(duration_s=3.0), 3, 'truth')
+    assert_same_study(batch, per_run)
+    plain, _ = _both(_filters('range_bearing'), VelocitySchedule.non_permanent(3.0),
+                     SimConfig(duration_s=3.0), 3, 'truth')
+    assert batch.summaries[0].as_dict() != plain.summaries[0].as_dict()
+
+
+def test_calibrated_range_bearing_sightings_and_delayed_odometry_decline() -> None:
+    """Decline range_correction, range_noise_model and odometry_delay.
+
+    The first two give each sighting its own covariance; odometry_delay moves the odometry off
+    the truth stamps (samples between inputs).
+    """
+    for extra, why in (({'range_correction': (0.02, 1.01)}, 'calibrated range-bearing'),
+                       ({'range_noise_model': (0.0, 0.01)}, 'calibrated range-bearing'),
+                       ({'odometry_delay': 0.013}, 'between inputs')):
+        filters = [('iekf', _config('iekf', 'range_bearing', **extra))]
+        study = run_study(filters, VelocitySchedule.permanent(), SimConfig(duration_s=2.0), 2,
+                          'truth', seed=3)
+        assert why in study.fallbacks['iekf']
+        reference = run_study(filters, VelocitySchedule.permanent(), SimConfig(duration_s=2.0),
+                              2, 'truth', seed=3, batch=False)
+        assert_same_summary(study.summaries[0], reference.summaries[0])
+
+
 def test_the_iekf_covariance_is_shared_only_where_it_is_the_same_in_every_run() -> None:
     """One covariance for all runs: the IEKF, position noise isotropic in x-y, no gate."""
     sims = [simulate(VelocitySchedule.permanent(), SimConfig(duration_s=2.0),
