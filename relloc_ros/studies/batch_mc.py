@@ -45,8 +45,7 @@ from relloc_ros.estimator import engine, validation
 from relloc_ros.eval import metrics, replay
 from relloc_ros.eval.replay import RunTrace
 from relloc_ros.filters import kalman
-from relloc_ros.filters.batch import (BatchFilter, BatchUpdate, Composite,
-                                      converted_position_rows, quadratic_inverse4,
+from relloc_ros.filters.batch import (BatchFilter, BatchUpdate, Composite, quadratic_inverse4,
                                       start_frame_covariances, start_frame_sample_errors,
                                       start_frame_states)
 from relloc_ros.sim import SimResult
@@ -294,18 +293,25 @@ def _differs(ref: SimResult, sim: SimResult) -> str | None:
 
 def initial_estimates(config: EstimatorConfig, model: MeasurementModel,
                       z: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Vectorized estimator.initial_estimate: starts (N, 4), (N, 4, 4) from first sightings z."""
+    """Return each run's first estimate (engine.first_estimate) from its first sighting.
+
+    Args:
+        config: the filter's configuration.
+        model: the sightings' model.
+        z: (N, 3) each run's first sighting.
+
+    Returns:
+        (N, 4) states and (N, 4, 4) local-frame covariances.
+    """
+    fp, _ = engine.settings(config)
+    code = engine.MODEL_CODES[model]
+    noise = np.ascontiguousarray(engine.own_noise(fp, code))
+    heading = config.initial_state[3]
     n = z.shape[0]
-    if model is MeasurementModel.POSITION:
-        p, r = z, np.broadcast_to(config.position_noise_matrix(), (n, 3, 3))
-    else:
-        p, r = converted_position_rows(z, config.range_bearing_noise_matrix())
-    x0 = np.empty((n, 4))
-    x0[:, :3] = p
-    x0[:, 3] = config.initial_state[3]
-    p0 = np.zeros((n, 4, 4))
-    p0[:, :3, :3] = r
-    p0[:, 3, 3] = config.init_heading_variance
+    x0, p0 = np.empty((n, 4)), np.empty((n, 4, 4))
+    zs = np.ascontiguousarray(z, dtype=np.float64)
+    for r in range(n):
+        engine.first_estimate(fp, code, zs[r], noise, heading, x0[r], p0[r])
     return x0, p0
 
 
