@@ -23,10 +23,17 @@ FloatArray = npt.NDArray[np.float64]
 
 
 class FilterKind(str, Enum):
-    """Which filter runs: the invariant EKF (paper section III) or the EKF (section II-B)."""
+    """Which filter runs.
+
+    IEKF: the invariant EKF (paper section III). EKF: the EKF (section II-B).
+    IEKF_SCHEDULED: the paper's low-cost observer (section V): the IEKF until its gain is
+    within schedule_threshold of the tabulated steady-state gain (gain_table), then the
+    tabulated gain and covariance (filters.scheduled).
+    """
 
     IEKF = 'iekf'
     EKF = 'ekf'
+    IEKF_SCHEDULED = 'iekf_scheduled'
 
 
 class MeasurementModel(str, Enum):
@@ -122,6 +129,8 @@ class EstimatorConfig:
     frame_id_policy: FrameIdPolicy = FrameIdPolicy.WARN
     future_tolerance: float = 0.5
     publish_on_sighting: bool = False
+    gain_table: str = ''
+    schedule_threshold: float = 0.05
 
     def __post_init__(self) -> None:
         """Coerce and validate every field; raise ConfigError naming the first bad one."""
@@ -179,6 +188,13 @@ class EstimatorConfig:
                _choice('frame_id_policy', self.frame_id_policy, FrameIdPolicy))
         coerce(self, 'future_tolerance',
                _number('future_tolerance', self.future_tolerance, non_negative=True))
+        if not isinstance(self.gain_table, str):
+            raise ConfigError(f'gain_table: expected a path (string), got {self.gain_table!r}')
+        coerce(self, 'schedule_threshold',
+               _number('schedule_threshold', self.schedule_threshold, positive=True))
+        if self.schedule_threshold > 1.0:
+            raise ConfigError('schedule_threshold: must be in (0, 1], got '
+                              f'{self.schedule_threshold}')
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -266,8 +282,11 @@ class FieldDoc:
 
 #: Meaning of every EstimatorConfig field, keyed by field (= ROS parameter) name.
 FIELD_DOCS: dict[str, FieldDoc] = {
-    'filter': FieldDoc('Filter: the invariant EKF (paper section III) or the EKF (II-B).',
-                       constraints="'iekf' or 'ekf'"),
+    'filter': FieldDoc(
+        'Filter: the invariant EKF (paper section III), the EKF (II-B), or the scheduled-gain '
+        'observer (iekf_scheduled: the IEKF, then gains and covariance looked up in '
+        'gain_table once the gain has converged).',
+        constraints="'iekf', 'ekf' or 'iekf_scheduled'"),
     'measurement_model': FieldDoc(
         'Relative sensor: range/azimuth/elevation on topic range_bearing, or a relative '
         'position on topic relative_position.', constraints="'range_bearing' or 'position'"),
@@ -381,6 +400,12 @@ FIELD_DOCS: dict[str, FieldDoc] = {
         'Node only: also estimate and publish as each local sighting arrives (the estimate '
         'at the node clock), besides every tick: the lowest latency from a sighting to an '
         'estimate, at the cost of an output rate of frequency plus the sighting rate.'),
+    'gain_table': FieldDoc(
+        'filter iekf_scheduled: the table of steady-state gains (JSON, written by relloc '
+        'gains --out); refused when its noise or sensor differs from this configuration.'),
+    'schedule_threshold': FieldDoc(
+        'filter iekf_scheduled: switch to the table once the IEKF gain is within this '
+        'fraction (Frobenius norm) of the tabulated one.', (1e-6, 1.0), '> 0 and <= 1'),
 }
 
 # (name, length, non-negative, strictly positive)

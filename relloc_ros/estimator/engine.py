@@ -58,7 +58,7 @@ import numpy.typing as npt
 from relloc_ros.core.compiled import jit
 from relloc_ros.core.config import EstimatorConfig, FilterKind, RangeBearingForm
 from relloc_ros.estimator import validation
-from relloc_ros.filters import kalman, kernels
+from relloc_ros.filters import kalman, kernels, scheduled
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -72,19 +72,21 @@ PERIOD_SMOOTHING = 0.05
 NONE = np.iinfo(np.int64).min
 
 # --- the state row: floats --------------------------------------------------------------------
-X, P, GAIN, U, VAR, DENSITY, PERIOD = 0, 4, 20, 32, 40, 48, 56
-STATE_FLOATS = 58
+X, P, GAIN, U, VAR, DENSITY, PERIOD, SIGHT_PERIOD, WHERE = 0, 4, 20, 32, 40, 48, 56, 58, 59
+STATE_FLOATS = 64
 # --- the state row: integers ------------------------------------------------------------------
-TIME, START, LAST_ODOM, STARTED, GATED_RUN, SEEN_PERIOD = 0, 1, 2, 4, 5, 6
-STATE_INTS = 8
-# --- the settings row: floats -----------------------------------------------------------------
+(TIME, START, LAST_ODOM, STARTED, GATED_RUN, SEEN_PERIOD, SCHEDULED, LAST_SIGHT,
+ SEEN_SIGHT) = 0, 1, 2, 4, 5, 6, 8, 9, 10
+STATE_INTS = 11
+# --- the settings row: floats (then, for the scheduled observer, its table) -------------------
 (F_Q, F_Q_FLOOR, F_FALLBACK, F_NOISE_GAIN, F_DROPOUT, F_R_POSITION, F_R_RANGE_BEARING, F_GATE,
- F_INITIAL_STATE, F_INITIAL_COVARIANCE, F_HEADING_VARIANCE) = (0, 16, 32, 40, 48, 52, 61, 70, 71,
-                                                               75, 79)
-SETTING_FLOATS = 80
+ F_INITIAL_STATE, F_INITIAL_COVARIANCE, F_HEADING_VARIANCE, F_THRESHOLD) = (
+    0, 16, 32, 40, 48, 52, 61, 70, 71, 75, 79, 80)
+SETTING_FLOATS = 81
+F_TABLE = SETTING_FLOATS
 # --- the settings row: integers ---------------------------------------------------------------
-I_KIND, I_DIRECT, I_MODE, I_REINIT, I_FROM_SIGHTING, I_TIMEOUT = 0, 1, 2, 3, 4, 5
-SETTING_INTS = 6
+I_KIND, I_DIRECT, I_MODE, I_REINIT, I_FROM_SIGHTING, I_TIMEOUT, I_SCHEDULE = 0, 1, 2, 3, 4, 5, 6
+SETTING_INTS = 7
 
 #: Robots, as estimator.timeline.Robot numbers them.
 LOCAL, TARGET = 0, 1
@@ -100,14 +102,26 @@ OUTCOME_COUNTERS: dict[int, tuple[str, ...]] = {
 #: Input kinds of :func:`run`: odometry, or a sighting of a kernels model code (POSITION, ...).
 ODOMETRY_INPUT = -1
 
-_KINDS = {FilterKind.IEKF: kernels.IEKF_KIND, FilterKind.EKF: kernels.EKF_KIND}
+_KINDS = {FilterKind.IEKF: kernels.IEKF_KIND, FilterKind.EKF: kernels.EKF_KIND,
+          FilterKind.IEKF_SCHEDULED: kernels.IEKF_KIND}
 #: kernels' model code of each measurement model (the filters').
 MODEL_CODES = kalman.MODEL_CODES
 
 
 def settings(config: EstimatorConfig) -> tuple[FloatArray, IntArray]:
-    """Return a filter's settings rows (fp (SETTING_FLOATS,), ip (SETTING_INTS,)) from config."""
-    fp = np.zeros(SETTING_FLOATS)
+    """Return a filter's settings rows (fp, ip (SETTING_INTS,)) from config.
+
+    fp has SETTING_FLOATS floats, followed for filter iekf_scheduled by its gain table
+    (filters.scheduled.GainTable.flat, from F_TABLE on).
+
+    Raises:
+        ConfigError: iekf_scheduled without a gain table that matches config.
+    """
+    table = scheduled.table_for(config).flat() if scheduled.is_scheduled(config) else \
+        np.zeros(0)
+    fp = np.zeros(SETTING_FLOATS + table.size)
+    fp[F_TABLE:] = table
+    fp[F_THRESHOLD] = config.schedule_threshold
     fp[F_Q:F_Q + 16] = np.diag(config.process_noise).ravel()
     fp[F_Q_FLOOR:F_Q_FLOOR + 16] = np.diag(config.process_noise_floor).ravel()
     fp[F_FALLBACK:F_FALLBACK + 8] = config.local_twist_variance + config.target_twist_variance
@@ -127,6 +141,7 @@ def settings(config: EstimatorConfig) -> tuple[FloatArray, IntArray]:
     ip[I_REINIT] = config.reinit_after_gated
     ip[I_FROM_SIGHTING] = int(config.init_from_first_sighting)
     ip[I_TIMEOUT] = int(round(config.sensor_timeout * 1e9))
+    ip[I_SCHEDULE] = int(scheduled.is_scheduled(config))
     return fp, ip
 
 
@@ -148,9 +163,16 @@ class Bank:
 
     @classmethod
     def of(cls, configs: Sequence[EstimatorConfig]) -> Bank:
-        """Return a bank of one filter per config, each waiting for data (:meth:`reset`)."""
+        """Return a bank of one filter per config, each waiting for data (:meth:`reset`).
+
+        The settings rows are as long as the longest (a gain table), the others zero-padded.
+        """
         rows = [settings(c) for c in configs]
-        bank = cls(np.array([r[0] for r in rows]).reshape(len(rows), SETTING_FLOATS),
+        width = max([SETTING_FLOATS] + [r[0].size for r in rows])
+        fp = np.zeros((len(rows), width))
+        for f, r in enumerate(rows):
+            fp[f, :r[0].size] = r[0]
+        bank = cls(fp,
                    np.array([r[1] for r in rows], dtype=np.int64).reshape(len(rows),
                                                                           SETTING_INTS),
                    np.zeros((len(rows), STATE_FLOATS)),
@@ -196,6 +218,14 @@ class Bank:
         """Tell whether filter f is running: whether an estimate exists."""
         return bool(self.is_[f, STARTED])
 
+    def scheduled(self, f: int) -> bool:
+        """Tell whether filter f (iekf_scheduled) runs on its table's gains now."""
+        return bool(self.is_[f, SCHEDULED])
+
+    def sighting_period(self, f: int) -> float | None:
+        """Return filter f's running mean sighting period (s), None before two sightings."""
+        return float(self.fs[f, SIGHT_PERIOD]) if self.is_[f, SEEN_SIGHT] else None
+
 
 # --- the rules, compiled ----------------------------------------------------------------------
 
@@ -226,7 +256,7 @@ def reset_state(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray) -> 
     set_estimate(ip[I_KIND], fs, x0, p0)
     fs[PERIOD] = fs[PERIOD + 1] = DEFAULT_ODOM_PERIOD
     is_[:] = 0
-    is_[TIME] = is_[START] = is_[LAST_ODOM] = is_[LAST_ODOM + 1] = NONE
+    is_[TIME] = is_[START] = is_[LAST_ODOM] = is_[LAST_ODOM + 1] = is_[LAST_SIGHT] = NONE
 
 
 @jit
@@ -318,8 +348,81 @@ def predict_to(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, t: i
         return
     if t <= is_[TIME]:
         return
-    predict_span(fp, ip, fs, is_, fs[X:X + 4], fs[P:P + 16].reshape((4, 4)), is_[TIME], t)
+    if is_[SCHEDULED] and not _schedule_holds(fp, ip, fs, is_, t):
+        leave_schedule(fp, fs, is_)
+    if is_[SCHEDULED]:
+        kernels.propagate_state(fs[X:X + 4], fs[U:U + 8], (t - is_[TIME]) * 1e-9)
+    else:
+        predict_span(fp, ip, fs, is_, fs[X:X + 4], fs[P:P + 16].reshape((4, 4)), is_[TIME], t)
     is_[TIME] = t
+
+
+# --- the scheduled-gain observer (filters.scheduled; filter iekf_scheduled) -------------------
+
+@jit
+def _running_period(fs: FloatArray, is_: IntArray, at: int, seen: int, spacing: float) -> None:
+    """Take a new spacing (s) into the running mean fs[at] (the first as it is)."""
+    if is_[seen]:
+        fs[at] += PERIOD_SMOOTHING * (spacing - fs[at])
+    else:
+        fs[at] = spacing
+        is_[seen] = 1
+
+
+@jit
+def _schedule_holds(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray,
+                    t: int) -> bool:
+    """Tell whether the tabulated steady state still describes the filter up to t.
+
+    Not past a robot's dropout onset, nor beyond two tabulated sighting periods after the last
+    sighting (sightings missed), nor while the step noise comes from the twists (mode auto).
+    """
+    for robot in range(2):
+        onset = dropout_onset(fp, ip, is_, robot)
+        if onset != NONE and onset < t:
+            return False
+    if (t - is_[LAST_SIGHT]) * 1e-9 > 2.0 * fs[WHERE + 3]:
+        return False
+    return not kernels.odometry_noise_applies(ip[I_MODE], fs[DENSITY:DENSITY + 8])
+
+
+@jit
+def tabulated_covariance(fp: FloatArray, fs: FloatArray, is_: IntArray, t: int,
+                         out: FloatArray) -> bool:
+    """Write the observer's covariance at t (invariant error, (4, 4)) into out.
+
+    ``P(tau) = P+ + (tau / T) (P- - P+)``, tau = t - the last sighting, P+ and P- the table's
+    steady posterior and prior interpolated where the last gain was looked up, T the sighting
+    period there: the steady covariance's growth between sightings, linear in tau (and
+    extrapolated up to 2 T, when the observer gives way to the full filter).
+    """
+    buf = np.empty(32)
+    if not kernels.schedule_lookup(fp[F_TABLE:], fs[WHERE:WHERE + 5], kernels.T_POST, 32, buf):
+        return False
+    frac = (t - is_[LAST_SIGHT]) * 1e-9 / fs[WHERE + 3]
+    for i in range(4):
+        for j in range(4):
+            e = 4 * i + j
+            out[i, j] = buf[e] + frac * (buf[16 + e] - buf[e])
+    return True
+
+
+@jit
+def leave_schedule(fp: FloatArray, fs: FloatArray, is_: IntArray) -> None:
+    """Hand over to the full IEKF at the state's time, from the tabulated covariance there."""
+    tabulated_covariance(fp, fs, is_, is_[TIME], fs[P:P + 16].reshape((4, 4)))
+    is_[SCHEDULED] = 0
+
+
+@jit
+def _lookup_point(fs: FloatArray, model: int, z: FloatArray, where: FloatArray) -> bool:
+    """Write where the table is read for a sighting z: the target's twist, period, range."""
+    if not fs[SIGHT_PERIOD] > 0.0:
+        return False
+    where[0], where[1], where[2] = fs[U + 4], fs[U + 5], fs[U + 7]
+    where[3] = fs[SIGHT_PERIOD]
+    where[4] = z[0] if model == kernels.RANGE_BEARING else 0.0
+    return True
 
 
 @jit
@@ -353,12 +456,7 @@ def odometry(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamp:
         outcome = LATE_ODOMETRY
     last = is_[LAST_ODOM + robot]
     if last != NONE and holds_from > last:
-        spacing = (holds_from - last) * 1e-9
-        if is_[SEEN_PERIOD + robot]:
-            fs[PERIOD + robot] += PERIOD_SMOOTHING * (spacing - fs[PERIOD + robot])
-        else:
-            fs[PERIOD + robot] = spacing
-            is_[SEEN_PERIOD + robot] = 1
+        _running_period(fs, is_, PERIOD + robot, SEEN_PERIOD + robot, (holds_from - last) * 1e-9)
     is_[LAST_ODOM + robot] = holds_from if last == NONE else max(last, holds_from)
     given = False
     if has_variance:
@@ -396,6 +494,30 @@ def first_estimate(fp: FloatArray, model: int, z: FloatArray, noise: FloatArray,
             p0[i, j] = r[i, j]
     x0[3] = heading
     p0[3, 3] = fp[F_HEADING_VARIANCE]
+
+
+@jit
+def _maybe_enter_schedule(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray,
+                          k: FloatArray, where: FloatArray) -> None:
+    """Switch to the table when the IEKF's gain k is within schedule_threshold of its gain.
+
+    ``||K - K_table||_F <= threshold ||K_table||_F`` at the twist, period and range of this
+    sighting, and the steady state holds (:func:`_schedule_holds`).
+    """
+    row = np.empty(12)
+    if not kernels.schedule_lookup(fp[F_TABLE:], where, kernels.T_GAIN, 12, row):
+        return
+    num = den = 0.0
+    for i in range(4):
+        for j in range(3):
+            d = k[i, j] - row[3 * i + j]
+            num += d * d
+            den += row[3 * i + j] * row[3 * i + j]
+    if num > fp[F_THRESHOLD] * fp[F_THRESHOLD] * den:
+        return
+    fs[WHERE:WHERE + 5] = where
+    if _schedule_holds(fp, ip, fs, is_, is_[TIME]):
+        is_[SCHEDULED] = 1
 
 
 @jit
@@ -439,12 +561,36 @@ def sighting(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamp:
     if stamp < is_[TIME]:
         return STALE, math.nan
     predict_to(fp, ip, fs, is_, stamp)
+    schedule = ip[I_SCHEDULE] != 0 and own and model != kernels.RECIPROCAL
+    where = np.empty(5)
+    if schedule:
+        last = is_[LAST_SIGHT]
+        if last != NONE and stamp > last:
+            _running_period(fs, is_, SIGHT_PERIOD, SEEN_SIGHT, (stamp - last) * 1e-9)
+        if is_[SCHEDULED]:
+            # The table's gain, if the twist is in its grid and the sighting not gated; else
+            # the full IEKF takes over from the tabulated covariance and decides.
+            row = np.empty(21)
+            if _lookup_point(fs, model, z, where) and kernels.schedule_lookup(
+                    fp[F_TABLE:], where, kernels.T_GAIN, 21, row):
+                code, nis = kernels.scheduled_update(x, model, z, noise, fp[F_GATE], row, nu)
+                if code == kernels.ACCEPTED:
+                    k[:, :] = row[:12].reshape((4, 3))
+                    fs[GAIN:GAIN + 12] = row[:12]
+                    fs[WHERE:WHERE + 5] = where
+                    is_[LAST_SIGHT] = stamp
+                    is_[GATED_RUN] = 0
+                    return ACCEPTED, nis
+            leave_schedule(fp, fs, is_)
+        is_[LAST_SIGHT] = stamp
     outcome, nis = kernels.update(kind, x, p, model, bool(ip[I_DIRECT]), z, noise,
                                   fp[F_GATE], nu, s, k)
     if outcome == kernels.ACCEPTED:
         fs[GAIN:GAIN + 12] = k.ravel()
         if own:
             is_[GATED_RUN] = 0
+        if schedule and _lookup_point(fs, model, z, where):
+            _maybe_enter_schedule(fp, ip, fs, is_, k, where)
         return ACCEPTED, nis
     if outcome != kernels.GATED:
         return INVALID, math.nan
@@ -457,6 +603,7 @@ def sighting(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamp:
             first_estimate(fp, model, z, noise, x[3], x0, p0)
             set_estimate(kind, fs, x0, p0)
             is_[GATED_RUN] = 0
+            is_[SCHEDULED] = 0
             return REINITIALIZED, nis
     return GATED, nis
 
@@ -473,6 +620,21 @@ def estimate_at(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, t: 
     if not is_[STARTED] or is_[TIME] == NONE:
         return NONE
     x_out[:] = fs[X:X + 4]
+    if is_[SCHEDULED]:
+        # the tabulated covariance; the full prediction from it past what the table describes
+        p = np.empty((4, 4))
+        if t <= is_[TIME]:
+            tabulated_covariance(fp, fs, is_, is_[TIME], p)
+            local_covariance(ip[I_KIND], x_out, p, p_local_out)
+            return int(is_[TIME])
+        if _schedule_holds(fp, ip, fs, is_, t):
+            kernels.propagate_state(x_out, fs[U:U + 8], (t - is_[TIME]) * 1e-9)
+            tabulated_covariance(fp, fs, is_, t, p)
+        else:
+            tabulated_covariance(fp, fs, is_, is_[TIME], p)
+            predict_span(fp, ip, fs, is_, x_out, p, is_[TIME], t)
+        local_covariance(ip[I_KIND], x_out, p, p_local_out)
+        return t
     p = fs[P:P + 16].reshape((4, 4)).copy()
     if t <= is_[TIME]:
         local_covariance(ip[I_KIND], x_out, p, p_local_out)
@@ -521,7 +683,7 @@ def run(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamps: Int
         noise_of: IntArray, prefix: IntArray, sample_ns: IntArray, out_stamp: IntArray,
         out_x: FloatArray, out_p: FloatArray, outcome: Int8Array, out_nis: FloatArray,
         out_gain: FloatArray, log_time: IntArray, log_held: FloatArray,
-        log_onset: IntArray) -> None:
+        log_onset: IntArray, out_mode: Int8Array) -> None:
     """Run N inputs in order through each of F filters, with an estimate at each of S samples.
 
     Every filter sees the same inputs (stamps, kinds, robots); their values may differ per
@@ -559,6 +721,8 @@ def run(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamps: Int
             density (the state row's u and density).
         log_onset: (F, N) after input i, the earlier of the robots' dropout onsets
             (:func:`dropout_onset`), NONE when neither is set.
+        out_mode: (F, S) written: 1 where the filter runs on its table's gains at sample j
+            (iekf_scheduled), else 0.
     """
     shared = values.shape[0] == 1
     logged = log_time.shape[1] == stamps.shape[0]
@@ -588,6 +752,7 @@ def run(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamps: Int
                 i += 1
             out_stamp[f, j] = estimate_at(fpf, ipf, fsf, isf, sample_ns[j], out_x[f, j],
                                           out_p[f, j])
+            out_mode[f, j] = isf[SCHEDULED]
 
 
 def warm_up(offline: bool = True) -> None:
@@ -626,4 +791,4 @@ def warm_up(offline: bool = True) -> None:
         stamps.copy(), np.empty((1, m), dtype=np.int64), np.empty((1, m, 4)),
         np.empty((1, m, 4, 4)), np.empty((1, n), dtype=np.int8), np.empty((1, n)),
         np.empty((1, n, 4, 3)), np.empty((1, n), dtype=np.int64), np.empty((1, n, 16)),
-        np.empty((1, n), dtype=np.int64))
+        np.empty((1, n), dtype=np.int64), np.empty((1, m), dtype=np.int8))

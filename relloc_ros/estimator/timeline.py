@@ -268,6 +268,7 @@ class RelativeEstimator:
         self._history.clear()
         self._inversions = 0
         self._is[engine.GATED_RUN] = 0
+        self._is[engine.SCHEDULED] = 0
         self.counters['set_state'] += 1
 
     def add_odometry(self, robot: Robot, stamp_ns: int, twist: FloatArray,

@@ -436,7 +436,8 @@ class EngineRun:
         processed: how many of them were processed (those before the last sample).
         start_ns: (F,) each filter's start stamp, engine.NONE where it has not started.
         out_stamp, out_x, out_p: the estimates at the samples; outcome, out_nis, out_gain:
-            per input; log_time, log_held, log_onset: the steps taken (empty unless logged).
+            per input; log_time, log_held, log_onset: the steps taken (empty unless logged);
+            out_mode: 1 where a filter ran on its table's gains at a sample (iekf_scheduled).
     """
 
     prepared: _Prepared
@@ -451,6 +452,7 @@ class EngineRun:
     log_time: IntArray
     log_held: FloatArray
     log_onset: IntArray
+    out_mode: npt.NDArray[np.int8]
 
 
 def _run_bank(prep: _Prepared, configs: list[EstimatorConfig], sample_ns: IntArray,
@@ -466,14 +468,17 @@ def _run_bank(prep: _Prepared, configs: list[EstimatorConfig], sample_ns: IntArr
     nl = n if logged else 0
     log_time, log_onset = np.empty((f, nl), dtype=np.int64), np.empty((f, nl), dtype=np.int64)
     log_held = np.empty((f, nl, 16))
+    out_mode = np.empty((f, s), dtype=np.int8)
     engine.run(bank.fp, bank.ip, bank.fs, bank.is_, prep.stamps, prep.kinds, prep.robots,
                prep.own, prep.values, prep.variances, prep.has_variance, prep.noise,
                prep.noise_of, prep.prefix,
                np.require(sample_ns, np.int64, ['C_CONTIGUOUS', 'WRITEABLE']), out_stamp,
-               out_x, out_p, outcome, out_nis, out_gain, log_time, log_held, log_onset)
+               out_x, out_p, outcome, out_nis, out_gain, log_time, log_held, log_onset,
+               out_mode)
     start = np.where(bank.is_[:, engine.STARTED] != 0, bank.is_[:, engine.START], engine.NONE)
     return EngineRun(prep, int(prep.prefix[-1]) if prep.prefix.size else 0, start, out_stamp,
-                     out_x, out_p, outcome, out_nis, out_gain, log_time, log_held, log_onset)
+                     out_x, out_p, outcome, out_nis, out_gain, log_time, log_held, log_onset,
+                     out_mode)
 
 
 def run_logged(events: InputEvents, config: EstimatorConfig,

@@ -118,6 +118,48 @@ def _error_input_jacobian(kind: int, x: FloatArray) -> FloatArray:
 
 
 @jit
+def odometry_noise_applies(mode: int, density: FloatArray) -> bool:
+    """Tell whether a step's process noise comes from the twists' noise density (8,).
+
+    ODOMETRY: always; AUTO: when both robots' blocks have an entry > 0; FIXED: never
+    (kalman.uses_odometry_noise).
+    """
+    if mode == FIXED:
+        return False
+    if mode == ODOMETRY:
+        return True
+    left = right = False
+    for k in range(4):
+        left = left or density[k] > 0.0
+        right = right or density[4 + k] > 0.0
+    return left and right
+
+
+@jit
+def _propagate(x: FloatArray, rdx: float, rdy: float, dlx: float, dly: float, dlz: float,
+               psil: float, diz: float, psii: float) -> None:
+    """Set x to (R(-psi_l) (p + R d_i - d_l), theta + psi_i - psi_l), given R d_i and arcs."""
+    px, py, pz = x[0] + rdx - dlx, x[1] + rdy - dly, x[2] + diz - dlz
+    cl, sl = math.cos(psil), math.sin(psil)
+    x[0] = cl * px + sl * py
+    x[1] = -sl * px + cl * py
+    x[2] = pz
+    x[3] = wrap(x[3] + psii - psil)
+
+
+@jit
+def propagate_state(x: FloatArray, u: FloatArray, dt: float) -> None:
+    """Predict the state alone over dt with u held (models.propagate), in place on x (4,).
+
+    The same arithmetic as :func:`predict`'s step (2); the scheduled observer's prediction.
+    """
+    c, s = math.cos(x[3]), math.sin(x[3])
+    dlx, dly, dlz, psil = arc(u, 0, dt)
+    dix, diy, diz, psii = arc(u, 4, dt)
+    _propagate(x, c * dix - s * diy, s * dix + c * diy, dlx, dly, dlz, psil, diz, psii)
+
+
+@jit
 def predict(kind: int, x: FloatArray, p: FloatArray, u: FloatArray, dt: float, q: FloatArray,
             q_floor: FloatArray, mode: int, density: FloatArray, has_density: bool,
             dropout: FloatArray, has_dropout: bool) -> None:
@@ -141,16 +183,7 @@ def predict(kind: int, x: FloatArray, p: FloatArray, u: FloatArray, dt: float, q
     c, s = math.cos(theta), math.sin(theta)
     dlx, dly, dlz, psil = arc(u, 0, dt)
     dix, diy, diz, psii = arc(u, 4, dt)
-    use_odo = False
-    if has_density and mode != FIXED:
-        if mode == ODOMETRY:
-            use_odo = True
-        else:
-            left = right = False
-            for k in range(4):
-                left = left or density[k] > 0.0
-                right = right or density[4 + k] > 0.0
-            use_odo = left and right
+    use_odo = has_density and odometry_noise_applies(mode, density)
     # (1) the transition: IEKF Phi = [[R(-psi_i), R(-psi_i) S(e3) d_i], [0, 1]];
     #     EKF F = [[R(-psi_l), R(-psi_l) S(e3) R d_i], [0, 1]]
     rdx, rdy = c * dix - s * diy, s * dix + c * diy  # R d_i
@@ -183,12 +216,7 @@ def predict(kind: int, x: FloatArray, p: FloatArray, u: FloatArray, dt: float, q
             for j in range(4):
                 qd[i, j] += mq[i, j] * dt
     # (2) x <- propagate(x, u, dt) = (R(-psi_l) (p + R d_i - d_l), theta + psi_i - psi_l)
-    px, py, pz = x[0] + rdx - dlx, x[1] + rdy - dly, x[2] + diz - dlz
-    cl, sl = math.cos(psil), math.sin(psil)
-    x[0] = cl * px + sl * py
-    x[1] = -sl * px + cl * py
-    x[2] = pz
-    x[3] = wrap(theta + psii - psil)
+    _propagate(x, rdx, rdy, dlx, dly, dlz, psil, diz, psii)
     # (4) P <- Phi P Phi^T + Qd, symmetric
     pp = np.empty((4, 4))
     abat(phi, p, pp)
@@ -341,6 +369,24 @@ def _cholesky_solve(s: FloatArray, rhs: FloatArray) -> bool:
 
 
 @jit
+def correct(kind: int, x: FloatArray, k: FloatArray, nu: FloatArray) -> None:
+    """Apply d = K nu (K (4, 3)) to x: IEKF ``p += R_hat d_p``, EKF ``p += d_p``; theta too."""
+    d = np.empty(4)
+    for a in range(4):
+        d[a] = k[a, 0] * nu[0] + k[a, 1] * nu[1] + k[a, 2] * nu[2]
+    if kind == IEKF_KIND:
+        c_, s_ = math.cos(x[3]), math.sin(x[3])
+        x[0] += c_ * d[0] - s_ * d[1]
+        x[1] += s_ * d[0] + c_ * d[1]
+        x[2] += d[2]
+    else:
+        x[0] += d[0]
+        x[1] += d[1]
+        x[2] += d[2]
+    x[3] = wrap(x[3] + d[3])
+
+
+@jit
 def update(kind: int, x: FloatArray, p: FloatArray, model: int, direct: bool, z: FloatArray,
            noise: FloatArray, gate: float, nu: FloatArray, s: FloatArray,
            k: FloatArray) -> tuple[int, float]:
@@ -387,19 +433,7 @@ def update(kind: int, x: FloatArray, p: FloatArray, model: int, direct: bool, z:
         for b in range(3):
             k[a, b] = sol[b, 1 + a]
     # (4) d = K nu, applied on the estimate
-    d = np.empty(4)
-    for a in range(4):
-        d[a] = k[a, 0] * nu[0] + k[a, 1] * nu[1] + k[a, 2] * nu[2]
-    if kind == IEKF_KIND:
-        c_, s_ = math.cos(x[3]), math.sin(x[3])
-        x[0] += c_ * d[0] - s_ * d[1]
-        x[1] += s_ * d[0] + c_ * d[1]
-        x[2] += d[2]
-    else:
-        x[0] += d[0]
-        x[1] += d[1]
-        x[2] += d[2]
-    x[3] = wrap(x[3] + d[3])
+    correct(kind, x, k, nu)
     # (5) Joseph form (I - K H) P (I - K H)^T + K N K^T, symmetric
     ikh = np.eye(4)
     for a in range(4):
@@ -477,6 +511,120 @@ def predict_through_dropouts(kind: int, x: FloatArray, p: FloatArray, q: FloatAr
             predict(kind, x, p, piece_u, dt, q, q_floor, mode, u_density, True, dens, True)
 
 
+# --- the scheduled-gain observer (filters.scheduled) ---------------------------------------------
+
+#: The table row (filters.scheduled.GainTable.flat): 5 axis lengths, a flag (1: the range axis
+#: is ignored, position tables), each axis' values, then the entries, row-major over the axes
+#: (vx, vy, w, period, range), each gain (4 x 3) | S^-1 (3 x 3) | posterior | prior (4 x 4).
+TABLE_HEAD = 6
+T_GAIN, T_SINV, T_POST, T_PRIOR, TABLE_ENTRY = 0, 12, 21, 37, 53
+#: How far (relative) a single-valued axis' value may be from a twist, period or range.
+SINGLE_AXIS_TOLERANCE = 0.1
+#: How far beyond an axis' ends (relative to its span) a value counts as at the end.
+EDGE_TOLERANCE = 1e-6
+
+
+@jit
+def schedule_lookup(tab: FloatArray, where: FloatArray, first: int, count: int,
+                    out: FloatArray) -> bool:
+    """Interpolate entries [first, first + count) of the table at where (5,), multilinearly.
+
+    where = [vx, vy, w, period, range]. Returns False, out undefined, outside the grid: a
+    value beyond an axis' ends (a single-valued axis: more than SINGLE_AXIS_TOLERANCE from
+    its value, unless it is the ignored range axis; EDGE_TOLERANCE of the span beyond the ends
+    counts as the end), or a corner without a steady state (NaN).
+    GainTable.lookup is the numpy reference.
+    """
+    lo = np.empty(5, dtype=np.int64)
+    t = np.empty(5)
+    n = np.empty(5, dtype=np.int64)
+    off = TABLE_HEAD
+    for a in range(5):
+        na = int(tab[a])
+        n[a] = na
+        v = where[a]
+        a0 = tab[off]
+        lo[a] = 0
+        t[a] = 0.0
+        if na == 1:
+            if not (a == 4 and tab[5] != 0.0) and \
+                    not abs(v - a0) <= SINGLE_AXIS_TOLERANCE * abs(a0):
+                return False
+        else:
+            a1 = tab[off + na - 1]
+            edge = EDGE_TOLERANCE * (a1 - a0)  # (a period of 0.05 s measured 0.0499999...)
+            if not (a0 - edge <= v <= a1 + edge):
+                return False
+            v = min(max(v, a0), a1)
+            left, right = 0, na - 1
+            while right - left > 1:
+                mid = (left + right) // 2
+                if tab[off + mid] <= v:
+                    left = mid
+                else:
+                    right = mid
+            lo[a] = left
+            t[a] = (v - tab[off + left]) / (tab[off + left + 1] - tab[off + left])
+        off += na
+    stride = np.empty(5, dtype=np.int64)
+    st = 1
+    for a in range(4, -1, -1):
+        stride[a] = st
+        st *= n[a]
+    for e in range(count):
+        out[e] = 0.0
+    for c in range(32):
+        weight = 1.0
+        idx = 0
+        for a in range(5):
+            if (c >> a) & 1:
+                if n[a] == 1:
+                    weight = 0.0
+                    break
+                weight *= t[a]
+                idx += (lo[a] + 1) * stride[a]
+            else:
+                weight *= 1.0 - t[a]
+                idx += lo[a] * stride[a]
+        if weight == 0.0:
+            continue
+        base = off + idx * TABLE_ENTRY + first
+        for e in range(count):
+            out[e] += weight * tab[base + e]
+    for e in range(count):
+        if not math.isfinite(out[e]):
+            return False
+    return True
+
+
+@jit
+def scheduled_update(x: FloatArray, model: int, z: FloatArray, noise: FloatArray, gate: float,
+                     row: FloatArray, nu: FloatArray) -> tuple[int, float]:
+    """Fuse one sighting with a tabulated gain, in place on x: (outcome, NIS).
+
+    row (21,): the interpolated gain (4 x 3) and S^-1 (3 x 3) (schedule_lookup from T_GAIN).
+    The innovation is the IEKF's (linearize: position or converted range-bearing); NIS =
+    nu^T S^-1 nu with the tabulated S; GATED leaves x as it is; else x <- x (+) K nu
+    (:func:`correct`). No covariance is touched.
+    """
+    if not (math.isfinite(z[0]) and math.isfinite(z[1]) and math.isfinite(z[2])):
+        return NON_FINITE, math.nan
+    h = np.empty((3, 4))
+    n = np.empty((3, 3))
+    if not linearize(IEKF_KIND, x, model, False, z, noise, nu, h, n):
+        return UNDEFINED, math.nan
+    nis = 0.0
+    for a in range(3):
+        for b in range(3):
+            nis += nu[a] * row[T_SINV + 3 * a + b] * nu[b]
+    if not math.isfinite(nis):
+        return SINGULAR, nis
+    if gate > 0.0 and nis > gate:
+        return GATED, nis
+    correct(IEKF_KIND, x, row[T_GAIN:T_GAIN + 12].reshape((4, 3)), nu)
+    return ACCEPTED, nis
+
+
 def warm_up() -> None:
     """Compile (or load from numba's cache) the kernels for the argument types the filters use.
 
@@ -499,3 +647,10 @@ def warm_up() -> None:
     dt, rows = np.full(2, 0.01), np.zeros((2, 8))
     predict_steps(EKF_KIND, x, p, dt, rows, q, q, FIXED, rows, False, rows, False,
                   np.empty((2, 4)), np.empty((2, 4, 4)))
+    propagate_state(x, u, 0.01)
+    tab = np.zeros(TABLE_HEAD + 5 + TABLE_ENTRY)
+    tab[:5] = 1.0
+    tab[TABLE_HEAD:TABLE_HEAD + 5] = 1.0
+    out = np.empty(TABLE_ENTRY)
+    schedule_lookup(tab, np.ones(5), 0, TABLE_ENTRY, out)
+    scheduled_update(x, POSITION, np.ones(3), np.eye(3), 0.0, out[:21], nu)

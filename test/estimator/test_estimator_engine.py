@@ -227,7 +227,8 @@ def engine_run(config: EstimatorConfig, inp: dict[str, Any]) -> dict[str, Any]:
                inp['kinds'] == OWN, inp['values'][None].copy(), inp['variances'][None].copy(),
                inp['has_variance'].copy(), np.eye(3)[None], np.full(n, -1, dtype=np.int64),
                np.arange(1, n + 1, dtype=np.int64), stamps.copy(), out_stamp, out_x, out_p,
-               outcome, nis, gains, log_time, log_held, log_onset)
+               outcome, nis, gains, log_time, log_held, log_onset,
+               np.empty((1, n), dtype=np.int8))
     none = out_stamp[0] == engine.NONE
     out_x[0, none], out_p[0, none] = np.nan, np.nan
     return {'xs': out_x[0], 'ps': out_p[0], 'outcome': outcome[0], 'nis': nis[0],
@@ -358,7 +359,8 @@ def test_a_bank_steps_filters_side_by_side() -> None:
                inp['has_variance'].copy(), np.eye(3)[None], np.full(n, -1, dtype=np.int64),
                np.arange(1, n + 1, dtype=np.int64), inp['stamps'].copy(), out_stamp, out_x,
                out_p, outcome, nis, gains, np.empty((2, 0), dtype=np.int64),
-               np.empty((2, 0, 16)), np.empty((2, 0), dtype=np.int64))
+               np.empty((2, 0, 16)), np.empty((2, 0), dtype=np.int64),
+               np.empty((2, n), dtype=np.int8))
     for f in range(2):
         ok = out_stamp[f] != engine.NONE
         np.testing.assert_array_equal(outcome[f], alone[f]['outcome'])
