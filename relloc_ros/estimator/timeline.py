@@ -221,6 +221,16 @@ class RelativeEstimator:
         return self._bank.started(0)
 
     @property
+    def scheduled(self) -> bool:
+        """Whether the filter (iekf_scheduled) runs on its table's gains now."""
+        return self._bank.scheduled(0)
+
+    @property
+    def sighting_period(self) -> float | None:
+        """Return the running mean period of the local sightings (s), None before two."""
+        return self._bank.sighting_period(0)
+
+    @property
     def time_ns(self) -> int | None:
         """Stamp of the current estimate, None before the start."""
         return self._bank.time_ns(0)
