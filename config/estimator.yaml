@@ -7,8 +7,10 @@
 # readers other than rcl's also take as a number. Units and frames follow REP-103.
 estimator_node:
   ros__parameters:
-    # Filter: the invariant EKF (paper section III) or the EKF (II-B).
-    # Allowed: 'iekf' or 'ekf'. Default: iekf.
+    # Filter: the invariant EKF (paper section III), the EKF (II-B), or the scheduled-gain
+    # observer (iekf_scheduled: the IEKF, then gains and covariance looked up in gain_table
+    # once the gain has converged).
+    # Allowed: 'iekf', 'ekf' or 'iekf_scheduled'. Default: iekf.
     filter: iekf
     # Relative sensor: range/azimuth/elevation on topic range_bearing, or a relative position on
     # topic relative_position.
@@ -136,3 +138,9 @@ estimator_node:
     # A node tick more than this many seconds after the previous one (the clock jumped forward)
     # resets the estimator instead of predicting across the gap. Allowed: > 0. Default: 10.0.
     max_time_jump: 10.0
+    # filter iekf_scheduled: the table of steady-state gains (JSON, written by relloc gains
+    # --out); refused when its noise or sensor differs from this configuration. Default: ''.
+    gain_table: ''
+    # filter iekf_scheduled: switch to the table once the IEKF gain is within this fraction
+    # (Frobenius norm) of the tabulated one. Allowed: > 0 and <= 1. Default: 0.05.
+    schedule_threshold: 0.05

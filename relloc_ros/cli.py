@@ -10,6 +10,7 @@ Subcommands
     mrclam      convert one ordered robot pair of a UTIAS MRCLAM dataset into a bag.
     mrclam-report  every ordered pair of an MRCLAM dataset through the filters, tables, plots.
     bench       performance benchmarks against baselines measured in the same run.
+    gains       the scheduled observer's table of steady-state gains (JSON and a C header).
     warm-up     compile the numba kernels into their cache, once after an install.
 """
 from __future__ import annotations
@@ -31,6 +32,7 @@ MC_FILTERS = {
     'ekf': {'filter': 'ekf'},
     'iekf': {'filter': 'iekf', 'range_bearing_form': 'converted'},
     'iekf-direct': {'filter': 'iekf', 'range_bearing_form': 'direct'},
+    'iekf-scheduled': {'filter': 'iekf_scheduled', 'range_bearing_form': 'converted'},
 }
 
 
@@ -53,16 +55,40 @@ class _Progress:
         sys.stderr.flush()
 
 
-def _mc_filters(names: Sequence[str], model: str) -> list[tuple[str, EstimatorConfig]]:
+#: What ``relloc mc --filter all`` runs (the scheduled observer only when named).
+MC_ALL = ('ekf', 'iekf', 'iekf-direct')
+
+
+def _mc_filters(names: Sequence[str], model: str,
+                gain_table: str = '') -> list[tuple[str, EstimatorConfig]]:
     out = []
     for name in names:
-        labels = list(MC_FILTERS) if name == 'all' else [name]
+        labels = list(MC_ALL) if name == 'all' else [name]
         for label in labels:
             if model == 'position' and label == 'iekf-direct':
                 continue  # identical to 'iekf' without range-bearing sightings
+            extra = {'gain_table': gain_table} if label == 'iekf-scheduled' else {}
             cfg = EstimatorConfig.from_mapping(
-                {**MC_FILTERS[label], 'measurement_model': model, 'process_noise_mode': 'fixed'})
+                {**MC_FILTERS[label], 'measurement_model': model, 'process_noise_mode': 'fixed',
+                 **extra})
             out.append((label, cfg))
+    return out
+
+
+def _study_table(filters: list[tuple[str, EstimatorConfig]], sim_config: SimConfig,
+                 workdir: Path) -> list[tuple[str, EstimatorConfig]]:
+    """Give iekf-scheduled without a gain table one built for the study (relloc gains' grid)."""
+    from relloc_ros.filters import scheduled
+    out = []
+    for label, cfg in filters:
+        if cfg.filter.value == 'iekf_scheduled' and not cfg.gain_table:
+            path = workdir / f'gains-{cfg.measurement_model.value}.json'
+            table = scheduled.build(cfg, odometry_period=1.0 / sim_config.odom_rate_hz)
+            table.write(path)
+            print(f'relloc mc: {label}: built a gain table for the study ({table.covered} '
+                  f'entries; relloc gains --out writes one to keep)', file=sys.stderr)
+            cfg = cfg.replace(gain_table=str(path))
+        out.append((label, cfg))
     return out
 
 
@@ -89,10 +115,13 @@ def cmd_mc(args: argparse.Namespace) -> int:
     schedule = VelocitySchedule.by_name(args.scenario, args.duration)
     sim_config = SimConfig(duration_s=args.duration, odom_rate_hz=args.odom_rate,
                            sighting_rate_hz=args.sighting_rate)
-    filters = _mc_filters(args.filter, args.model)
+    import tempfile
+    filters = _mc_filters(args.filter, args.model, args.gain_table or '')
     progress = _Progress(f'mc {args.scenario} {args.model}', sys.stderr.isatty())
-    study = run_study(filters, schedule, sim_config, args.runs, args.init, args.seed,
-                      progress=progress)
+    with tempfile.TemporaryDirectory(prefix='relloc-mc-') as tmp:
+        filters = _study_table(filters, sim_config, Path(tmp))
+        study = run_study(filters, schedule, sim_config, args.runs, args.init, args.seed,
+                          progress=progress)
     rows = [s.as_dict() for s in study.summaries]
     if args.json:
         print(json.dumps({'scenario': args.scenario, 'model': args.model, 'runs': args.runs,
@@ -102,13 +131,20 @@ def cmd_mc(args: argparse.Namespace) -> int:
               f'init {args.init}, seed {args.seed}, {args.duration:g} s; errors over the '
               f'second half')
         print(_format_table(rows))
+        for r in rows:
+            if r.get('scheduled_fraction') is not None:
+                print(f'{r["label"]}: on the table {100 * r["scheduled_fraction"]:.1f}% of the '
+                      f'samples; first switch at {r["first_switch_s"]:.2f} s (median), '
+                      f'{r["switches_back"]:.2f} switches back per run')
     for label, reason in study.fallbacks.items():
         print(f'relloc mc: {label} ran run by run (no batch path: {reason})', file=sys.stderr)
     if args.plot:
         from relloc_ros.eval.plots import plot_errors_and_gains
         first = {label: traces[0] for label, traces in study.traces.items()}
+        overlays = {'iekf': 'iekf-scheduled'} if {'iekf', 'iekf-scheduled'} <= set(first) else {}
         plot_errors_and_gains(first, args.plot,
-                              f'{args.scenario}, {args.model}: run 0 (seed {args.seed})')
+                              f'{args.scenario}, {args.model}: run 0 (seed {args.seed})',
+                              overlays)
         print(f'wrote {args.plot}', file=sys.stderr)
     return 0
 
@@ -338,6 +374,66 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _axis_values(text: str) -> tuple[float, ...]:
+    """Parse a grid axis: LO:HI:STEP (both ends included) or a comma-separated list."""
+    try:
+        if ':' in text:
+            lo, hi, step = (float(v) for v in text.split(':'))
+            if not step > 0.0 or hi < lo:
+                raise ValueError
+            n = int(math.floor((hi - lo) / step + 1e-9)) + 1
+            return tuple(round(lo + k * step, 12) for k in range(n))
+        return tuple(float(v) for v in text.split(','))
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f'expected LO:HI:STEP or V1,V2,..., got {text!r}') \
+            from err
+
+
+def cmd_gains(args: argparse.Namespace) -> int:
+    """Run ``relloc gains``: tabulate, write JSON and the C header, report size and accuracy."""
+    import time
+
+    import numpy as np
+
+    from relloc_ros.dataio.paramsfile import node_parameters, without_ros_parameters
+    from relloc_ros.filters import scheduled
+    values = without_ros_parameters(node_parameters(args.params_file)) if args.params_file \
+        else {}
+    values.update(filter='iekf_scheduled', gain_table='')
+    if args.model:
+        values['measurement_model'] = args.model
+    cfg = EstimatorConfig.from_mapping(values)
+    axes = {name: getattr(args, attr) for name, attr in (
+        ('vx', 'vx'), ('vy', 'vy'), ('w', 'w'), ('period', 'periods'), ('range', 'ranges'))
+        if getattr(args, attr) is not None}
+    start = time.perf_counter()
+    table = scheduled.build(cfg, axes, args.odometry_period or scheduled.DEFAULT_ODOMETRY_PERIOD)
+    seconds = time.perf_counter() - start
+    out = Path(args.out)
+    table.write(out)
+    header = Path(args.header) if args.header else out.with_suffix('.h')
+    header.write_text(table.c_header())
+    errors = scheduled.interpolation_errors(table, np.random.default_rng(0))
+    n = int(np.prod(table.shape))
+    print(f'relloc gains: {cfg.measurement_model.value} sightings, process noise '
+          f'{list(cfg.process_noise)}, sensor noise {list(table.sensor_noise)}, odometry period '
+          f'{table.odometry_period:g} s')
+    print('grid: ' + ' x '.join(f'{name} {len(a)} ({a[0]:g}..{a[-1]:g})'
+                                for name, a in zip(scheduled.AXES, table.axes))
+          + f' = {n} entries, {table.covered} with a steady state ({seconds:.1f} s)')
+    print(f'wrote {out} ({out.stat().st_size / 1e6:.2f} MB) and {header} '
+          f'({n * 38 * 4 / 1e3:.0f} kB of float32 entries)')
+    if errors.size:
+        print(f'interpolation error of the gain at {errors.size} cell centres (relative, '
+              f'Frobenius): median {100 * np.median(errors):.2f}%, 95th percentile '
+              f'{100 * np.percentile(errors, 95):.2f}%, max {100 * errors.max():.2f}%')
+    if args.plot:
+        from relloc_ros.eval.plots import plot_gain_table
+        plot_gain_table(table, args.plot)
+        print(f'wrote {args.plot}', file=sys.stderr)
+    return 0
+
+
 def _positive_int(text: str) -> int:
     value = int(text)
     if value < 1:
@@ -380,6 +476,8 @@ def build_parser() -> argparse.ArgumentParser:
     mc.add_argument('--seed', type=int, default=0)
     mc.add_argument('--json', action='store_true', help='print one JSON object')
     mc.add_argument('--plot', metavar='FILE.png', help="the paper's Fig. 3 and 4 for run 0")
+    mc.add_argument('--gain-table', metavar='TABLE',
+                    help='iekf-scheduled: this table (default: one built for the study)')
     mc.set_defaults(func=cmd_mc)
 
     rs = sub.add_parser('record-sim', help='write a bag from the simulator (no DDS)')
@@ -456,6 +554,24 @@ def build_parser() -> argparse.ArgumentParser:
                      help='also the variants worth comparing (reciprocal off, direct, ekf, ...)')
     mrr.add_argument('--full', action='store_true', help='print the per-pair tables too')
     mrr.set_defaults(func=cmd_mrclam_report)
+
+    ga = sub.add_parser('gains', help="the scheduled observer's table of steady-state gains")
+    ga.add_argument('--out', metavar='TABLE', required=True,
+                    help='JSON table to write (and TABLE with .h: the C header)')
+    ga.add_argument('--params-file', metavar='YAML',
+                    help="the estimator's parameters (noise, model), as the node takes them")
+    ga.add_argument('--model', choices=('position', 'range_bearing'),
+                    help="sighting model (default: the params file's, else range_bearing)")
+    for axis, unit in (('vx', 'm/s'), ('vy', 'm/s'), ('w', 'rad/s'), ('periods', 's'),
+                       ('ranges', 'm')):
+        ga.add_argument(f'--{axis}', metavar='SPEC', type=_axis_values,
+                        help=f'{axis} grid ({unit}): LO:HI:STEP or V1,V2,... (a negative '
+                        f'first value as --{axis}=-1:1:0.1)')
+    ga.add_argument('--odometry-period', type=_positive_float, metavar='S',
+                    help='prediction step between sightings (default 0.01 s)')
+    ga.add_argument('--header', metavar='FILE.h', help='C header path (default TABLE.h)')
+    ga.add_argument('--plot', metavar='FILE.png', help='the gains against w for a few speeds')
+    ga.set_defaults(func=cmd_gains)
 
     from relloc_ros.bench.benchmarks import BENCHMARK_NAMES
     be = sub.add_parser('bench', help='performance benchmarks against side-by-side baselines')

@@ -61,6 +61,7 @@ import numpy as np
 import numpy.typing as npt
 from relloc_ros.core.config import EstimatorConfig, FilterKind, MeasurementModel
 from relloc_ros.estimator import engine, validation
+from relloc_ros.filters import kalman, scheduled
 from relloc_ros.filters.ekf import EKF
 from relloc_ros.filters.iekf import IEKF
 from relloc_ros.filters.kalman import RelativeFilter, UpdateResult
@@ -224,6 +225,41 @@ class RelativeEstimator:
     def scheduled(self) -> bool:
         """Whether the filter (iekf_scheduled) runs on its table's gains now."""
         return self._bank.scheduled(0)
+
+    def observer_status(self) -> tuple[tuple[str, str], ...]:
+        """Say, for iekf_scheduled, what the observer runs on and why (diagnostics key-values).
+
+        ``observer``: the table (gain looked up, covariance the tabulated steady state, none
+        propagated) or the full IEKF, with the reason the table does not apply; ``sighting
+        period``: the running mean the table is read at.
+        """
+        period = self.sighting_period
+        shown = 'unknown' if period is None else f'{period:.4f} s'
+        if not self.started:
+            return (('observer', 'not started'), ('sighting period', shown))
+        if self.scheduled:
+            return (('observer', 'scheduled gains: tabulated gain and covariance, none '
+                                 'propagated'), ('sighting period', shown))
+        fs = self._fs
+        vx, vy, w = (float(fs[engine.U + c]) for c in (4, 5, 7))
+        t = self.time_ns
+        onsets = [o for o in self.dropout_onsets_ns() if o is not None]
+        if t is not None and any(o < t for o in onsets):
+            why = 'odometry dropout'
+        elif period is None:
+            why = 'sighting period not known yet'
+        elif kalman.uses_odometry_noise(self._config.process_noise_mode,
+                                        fs[engine.DENSITY:engine.DENSITY + 8]):
+            why = 'process noise from the odometry (process_noise_mode auto)'
+        else:
+            table = scheduled.table_for(self._config)
+            range_m = float(np.linalg.norm(fs[engine.X:engine.X + 3]))
+            if table.lookup(vx, vy, w, period, range_m) is None:
+                why = (f'target twist ({vx:.2f} m/s, {vy:.2f} m/s, {w:.2f} rad/s), sighting '
+                       f'period {period:.3f} s or range {range_m:.1f} m outside the table')
+            else:
+                why = "gain converging to the table's (schedule_threshold)"
+        return (('observer', f'full IEKF: {why}'), ('sighting period', shown))
 
     @property
     def sighting_period(self) -> float | None:

@@ -28,13 +28,16 @@ def _pyplot() -> Any:
     return plt
 
 
-def plot_errors_and_gains(traces: Mapping[str, RunTrace], path: str, title: str = '') -> None:
+def plot_errors_and_gains(traces: Mapping[str, RunTrace], path: str, title: str = '',
+                          overlays: Mapping[str, str] | None = None) -> None:
     """Write one PNG: trajectories, errors with 3-sigma, and gains (one panel per filter).
 
     Args:
         traces: label -> one run of that filter (all over the same simulated data).
         path: output PNG path.
         title: figure title.
+        overlays: panel label -> label of a filter whose gains are drawn dashed over that
+            panel's (the scheduled observer's over the IEKF's: the paper's Fig. 4).
     """
     plt = _pyplot()
     n = len(traces)
@@ -66,7 +69,14 @@ def plot_errors_and_gains(traces: Mapping[str, RunTrace], path: str, title: str 
         for name, i, j in GAIN_ENTRIES:
             if tr.gains.shape[0]:
                 ax_g.plot(tg, tr.gains[:, i, j], label=name)
-        ax_g.set_title(f'gains: {label}')
+        extra = (overlays or {}).get(label)
+        if extra is not None and extra in traces and traces[extra].gains.shape[0]:
+            other = traces[extra]
+            to = (other.gain_stamps_ns - tr.stamps_ns[0]) * 1e-9
+            ax_g.set_prop_cycle(None)
+            for name, i, j in GAIN_ENTRIES:
+                ax_g.plot(to, other.gains[:, i, j], ls='--', lw=1.0, label=f'{name} {extra}')
+        ax_g.set_title(f'gains: {label}' + (f' (dashed: {extra})' if extra else ''))
         ax_g.set_xlabel('time (s)')
         ax_g.legend(fontsize='small', ncol=4)
         ax_g.grid(True, alpha=0.3)
@@ -136,6 +146,48 @@ def plot_live_run(truth_ns: np.ndarray, truth: np.ndarray, est_ns: np.ndarray,
     ax.set_title('errors against ground truth')
     if title:
         fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def plot_gain_table(table: Any, path: str, speeds: tuple[float, ...] = (0.25, 0.5, 1.0)) -> None:
+    """Write one PNG: the tabulated gains against the target's yaw rate, a line per speed.
+
+    Args:
+        table: a filters.scheduled.GainTable; read at vy = 0 (or its nearest value), the
+            period nearest 0.05 s and the first range.
+        path: output PNG path.
+        speeds: forward speeds v_ix (m/s) drawn (those beyond the grid are left out).
+    """
+    plt = _pyplot()
+    vys, periods = table.axis('vy'), table.axis('period')
+    vy = min(vys, key=abs)
+    period = min(periods, key=lambda p: abs(p - 0.05))
+    range_m = table.axis('range')[0]
+    ws = np.linspace(table.axis('w')[0], table.axis('w')[-1], 121)
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    lo, hi = table.axis('vx')[0], table.axis('vx')[-1]
+    for v in speeds:
+        if not lo <= v <= hi:
+            continue
+        rows = [table.lookup(v, vy, w, period, range_m) for w in ws]
+        gains = np.array([r[0] if r is not None else np.full((4, 3), np.nan) for r in rows])
+        for ax, (name, i, j) in zip(axes.ravel(), GAIN_ENTRIES):
+            ax.plot(ws, gains[:, i, j], label=f'v_ix {v:g} m/s')
+    for ax, (name, _, _) in zip(axes.ravel(), GAIN_ENTRIES):
+        lo_y, hi_y = ax.get_ylim()
+        if hi_y - lo_y < 1e-9 * max(abs(hi_y), 1e-12):  # a constant gain: no rounding noise
+            mid = 0.5 * (lo_y + hi_y)
+            ax.set_ylim(mid - 0.01 * abs(mid), mid + 0.01 * abs(mid))
+        ax.ticklabel_format(axis='y', useOffset=False)
+        ax.set_title(name)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize='small')
+    for ax in axes[1]:
+        ax.set_xlabel('w_i (rad/s)')
+    fig.suptitle(f'steady-state IEKF gains ({table.measurement_model} sightings, period '
+                 f'{period:g} s, v_iy {vy:g} m/s)')
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)

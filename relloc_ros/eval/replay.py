@@ -81,6 +81,7 @@ class Trace:
         counters: the estimator's counters at the end.
         reciprocal_updates: accepted reciprocal updates.
         reciprocal_rejected: reciprocal sightings not applied.
+        mode: (S,) 1 where the filter ran on its table's gains (iekf_scheduled), else 0.
     """
 
     stamps_ns: IntArray
@@ -95,6 +96,7 @@ class Trace:
     counters: dict[str, int]
     reciprocal_updates: int = 0
     reciprocal_rejected: int = 0
+    mode: npt.NDArray[np.int8] | None = None
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -110,6 +112,7 @@ class RunTrace:
         gains: (G, 4, 3) gains in the filter's own error coordinates.
         nis: (G,) normalized innovation squared of the accepted updates.
         rejected: number of sightings not applied (gated, stale, invalid).
+        mode: (N,) for the scheduled observer, 1 where it ran on its table's gains; else None.
     """
 
     stamps_ns: IntArray
@@ -120,6 +123,7 @@ class RunTrace:
     gains: FloatArray
     nis: FloatArray
     rejected: int
+    mode: npt.NDArray[np.int8] | None = None
 
     @property
     def errors(self) -> FloatArray:
@@ -160,6 +164,7 @@ def replay_stepwise(events: InputEvents, config: EstimatorConfig, sample_ns: Int
     xs = np.empty((n_samples, 4))
     ps = np.empty((n_samples, 4, 4))
     rows = np.empty(n_samples, dtype=np.intp)
+    mode = np.zeros(n_samples, dtype=np.int8)
     g_stamps: list[int] = []
     gains: list[FloatArray] = []
     nis: list[float] = []
@@ -198,11 +203,13 @@ def replay_stepwise(events: InputEvents, config: EstimatorConfig, sample_ns: Int
             xs[k] = e.state
             ps[k] = e.covariance
             rows[k] = j
+            mode[k] = est.scheduled
             k += 1
     return Trace(stamps[:k], xs[:k], ps[:k], rows[:k], np.array(g_stamps, dtype=np.int64),
                  np.array(gains).reshape(-1, 4, 3), np.array(nis), updates, rejected,
                  dict(est.counters), reciprocal[SightingStatus.ACCEPTED],
-                 sum(v for s, v in reciprocal.items() if s is not SightingStatus.ACCEPTED))
+                 sum(v for s, v in reciprocal.items() if s is not SightingStatus.ACCEPTED),
+                 mode[:k])
 
 
 def scored_trace(trace: Trace, truth_ns: IntArray, truth: FloatArray) -> RunTrace:
@@ -423,7 +430,7 @@ def replay_many(events: InputEvents, configs: list[EstimatorConfig], sample_ns: 
         for row, k in enumerate(members):
             out[k] = _trace(prep, ran.processed, ran.out_stamp[row], ran.out_x[row],
                             ran.out_p[row], ran.outcome[row], ran.out_nis[row],
-                            ran.out_gain[row])
+                            ran.out_gain[row], ran.out_mode[row])
     return out
 
 
@@ -494,7 +501,8 @@ def run_logged(events: InputEvents, config: EstimatorConfig,
 
 
 def _trace(prep: _Prepared, m: int, out_stamp: IntArray, out_x: FloatArray, out_p: FloatArray,
-           outcome: npt.NDArray[np.int8], nis: FloatArray, gains: FloatArray) -> Trace:
+           outcome: npt.NDArray[np.int8], nis: FloatArray, gains: FloatArray,
+           mode: npt.NDArray[np.int8]) -> Trace:
     """Turn one filter's engine outputs into the Trace replay_stepwise records."""
     from relloc_ros.estimator import engine
     rows = np.flatnonzero(out_stamp != engine.NONE)
@@ -513,4 +521,4 @@ def _trace(prep: _Prepared, m: int, out_stamp: IntArray, out_x: FloatArray, out_
     recip_not = int(np.count_nonzero(reciprocal & (done != engine.ACCEPTED)))
     return Trace(out_stamp[rows], out_x[rows], out_p[rows], rows.astype(np.intp),
                  prep.stamps[accepted], gains[accepted], nis[accepted], int(accepted.size),
-                 rejected, dict(counters), recip_ok, recip_not)
+                 rejected, dict(counters), recip_ok, recip_not, mode[rows])

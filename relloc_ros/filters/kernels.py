@@ -529,8 +529,10 @@ def schedule_lookup(tab: FloatArray, where: FloatArray, first: int, count: int,
                     out: FloatArray) -> bool:
     """Interpolate entries [first, first + count) of the table at where (5,), multilinearly.
 
-    where = [vx, vy, w, period, range]. Returns False, out undefined, outside the grid: a
-    value beyond an axis' ends (a single-valued axis: more than SINGLE_AXIS_TOLERANCE from
+    where = [vx, vy, w, period, range]; the weights are linear in vx, vy and w and in the
+    square roots of the period and the range (the steady gain grows about as sqrt(T): this
+    cuts the interpolation error about threefold). Returns False, out undefined, outside the
+    grid: a value beyond an axis' ends (a single-valued axis: more than SINGLE_AXIS_TOLERANCE from
     its value, unless it is the ignored range axis; EDGE_TOLERANCE of the span beyond the ends
     counts as the end), or a corner without a steady state (NaN).
     GainTable.lookup is the numpy reference.
@@ -564,7 +566,10 @@ def schedule_lookup(tab: FloatArray, where: FloatArray, first: int, count: int,
                 else:
                     right = mid
             lo[a] = left
-            t[a] = (v - tab[off + left]) / (tab[off + left + 1] - tab[off + left])
+            v0, v1 = tab[off + left], tab[off + left + 1]
+            if a >= 3:  # period, range: in sqrt coordinates (the gain grows about as sqrt(T))
+                v, v0, v1 = math.sqrt(v), math.sqrt(v0), math.sqrt(v1)
+            t[a] = (v - v0) / (v1 - v0)
         off += na
     stride = np.empty(5, dtype=np.int64)
     st = 1

@@ -29,6 +29,8 @@ Why the invariant filter's covariance is state-free (iekf.py has the symbols)
 The axes (each ascending, any of them a single value)
     vx, vy, w: the target's twist (m/s, rad/s); period: the sighting period T (s);
     range (m): only for range-bearing sightings (below); a single 0 for position sightings.
+    Lookups interpolate multilinearly, in vx, vy, w and in the square roots of the period and
+    the range (the gain grows about as sqrt(T)).
 
 The harder cases, decided
     - Odometry-derived process noise (process_noise_mode odometry): ``G Q_u G^T`` holds
@@ -177,7 +179,7 @@ class GainTable:
         strides.reverse()
         for a, values in enumerate(self.axes):
             pieces = _axis_weights(values, where[a], a == AXES.index('range')
-                                   and self.measurement_model == 'position')
+                                   and self.measurement_model == 'position', a >= 3)
             if pieces is None:
                 return None
             corners = [(i + j * strides[a], wi * wj) for i, wi in corners for j, wj in pieces]
@@ -297,8 +299,9 @@ class GainTable:
             f'period {self.odometry_period:g} s.',
             ' * Axes: vx, vy (m/s), w (rad/s) of the target twist, sighting period (s), '
             'range (m).',
-            ' * Interpolate multilinearly; an entry with NAN has no steady state (run the full'
-            ' filter). */',
+            ' * Interpolate multilinearly, in vx, vy, w and in sqrt(period), sqrt(range); an '
+            'entry with NAN',
+            ' * has no steady state (run the full filter there). */',
             f'#ifndef {macro}_H', f'#define {macro}_H', '#include <math.h>', '',
         ]
         for axis, values in zip(AXES, self.axes):
@@ -341,8 +344,8 @@ def _same(a: Sequence[float], b: Sequence[float]) -> bool:
         math.isclose(x, y, rel_tol=NOISE_RTOL, abs_tol=0.0) for x, y in zip(a, b))
 
 
-def _axis_weights(values: tuple[float, ...], v: float,
-                  ignored: bool) -> list[tuple[int, float]] | None:
+def _axis_weights(values: tuple[float, ...], v: float, ignored: bool,
+                  root: bool) -> list[tuple[int, float]] | None:
     """(index, weight) of the grid points around v on one axis; None when v is outside it."""
     if ignored or len(values) == 1:
         if ignored or abs(v - values[0]) <= kernels.SINGLE_AXIS_TOLERANCE * abs(values[0]):
@@ -353,7 +356,10 @@ def _axis_weights(values: tuple[float, ...], v: float,
         return None
     v = min(max(v, values[0]), values[-1])
     i = min(int(np.searchsorted(values, v, side='right')) - 1, len(values) - 2)
-    t = (v - values[i]) / (values[i + 1] - values[i])
+    v0, v1 = values[i], values[i + 1]
+    if root:  # period and range: linear in their square roots (kernels.schedule_lookup)
+        v, v0, v1 = math.sqrt(v), math.sqrt(v0), math.sqrt(v1)
+    t = (v - v0) / (v1 - v0)
     return [(i, 1.0 - t), (i + 1, t)]
 
 
@@ -470,6 +476,40 @@ def build(config: EstimatorConfig, axes: dict[str, Sequence[float]] | None = Non
                 gain[idx + (ir,)], post[idx + (ir,)], prior[idx + (ir,)] = ss
     return GainTable(tuple(grid), gain, post, prior, model, tuple(config.process_noise),
                      tuple(float(v) for v in sensor), float(odometry_period))
+
+
+def interpolation_errors(table: GainTable, rng: np.random.Generator,
+                         cells: int = 200) -> FloatArray:
+    """Relative error of the interpolated gain at random cell centres (Frobenius norm).
+
+    Each sampled cell (all of whose corners have a steady state) is solved exactly at its
+    centre and compared with :meth:`GainTable.lookup` there.
+    """
+    shape = table.shape
+    free = [a for a, n in enumerate(shape) if n > 1]
+    out: list[float] = []
+    noise_model = table.measurement_model
+    for _ in range(cells * 5):
+        if len(out) >= cells:
+            break
+        centre = []
+        for a, values in enumerate(table.axes):
+            if a in free:
+                i = int(rng.integers(0, len(values) - 1))
+                centre.append(0.5 * (values[i] + values[i + 1]))
+            else:
+                centre.append(values[0])
+        got = table.lookup(*centre)
+        if got is None:
+            continue
+        vx, vy, w, period, range_m = centre
+        exact = steady_state(*cycle(vx, vy, w, period, table.odometry_period,
+                                    table.process_noise),
+                             sensor_noise_matrix(noise_model, table.sensor_noise, range_m))
+        if exact is None:
+            continue
+        out.append(float(np.linalg.norm(got[0] - exact[0]) / np.linalg.norm(exact[0])))
+    return np.array(out)
 
 
 # --- reading, cached -------------------------------------------------------------------------

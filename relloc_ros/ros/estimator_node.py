@@ -56,11 +56,12 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
-from relloc_ros.core.config import MeasurementModel
+from relloc_ros.core.config import FilterKind, MeasurementModel
+from relloc_ros.core.errors import ConfigError
 from relloc_ros.dataio import conversions
 from relloc_ros.estimator import engine, health
 from relloc_ros.estimator.timeline import RelativeEstimator, Robot, SightingStatus
-from relloc_ros.ros.params import estimator_config
+from relloc_ros.ros.params import estimator_config, ParameterError
 from relloc_ros.ros.run import run_node
 from std_srvs.srv import Trigger
 
@@ -92,7 +93,10 @@ class EstimatorNode(Node):
         """
         super().__init__('estimator_node', **kwargs)
         self.config = estimator_config(self)
-        self.estimator = RelativeEstimator(self.config)
+        try:  # (a gain table is read and checked against the parameters here)
+            self.estimator = RelativeEstimator(self.config)
+        except ConfigError as err:
+            raise ParameterError(f'parameter {err}') from err
         self._model = self.config.measurement_model
         self._reported: Counter[str] = Counter()
         self._warned: dict[str, float] = {}
@@ -289,6 +293,8 @@ class EstimatorNode(Node):
                        f'{report.level.name}: {report.message}')
         # The most inputs buffered at a tick since the previous status (bounded by queue_limit).
         values = report.values + (('max pending inputs', str(self._most_pending)),)
+        if self.config.filter is FilterKind.IEKF_SCHEDULED:
+            values += self.estimator.observer_status()
         self._most_pending = 0
         self._diagnostics.publish(conversions.diagnostic_array(
             now, self._status_name, self.config.local_frame, report.level, report.message,

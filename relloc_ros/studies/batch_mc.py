@@ -39,7 +39,8 @@ from typing import overload, Protocol
 
 import numpy as np
 import numpy.typing as npt
-from relloc_ros.core.config import EstimatorConfig, MeasurementModel, ProcessNoiseMode
+from relloc_ros.core.config import (EstimatorConfig, FilterKind, MeasurementModel,
+                                    ProcessNoiseMode)
 from relloc_ros.core.errors import MeasurementError, RellocError
 from relloc_ros.estimator import engine, validation
 from relloc_ros.eval import metrics, replay
@@ -97,6 +98,8 @@ class Timeline:
 
 def config_decline(config: EstimatorConfig) -> str | None:
     """Why the batch path cannot run this configuration at all, or None."""
+    if config.filter is FilterKind.IEKF_SCHEDULED:
+        return 'the scheduled observer (iekf_scheduled) switches per run: not batched'
     if config.use_reciprocal:
         return 'reciprocal sightings (use_reciprocal) are not batched'
     if config.gate_threshold > 0.0 and config.reinit_after_gated:

@@ -14,7 +14,7 @@ import dataclasses
 
 import numpy as np
 import numpy.typing as npt
-from relloc_ros.core.config import EstimatorConfig
+from relloc_ros.core.config import EstimatorConfig, FilterKind
 from relloc_ros.eval.replay import replay, RunTrace, sim_inputs
 from relloc_ros.sim import SimConfig, SimResult, simulate, simulate_runs, VelocitySchedule
 from relloc_ros.studies import batch_mc
@@ -32,7 +32,8 @@ def run_filter(sim: SimResult, config: EstimatorConfig) -> RunTrace:
     tr = replay(sim_inputs(sim, config.measurement_model), config, sim.truth_stamps_ns)
     return RunTrace(tr.stamps_ns, tr.estimate, tr.covariance,
                     np.asarray(sim.truth[tr.sample_index]), tr.gain_stamps_ns, tr.gains,
-                    tr.nis, tr.rejected)
+                    tr.nis, tr.rejected,
+                    tr.mode if config.filter is FilterKind.IEKF_SCHEDULED else None)
 
 
 def initial_config(config: EstimatorConfig, sim: SimResult, init: str,

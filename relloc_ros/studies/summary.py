@@ -10,6 +10,10 @@ Summary columns (per filter, over the runs)
     gain spread: median over runs of the largest (max - min) of a gain entry over the last 5 s.
     converged: runs whose position RMSE over the last 5 s is below CONVERGED_POSITION_M and
         heading RMSE below CONVERGED_HEADING_RAD.
+    The scheduled observer only (RunTrace.mode given): scheduled fraction, the share of the
+        second half's samples on the table's gains; first switch, the median time (s from
+        the run's start) of each run's first switch to the table; switches back, the mean
+        number per run of hand-backs to the full IEKF.
 """
 from __future__ import annotations
 
@@ -69,6 +73,9 @@ class FilterSummary:
     gain_spread: float
     converged: int
     rejected: int
+    scheduled_fraction: float | None = None
+    first_switch_s: float | None = None
+    switches_back: float | None = None
 
     def as_dict(self) -> dict[str, object]:
         """Plain values for JSON."""
@@ -103,6 +110,20 @@ def summarize(label: str, traces: Sequence[RunTrace], duration_s: float,
         if tr.gain_stamps_ns.size >= 2:
             spreads.append(metrics.gain_spread(tr.gain_stamps_ns, tr.gains, FINAL_WINDOW_S))
     n = len(traces)
+    schedule: dict[str, float | None] = {}
+    if traces and all(t.mode is not None for t in traces):
+        on, firsts, backs = [], [], []
+        for tr in traces:
+            assert tr.mode is not None
+            half = tr.stamps_ns >= half_ns
+            on.append(tr.mode[half])
+            entered = np.flatnonzero(tr.mode)
+            if entered.size:
+                firsts.append((tr.stamps_ns[entered[0]] - start_ns) * 1e-9)
+            backs.append(int(np.count_nonzero(np.diff(tr.mode.astype(np.int64)) < 0)))
+        schedule = {'scheduled_fraction': float(np.mean(np.concatenate(on))),
+                    'first_switch_s': float(np.median(firsts)) if firsts else math.nan,
+                    'switches_back': float(np.mean(backs))}
     return FilterSummary(
         label=label, runs=n,
         position_rmse_m=float(math.sqrt(np.mean(np.concatenate(sq_p)))),
@@ -112,4 +133,4 @@ def summarize(label: str, traces: Sequence[RunTrace], duration_s: float,
         runs_in_95=final_inside / n,
         gain_spread=float(np.median(spreads)) if spreads else math.nan,
         converged=converged,
-        rejected=sum(t.rejected for t in traces))
+        rejected=sum(t.rejected for t in traces), **schedule)

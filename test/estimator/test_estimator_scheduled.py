@@ -21,7 +21,7 @@ from relloc_ros.eval.replay import EngineRun, InputEvents, ODOMETRY, run_logged,
     sim_inputs
 from relloc_ros.filters import iekf, scheduled
 from relloc_ros.filters.kalman import heading_frame
-from relloc_ros.sim import SimConfig, simulate, SimResult, VelocitySchedule
+from relloc_ros.sim import SimConfig, SimResult, simulate, VelocitySchedule
 
 IEKF = EstimatorConfig(filter='iekf', measurement_model='position', process_noise_mode='fixed',
                        gate_threshold=16.0, sensor_timeout=0.5)

@@ -79,6 +79,11 @@ def test_lookup_is_exact_at_grid_points_and_linear_between(table):
     j = (3, 1, 1, 1, 0)
     mid = table.lookup(point[0], point[1], 0.25, point[3])[0]
     np.testing.assert_allclose(mid, 0.5 * (table.gain[i] + table.gain[j]), atol=1e-15)
+    # halfway along the period in sqrt coordinates: their mean too
+    k = (3, 1, 2, 0, 0)
+    half = (0.5 * (math.sqrt(0.05) + math.sqrt(0.1))) ** 2
+    mid = table.lookup(point[0], point[1], point[2], half)[0]
+    np.testing.assert_allclose(mid, 0.5 * (table.gain[i] + table.gain[k]), atol=1e-15)
 
 
 @pytest.mark.parametrize('cfg', [POSITION, RANGE_BEARING], ids=['position', 'range_bearing'])
