@@ -221,3 +221,44 @@ def test_a_table_that_does_not_match_is_refused(table_path):
         RelativeEstimator(config(table_path, process_noise=(1e-2, 1e-5, 1e-5, 2e-2)))
     with pytest.raises(ConfigError, match='needs a gain table'):
         RelativeEstimator(IEKF.replace(filter='iekf_scheduled'))
+
+
+def _feed(est: RelativeEstimator, events: InputEvents, until: int, skip=None) -> None:
+    for i in range(events.count):
+        if events.stamps_ns[i] > until:
+            break
+        if skip is not None and skip[i]:
+            continue
+        if events.kinds[i] == ODOMETRY:
+            est.add_odometry(Robot(int(events.robots[i])), int(events.stamps_ns[i]),
+                             events.values[i])
+        else:
+            est.add_sighting(int(events.stamps_ns[i]), events.values[i, :3],
+                             est.config.measurement_model)
+    est.advance(until)
+
+
+def test_the_observer_status_says_why_the_table_is_not_used(table_path, sim, tmp_path):
+    events = sim_inputs(sim, IEKF.measurement_model)
+    t0 = int(sim.truth_stamps_ns[0])
+    est = RelativeEstimator(config(table_path))
+    assert dict(est.observer_status())['observer'] == 'not started'
+    _feed(est, events, t0 + int(0.07e9))  # the first sighting only
+    status = dict(est.observer_status())
+    assert status['observer'] == 'full IEKF: sighting period not known yet'
+    _feed(est, events, t0 + int(10e9))
+    status = dict(est.observer_status())
+    assert status['observer'].startswith('scheduled gains') and status['sighting period'] == \
+        '0.0500 s'
+    # the target's odometry stops: past sensor_timeout a dropout
+    est = RelativeEstimator(config(table_path))
+    t = events.stamps_ns - t0
+    gone = (events.kinds == ODOMETRY) & (events.robots == int(Robot.TARGET)) & (t > 10e9)
+    _feed(est, events, t0 + int(11e9), gone)
+    assert dict(est.observer_status())['observer'] == 'full IEKF: odometry dropout'
+    # a grid that does not hold the target's twist
+    path = tmp_path / 'fast.json'
+    scheduled.build(IEKF, dict(AXES, vx=(1.0, 1.5))).write(path)
+    est = RelativeEstimator(config(path))
+    _feed(est, events, t0 + int(10e9))
+    assert 'outside the table' in dict(est.observer_status())['observer']
