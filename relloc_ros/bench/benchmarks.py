@@ -393,7 +393,78 @@ def bench_filter_step(smoke: bool, workdir: Path) -> list[Row]:
                             'filterpy/ours', '>= 10', ratio >= 10.0, note,
                             {'steps': n, 'repeats': repeats,
                              **({'filterpy_check': checked} if name == 'ekf' else {})}))
+        rows.append(scheduled_step_row(model, steps, repeats, rows))
     return rows
+
+
+def scheduled_step_row(model: MeasurementModel, steps: Steps, repeats: int,
+                       rows: Sequence[Row]) -> Row:
+    """Time the scheduled observer's step against our IEKF's, both compiled, side by side.
+
+    The same steps (100 Hz predictions and sightings, the permanent scenario) through
+    bench.steps: the IEKF (predict + update) and the scheduled observer (state prediction,
+    gain and S^-1 from the table as the engine reads them, correction; and, for the note,
+    with a fresh lookup at every step). The table covers the scenario's
+    twist at the 0.01 s sighting period. filterpy's step and our IEKF's through its Python API
+    are the rows above (same run).
+    """
+    from relloc_ros.bench import steps as compiled
+    from relloc_ros.filters import kernels, scheduled
+    cfg = step_config('iekf', model, steps).replace(filter='iekf_scheduled')
+    table = scheduled.build(cfg, {'vx': (0.25, 0.5, 0.75), 'vy': (-0.1, 0.0, 0.1),
+                                  'w': (0.25, 0.5, 0.75), 'period': (0.005, 0.01, 0.02),
+                                  'range': (1.0, 2.0, 4.0, 8.0)}, odometry_period=0.01)
+    flat = table.flat()
+    dt = np.array(steps.dt)
+    u = np.array(steps.u)
+    z = np.array(steps.sightings(model))
+    code = kernels.POSITION if model is MeasurementModel.POSITION else kernels.RANGE_BEARING
+    noise = (cfg.position_noise_matrix() if model is MeasurementModel.POSITION
+             else cfg.range_bearing_noise_matrix())
+    q = np.diag(cfg.process_noise)
+    x0 = np.array(steps.initial_state)
+    n = dt.size
+    full_states, sched_states = np.empty((n, 4)), np.empty((n, 4))
+    missed = [0]
+
+    def full() -> None:
+        compiled.iekf_steps(x0.copy(), np.diag(cfg.initial_covariance), dt, u, z, code, q,
+                            noise, full_states)
+
+    def sched() -> None:
+        missed[0] = compiled.scheduled_steps(x0.copy(), dt, u, z, code, noise, flat, 0.01,
+                                             True, sched_states)
+
+    def every_step() -> None:
+        compiled.scheduled_steps(x0.copy(), dt, u, z, code, noise, flat, 0.01, False,
+                                 np.empty((n, 4)))
+
+    full()
+    sched()  # (compiled or loaded from the cache before the timing)
+    every_step()
+    t_sched, t_full = _side_by_side(sched, full, repeats * 3)
+    t_every = _best(every_step, repeats * 3)
+    ratio = t_full / t_sched
+    late = slice(n // 2, None)
+    gap = float(np.abs(full_states[late, :3] - sched_states[late, :3]).max())
+    label = f'iekf {model.value}' + (' (converted)' if model is MeasurementModel.RANGE_BEARING
+                                     else '')
+    python_iekf = next((r for r in rows if r.case == label), None)
+    context = ''
+    if python_iekf is not None and python_iekf.baseline is not None:
+        context = (f'; the same step through the Python API: ours (IEKF) '
+                   f'{python_iekf.figure:.2f} us, filterpy {python_iekf.baseline:.1f} us')
+    return Row('filter_step', f'iekf_scheduled {model.value} (compiled steps)',
+               t_sched / n * 1e6, 'us/step', t_full / n * 1e6, 'our IEKF step, compiled loop',
+               ratio, 'iekf/scheduled', '>= 5', ratio >= 5.0,
+               f'table {" x ".join(map(str, table.shape))}, the gain read as the engine '
+               f'reads it (again when the twist, period or range moves); read at every step '
+               f'{t_every / n * 1e6:.3f} us/step ({t_full / t_every:.2f}x); {missed[0]} '
+               f"reads outside; second-half positions within {gap:.1e} m of the IEKF's"
+               + context,
+               {'steps': n, 'iekf_seconds': t_full, 'scheduled_seconds': t_sched,
+                'every_step_lookup_seconds': t_every, 'missed_lookups': missed[0],
+                'max_position_gap_m': gap})
 
 
 # --- 2. batch Monte Carlo -----------------------------------------------------------------------

@@ -16,9 +16,13 @@ A bank of F filters
 
     fs: x (4) | P (16, the filter's error coordinates) | gain (12, the last accepted update's,
         4 x 3) | u (8, each robot's held twist) | var (8) | density (8, the twists' noise
-        density) | period (2, each robot's running odometry period, s)
+        density) | period (2, each robot's running odometry period, s) | sighting period (the
+        local sightings' running mean, s) | where (5, the table point of the scheduled
+        observer's last gain) | the gain cache (kernels.CACHE_SIZE, kernels.schedule_gain)
     is_: time (ns, NONE before the first) | start (ns) | last odometry stamp per robot (2) |
-        started | gated run | period seen per robot (2)
+        started | gated run | period seen per robot (2) | scheduled (on the table) | last local
+        sighting (ns) | sighting period seen
+    fp holds the table of the scheduled observer after its SETTING_FLOATS settings.
 
 The rules (the time line)
     Odometry: predict to the sample's stamp with the twists held so far, then hold its twist
@@ -41,6 +45,16 @@ The rules (the time line)
         (REINITIALIZED).
     Estimates: :func:`estimate_at` predicts a copy of the state to a later time and gives its
         local-frame covariance; the state itself stays at the last input.
+    The scheduled observer (filter iekf_scheduled, filters.scheduled): the IEKF as above until
+        an accepted local sighting's gain is within ``schedule_threshold`` (Frobenius, relative)
+        of the table's at the target's held twist, the sighting period's running mean and (for
+        range-bearing) the sighting's range; from then on it predicts the state alone, fuses a
+        sighting with the table's gain (and NIS from its S) and publishes the tabulated
+        covariance ``P+ + (tau / T) (P- - P+)`` (:func:`tabulated_covariance`). It hands back
+        to the full IEKF, from that covariance, at a robot's dropout onset, more than two
+        periods after the last sighting, while odometry noise applies (mode auto), on a twist,
+        period or range outside the grid, and on a gated sighting (which the IEKF then
+        decides); a reset or restart starts it over.
 
 Validation and calibration of the inputs come before (estimator.validation,
 EstimatorConfig.range_bearing_sightings, :func:`calibrated_odometry`), the order of the inputs
@@ -72,8 +86,9 @@ PERIOD_SMOOTHING = 0.05
 NONE = np.iinfo(np.int64).min
 
 # --- the state row: floats --------------------------------------------------------------------
-X, P, GAIN, U, VAR, DENSITY, PERIOD, SIGHT_PERIOD, WHERE = 0, 4, 20, 32, 40, 48, 56, 58, 59
-STATE_FLOATS = 64
+X, P, GAIN, U, VAR, DENSITY, PERIOD, SIGHT_PERIOD, WHERE, CACHE = (0, 4, 20, 32, 40, 48, 56, 58,
+                                                                   59, 64)
+STATE_FLOATS = CACHE + kernels.CACHE_SIZE
 # --- the state row: integers ------------------------------------------------------------------
 (TIME, START, LAST_ODOM, STARTED, GATED_RUN, SEEN_PERIOD, SCHEDULED, LAST_SIGHT,
  SEEN_SIGHT) = 0, 1, 2, 4, 5, 6, 8, 9, 10
@@ -570,9 +585,9 @@ def sighting(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamp:
         if is_[SCHEDULED]:
             # The table's gain, if the twist is in its grid and the sighting not gated; else
             # the full IEKF takes over from the tabulated covariance and decides.
-            row = np.empty(21)
-            if _lookup_point(fs, model, z, where) and kernels.schedule_lookup(
-                    fp[F_TABLE:], where, kernels.T_GAIN, 21, row):
+            row = fs[CACHE + 6:CACHE + kernels.CACHE_SIZE]
+            if _lookup_point(fs, model, z, where) and kernels.schedule_gain(
+                    fp[F_TABLE:], where, fs[CACHE:CACHE + kernels.CACHE_SIZE]):
                 code, nis = kernels.scheduled_update(x, model, z, noise, fp[F_GATE], row, nu)
                 if code == kernels.ACCEPTED:
                     k[:, :] = row[:12].reshape((4, 3))

@@ -247,6 +247,22 @@ def _j_rb_p(px: float, py: float, pz: float, out: FloatArray) -> bool:
 
 
 @jit
+def _polar(z: FloatArray) -> tuple[float, float, float]:
+    """Return polar(z) = r [cos b cos a, cos b sin a, sin b] of z = [r, a, b]."""
+    r_, a_, b_ = z[0], z[1], z[2]
+    cb = math.cos(b_)
+    return r_ * cb * math.cos(a_), r_ * cb * math.sin(a_), r_ * math.sin(b_)
+
+
+@jit
+def _invariant_innovation(x: FloatArray, y0: float, y1: float, y2: float, c: float, s: float,
+                          nu: FloatArray) -> None:
+    """Write the IEKF's position innovation E = R_hat^T (y - p_hat) into nu (3,)."""
+    ex, ey, ez = y0 - x[0], y1 - x[1], y2 - x[2]
+    nu[0], nu[1], nu[2] = c * ex + s * ey, -s * ex + c * ey, ez
+
+
+@jit
 def polar_position(z: FloatArray, noise: FloatArray, y: FloatArray, r: FloatArray) -> None:
     """models.converted_position: y = polar(z) (3,) and R_p = J R J^T (3, 3), J at z.
 
@@ -254,7 +270,7 @@ def polar_position(z: FloatArray, noise: FloatArray, y: FloatArray, r: FloatArra
     """
     r_, a_, b_ = z[0], z[1], z[2]
     ca, sa, cb, sb = math.cos(a_), math.sin(a_), math.cos(b_), math.sin(b_)
-    y[0], y[1], y[2] = r_ * cb * ca, r_ * cb * sa, r_ * sb
+    y[0], y[1], y[2] = _polar(z)
     jac = np.empty((3, 3))
     jac[0, 0], jac[0, 1], jac[0, 2] = cb * ca, -r_ * cb * sa, -r_ * sb * ca
     jac[1, 0], jac[1, 1], jac[1, 2] = cb * sa, r_ * cb * ca, -r_ * sb * sa
@@ -324,7 +340,7 @@ def linearize(kind: int, x: FloatArray, model: int, direct: bool, z: FloatArray,
     h[0, 0] = h[1, 1] = h[2, 2] = 1.0
     ex, ey, ez = y[0] - x[0], y[1] - x[1], y[2] - x[2]
     if kind == IEKF_KIND:
-        nu[0], nu[1], nu[2] = c * ex + s * ey, -s * ex + c * ey, ez
+        _invariant_innovation(x, y[0], y[1], y[2], c, s, nu)
         rt = np.eye(3)
         rt[0, 0], rt[0, 1], rt[1, 0], rt[1, 1] = c, s, -s, c
         abat(rt, rz, n)
@@ -371,19 +387,20 @@ def _cholesky_solve(s: FloatArray, rhs: FloatArray) -> bool:
 @jit
 def correct(kind: int, x: FloatArray, k: FloatArray, nu: FloatArray) -> None:
     """Apply d = K nu (K (4, 3)) to x: IEKF ``p += R_hat d_p``, EKF ``p += d_p``; theta too."""
-    d = np.empty(4)
-    for a in range(4):
-        d[a] = k[a, 0] * nu[0] + k[a, 1] * nu[1] + k[a, 2] * nu[2]
+    d0 = k[0, 0] * nu[0] + k[0, 1] * nu[1] + k[0, 2] * nu[2]
+    d1 = k[1, 0] * nu[0] + k[1, 1] * nu[1] + k[1, 2] * nu[2]
+    d2 = k[2, 0] * nu[0] + k[2, 1] * nu[1] + k[2, 2] * nu[2]
+    d3 = k[3, 0] * nu[0] + k[3, 1] * nu[1] + k[3, 2] * nu[2]
     if kind == IEKF_KIND:
         c_, s_ = math.cos(x[3]), math.sin(x[3])
-        x[0] += c_ * d[0] - s_ * d[1]
-        x[1] += s_ * d[0] + c_ * d[1]
-        x[2] += d[2]
+        x[0] += c_ * d0 - s_ * d1
+        x[1] += s_ * d0 + c_ * d1
+        x[2] += d2
     else:
-        x[0] += d[0]
-        x[1] += d[1]
-        x[2] += d[2]
-    x[3] = wrap(x[3] + d[3])
+        x[0] += d0
+        x[1] += d1
+        x[2] += d2
+    x[3] = wrap(x[3] + d3)
 
 
 @jit
@@ -522,6 +539,12 @@ T_GAIN, T_SINV, T_POST, T_PRIOR, TABLE_ENTRY = 0, 12, 21, 37, 53
 SINGLE_AXIS_TOLERANCE = 0.1
 #: How far beyond an axis' ends (relative to its span) a value counts as at the end.
 EDGE_TOLERANCE = 1e-6
+#: schedule_gain re-reads the table only once a coordinate has moved by more than this
+#: fraction of its axis' mean spacing since the last read: the gain then differs from a fresh
+#: lookup by less than that fraction of its change across a grid cell.
+REUSE_FRACTION = 1e-3
+#: The gain cache: valid flag | where (5) | gain (12) and S^-1 (9) read there.
+CACHE_SIZE = 27
 
 
 @jit
@@ -537,45 +560,22 @@ def schedule_lookup(tab: FloatArray, where: FloatArray, first: int, count: int,
     counts as the end), or a corner without a steady state (NaN).
     GainTable.lookup is the numpy reference.
     """
-    lo = np.empty(5, dtype=np.int64)
-    t = np.empty(5)
-    n = np.empty(5, dtype=np.int64)
-    off = TABLE_HEAD
-    for a in range(5):
-        na = int(tab[a])
-        n[a] = na
-        v = where[a]
-        a0 = tab[off]
-        lo[a] = 0
-        t[a] = 0.0
-        if na == 1:
-            if not (a == 4 and tab[5] != 0.0) and \
-                    not abs(v - a0) <= SINGLE_AXIS_TOLERANCE * abs(a0):
-                return False
-        else:
-            a1 = tab[off + na - 1]
-            edge = EDGE_TOLERANCE * (a1 - a0)  # (a period of 0.05 s measured 0.0499999...)
-            if not (a0 - edge <= v <= a1 + edge):
-                return False
-            v = min(max(v, a0), a1)
-            left, right = 0, na - 1
-            while right - left > 1:
-                mid = (left + right) // 2
-                if tab[off + mid] <= v:
-                    left = mid
-                else:
-                    right = mid
-            lo[a] = left
-            v0, v1 = tab[off + left], tab[off + left + 1]
-            if a >= 3:  # period, range: in sqrt coordinates (the gain grows about as sqrt(T))
-                v, v0, v1 = math.sqrt(v), math.sqrt(v0), math.sqrt(v1)
-            t[a] = (v - v0) / (v1 - v0)
-        off += na
-    stride = np.empty(5, dtype=np.int64)
-    st = 1
-    for a in range(4, -1, -1):
-        stride[a] = st
-        st *= n[a]
+    ok0, l0, t0, n0, off = _axis_point(tab, 0, TABLE_HEAD, where[0])
+    ok1, l1, t1, n1, off = _axis_point(tab, 1, off, where[1])
+    ok2, l2, t2, n2, off = _axis_point(tab, 2, off, where[2])
+    ok3, l3, t3, n3, off = _axis_point(tab, 3, off, where[3])
+    ok4, l4, t4, n4, off = _axis_point(tab, 4, off, where[4])
+    if not (ok0 and ok1 and ok2 and ok3 and ok4):
+        return False
+    lo = (l0, l1, l2, l3, l4)
+    t = (t0, t1, t2, t3, t4)
+    n = (n0, n1, n2, n3, n4)
+    s4 = 1
+    s3 = n4
+    s2 = s3 * n3
+    s1 = s2 * n2
+    s0 = s1 * n1
+    stride = (s0, s1, s2, s3, s4)
     for e in range(count):
         out[e] = 0.0
     for c in range(32):
@@ -603,21 +603,87 @@ def schedule_lookup(tab: FloatArray, where: FloatArray, first: int, count: int,
 
 
 @jit
+def _axis_point(tab: FloatArray, a: int, off: int,
+                v: float) -> tuple[bool, int, float, int, int]:
+    """Locate v on axis a (its values from tab[off]), by schedule_lookup's rules.
+
+    Returns (inside, lower index, weight of the upper point, the axis' length, the next
+    axis' offset).
+    """
+    na = int(tab[a])
+    a0 = tab[off]
+    nxt = off + na
+    if na == 1:
+        inside = (a == 4 and tab[5] != 0.0) or abs(v - a0) <= SINGLE_AXIS_TOLERANCE * abs(a0)
+        return inside, 0, 0.0, 1, nxt
+    a1 = tab[off + na - 1]
+    edge = EDGE_TOLERANCE * (a1 - a0)  # (a period of 0.05 s measured 0.0499999...)
+    if not (a0 - edge <= v <= a1 + edge):
+        return False, 0, 0.0, na, nxt
+    v = min(max(v, a0), a1)
+    left, right = 0, na - 1
+    while right - left > 1:
+        mid = (left + right) // 2
+        if tab[off + mid] <= v:
+            left = mid
+        else:
+            right = mid
+    v0, v1 = tab[off + left], tab[off + left + 1]
+    if a >= 3:  # period, range: in sqrt coordinates (the gain grows about as sqrt(T))
+        v, v0, v1 = math.sqrt(v), math.sqrt(v0), math.sqrt(v1)
+    return True, left, (v - v0) / (v1 - v0), na, nxt
+
+
+@jit
+def schedule_gain(tab: FloatArray, where: FloatArray, cache: FloatArray) -> bool:
+    """Give the gain and S^-1 at where in cache[6:27]: the last read if still close, else read.
+
+    Close: every coordinate within REUSE_FRACTION of its axis' mean spacing (a single-valued
+    axis: of its value) of where the cache was read. Returns False outside the grid.
+    """
+    if cache[0] != 0.0:
+        off = TABLE_HEAD
+        close = True
+        for a in range(5):
+            na = int(tab[a])
+            if na > 1:
+                tol = REUSE_FRACTION * (tab[off + na - 1] - tab[off]) / (na - 1)
+            elif a == 4 and tab[5] != 0.0:
+                tol = math.inf
+            else:
+                tol = REUSE_FRACTION * abs(tab[off])
+            if not abs(where[a] - cache[1 + a]) <= tol:
+                close = False
+                break
+            off += na
+        if close:
+            return True
+    ok = schedule_lookup(tab, where, T_GAIN, 21, cache[6:CACHE_SIZE])
+    cache[0] = 1.0 if ok else 0.0
+    cache[1:6] = where
+    return ok
+
+
+@jit
 def scheduled_update(x: FloatArray, model: int, z: FloatArray, noise: FloatArray, gate: float,
                      row: FloatArray, nu: FloatArray) -> tuple[int, float]:
     """Fuse one sighting with a tabulated gain, in place on x: (outcome, NIS).
 
     row (21,): the interpolated gain (4 x 3) and S^-1 (3 x 3) (schedule_lookup from T_GAIN).
-    The innovation is the IEKF's (linearize: position or converted range-bearing); NIS =
+    The innovation is the IEKF's (:func:`linearize`'s, position or converted range-bearing,
+    without H and N, which the table holds); noise is unused; NIS =
     nu^T S^-1 nu with the tabulated S; GATED leaves x as it is; else x <- x (+) K nu
     (:func:`correct`). No covariance is touched.
     """
     if not (math.isfinite(z[0]) and math.isfinite(z[1]) and math.isfinite(z[2])):
         return NON_FINITE, math.nan
-    h = np.empty((3, 4))
-    n = np.empty((3, 3))
-    if not linearize(IEKF_KIND, x, model, False, z, noise, nu, h, n):
+    if model == RANGE_BEARING:
+        y0, y1, y2 = _polar(z)
+    elif model == POSITION:
+        y0, y1, y2 = z[0], z[1], z[2]
+    else:
         return UNDEFINED, math.nan
+    _invariant_innovation(x, y0, y1, y2, math.cos(x[3]), math.sin(x[3]), nu)
     nis = 0.0
     for a in range(3):
         for b in range(3):
@@ -658,4 +724,5 @@ def warm_up() -> None:
     tab[TABLE_HEAD:TABLE_HEAD + 5] = 1.0
     out = np.empty(TABLE_ENTRY)
     schedule_lookup(tab, np.ones(5), 0, TABLE_ENTRY, out)
+    schedule_gain(tab, np.ones(5), np.zeros(CACHE_SIZE))
     scheduled_update(x, POSITION, np.ones(3), np.eye(3), 0.0, out[:21], nu)

@@ -64,9 +64,16 @@ def test_filter_step_rows_cover_both_filters_and_models(smoke: dict[str, Any]) -
     rows = {r['case']: r for r in smoke['rows'] if r['benchmark'] == 'filter_step'}
     assert {'ekf position', 'iekf position', 'ekf range_bearing',
             'iekf range_bearing (converted)', 'iekf range_bearing (direct)'} <= set(rows)
-    for row in rows.values():
-        assert row['baseline_label'] == 'filterpy ExtendedKalmanFilter'
+    for case, row in rows.items():
+        assert row['baseline_label'] == ('our IEKF step, compiled loop' if 'scheduled' in case
+                                         else 'filterpy ExtendedKalmanFilter')
         assert row['ratio'] == pytest.approx(row['baseline'] / row['figure'])
+    for model in ('position', 'range_bearing'):
+        row = rows[f'iekf_scheduled {model} (compiled steps)']
+        assert row['details']['missed_lookups'] == 0
+        # it tracks what the IEKF tracks (smoke: 2 s, measured 0.11 m; full: 0.014 and 0.045 m)
+        assert row['details']['max_position_gap_m'] < 0.25
+        assert 'read at every step' in row['note']
     for case in ('ekf position', 'ekf range_bearing'):
         check = rows[case]['details']['filterpy_check']
         assert check['steps'] == rows[case]['details']['steps'] > 0

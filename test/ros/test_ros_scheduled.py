@@ -1,6 +1,6 @@
-"""estimator_node with filter iekf_scheduled over DDS: on the table, accurate, and refused a table
-that does not match its parameters.
+"""estimator_node with filter iekf_scheduled over DDS: on the table, accurate, strict on tables.
 
+A table that does not match its parameters stops the node.
 sim_node publishes the permanent scenario (position sightings at 20 Hz); the estimator starts
 on the full IEKF, switches to the table written by relloc gains' builder, and /diagnostics says
 so. Its error over the second half must meet the IEKF's end-to-end tolerance.
