@@ -76,7 +76,12 @@ def plot_errors_and_gains(traces: Mapping[str, RunTrace], path: str, title: str 
             ax_g.set_prop_cycle(None)
             for name, i, j in GAIN_ENTRIES:
                 ax_g.plot(to, other.gains[:, i, j], ls='--', lw=1.0, label=f'{name} {extra}')
-        ax_g.set_title(f'gains: {label}' + (f' (dashed: {extra})' if extra else ''))
+        if tr.mode is not None:  # the scheduled observer: where it switched, either way
+            for k_switch in np.flatnonzero(np.diff(tr.mode.astype(np.int64)) != 0):
+                ax_g.axvline(t[k_switch + 1], color='0.4', ls=':', lw=1.0)
+        ax_g.set_title(f'gains: {label}' + (f' (dashed: {extra})' if extra else '')
+                       + (' (dotted: switches to and from the table)'
+                          if tr.mode is not None else ''))
         ax_g.set_xlabel('time (s)')
         ax_g.legend(fontsize='small', ncol=4)
         ax_g.grid(True, alpha=0.3)
