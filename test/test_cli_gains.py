@@ -62,9 +62,11 @@ def test_gains_refuses_what_no_table_covers(tmp_path):
     assert bad.returncode == 2 and 'LO:HI:STEP' in bad.stderr
 
 
-def test_mc_runs_the_scheduled_observer_beside_the_iekf(capsys):
+def test_mc_runs_the_scheduled_observer_beside_the_iekf(capsys, tmp_path):
+    plot = tmp_path / 'fig4.png'
     assert cli.main(['mc', '--filter', 'iekf', 'iekf-scheduled', '--runs', '3',
-                     '--duration', '12', '--json']) == 0
+                     '--duration', '12', '--json', '--plot', str(plot)]) == 0
+    assert plot.stat().st_size > 50_000  # Fig. 3 and 4, the scheduled gains over the IEKF's
     rows = {r['label']: r for r in json.loads(capsys.readouterr().out)['filters']}
     assert rows['iekf']['scheduled_fraction'] is None
     sched = rows['iekf-scheduled']
