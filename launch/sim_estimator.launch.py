@@ -2,12 +2,14 @@
 
     ros2 launch relloc_ros sim_estimator.launch.py
     ros2 launch relloc_ros sim_estimator.launch.py filter:=ekf measurement_model:=position
+    ros2 launch relloc_ros sim_estimator.launch.py filter:=iekf_scheduled gain_table:=gains.json
 
 Both nodes read their installed params file (share/relloc_ros/config/sim.yaml and
-estimator.yaml); the launch arguments override the estimator's ``filter`` and
-``measurement_model``. The simulator publishes both sighting topics, so either model has its
-input. It waits for the estimator's local/odom subscription before starting the run, and exits
-at its end (on_end: stop); the estimator keeps running until the launch is interrupted.
+estimator.yaml); the launch arguments override the estimator's ``filter``,
+``measurement_model`` and ``gain_table`` (the scheduled observer's table, from relloc gains).
+The simulator publishes both sighting topics, so either model has its input. It waits for the
+estimator's local/odom subscription before starting the run, and exits at its end (on_end:
+stop); the estimator keeps running until the launch is interrupted.
 """
 
 from launch import LaunchDescription
@@ -23,8 +25,12 @@ def generate_launch_description():
     """Declare the arguments and start sim_node and estimator_node with their params files."""
     config_dir = PathJoinSubstitution([FindPackageShare(PACKAGE), 'config'])
     filter_arg = DeclareLaunchArgument(
-        'filter', default_value='iekf', choices=['iekf', 'ekf'],
-        description='Estimator filter: the invariant EKF (iekf) or the EKF (ekf).')
+        'filter', default_value='iekf', choices=['iekf', 'ekf', 'iekf_scheduled'],
+        description='Estimator filter: the invariant EKF (iekf), the EKF (ekf), or the '
+                    'scheduled-gain observer (iekf_scheduled, with gain_table).')
+    table_arg = DeclareLaunchArgument(
+        'gain_table', default_value='',
+        description='iekf_scheduled: the table of steady-state gains (relloc gains --out).')
     model_arg = DeclareLaunchArgument(
         'measurement_model', default_value='range_bearing',
         choices=['range_bearing', 'position'],
@@ -50,7 +56,8 @@ def generate_launch_description():
             {
                 'filter': LaunchConfiguration('filter'),
                 'measurement_model': LaunchConfiguration('measurement_model'),
+                'gain_table': LaunchConfiguration('gain_table'),
             },
         ],
     )
-    return LaunchDescription([filter_arg, model_arg, sim, estimator])
+    return LaunchDescription([filter_arg, model_arg, table_arg, sim, estimator])

@@ -143,7 +143,7 @@ def test_declares_the_arguments_it_uses(tree):
     for call in calls(tree, 'DeclareLaunchArgument'):
         name = string_value(call.args[0] if call.args else keyword(call, 'name'), constants)
         declared[name] = string_value(keyword(call, 'default_value'), constants)
-    assert declared == {'filter': 'iekf', 'measurement_model': 'range_bearing'}
+    assert declared == {'filter': 'iekf', 'measurement_model': 'range_bearing', 'gain_table': ''}
     used = {string_value(call.args[0], constants) for call in calls(tree, 'LaunchConfiguration')}
     assert used <= set(declared)
 
@@ -270,7 +270,8 @@ def node_parameters(action, launch_args):
 
 
 def test_declared_arguments_and_defaults(description):
-    assert arguments(description) == {'filter': 'iekf', 'measurement_model': 'range_bearing'}
+    assert arguments(description) == {'filter': 'iekf', 'measurement_model': 'range_bearing',
+                                      'gain_table': ''}
 
 
 @pytest.mark.parametrize('executable', ['sim_node', 'estimator_node'])
@@ -284,6 +285,8 @@ def test_node_actions(description, executable):
     ({}, 'iekf', 'range_bearing'),
     ({'filter': 'ekf'}, 'ekf', 'range_bearing'),
     ({'filter': 'ekf', 'measurement_model': 'position'}, 'ekf', 'position'),
+    ({'filter': 'iekf_scheduled', 'gain_table': '/tmp/gains.json'}, 'iekf_scheduled',
+     'range_bearing'),
 ])
 def test_estimator_gets_its_file_and_the_arguments(description, overrides, filter_kind, model):
     launch_args = {**arguments(description), **overrides}
@@ -292,7 +295,8 @@ def test_estimator_gets_its_file_and_the_arguments(description, overrides, filte
     assert params['filter'] == filter_kind
     assert params['measurement_model'] == model
     config = EstimatorConfig.from_mapping(params)
-    assert config == EstimatorConfig().replace(filter=filter_kind, measurement_model=model)
+    assert config == EstimatorConfig().replace(filter=filter_kind, measurement_model=model,
+                                               gain_table=overrides.get('gain_table', ''))
 
 
 def test_sim_gets_its_file(description):
