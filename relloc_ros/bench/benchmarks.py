@@ -1000,13 +1000,19 @@ def _process_seconds(command: list[str], runs: int) -> list[float]:
     return out
 
 
+#: The peers' participant announcement period (s) of the start-up target row.
+PEER_ANNOUNCEMENT_S = 0.1
+
+
 def bench_startup(smoke: bool, workdir: Path) -> list[Row]:
     """Whole-process start-up: relloc --help, relloc eval on a 5-minute bag, the node's start.
 
     Each is the median of new processes (the first run untimed: it may fill numba's cache).
     The node's start is timed by a separate ROS process (relloc_ros.bench.startup_probe) from
     just before it starts the node until the node's three input subscriptions are matched
-    with its publishers, on a domain of its own.
+    with its publishers, on a domain of its own, each start at a random phase: once with the
+    probe announcing itself every PEER_ANNOUNCEMENT_S (the node's own start, the target), once
+    at Fast DDS's default 3 s (the node then waits for that announcement: informational).
     """
     from relloc_ros.bench import nodeload
     runs = 2 if smoke else 7
@@ -1026,19 +1032,29 @@ def bench_startup(smoke: bool, workdir: Path) -> list[Row]:
                     met=None if smoke else float(np.median(eval_s)) <= EVAL_TARGET_S,
                     note=f'median of {len(eval_s)} processes; '
                     + ', '.join(f'{s:.2f}' for s in eval_s)))
-    with nodeload.reserved_domain() as domain:
-        done = subprocess.run([sys.executable, '-m', 'relloc_ros.bench.startup_probe',
-                               str(runs)], env=nodeload.ros_env(domain), capture_output=True,
-                              text=True, timeout=120 + 40 * runs)
-    if done.returncode != 0:
-        raise BenchmarkCheckError(f'startup_probe failed: {done.stderr[-2000:]}')
-    probe = json.loads(done.stdout.strip().splitlines()[-1])
-    node_s = [float(s) for s in probe['seconds']]
-    median = float(np.median(node_s)) if node_s else math.inf
-    rows.append(Row('startup', 'estimator_node, exec to inputs matched', median, 's',
-                    target=f'<= {NODE_START_TARGET_S:g} s', met=median <= NODE_START_TARGET_S,
-                    note=f'median of {len(node_s)} starts ({probe["timeouts"]} timed out); '
-                    + ', '.join(f'{s:.2f}' for s in node_s)))
+    for announce, case, target in (
+            (PEER_ANNOUNCEMENT_S, f'peers announcing every {PEER_ANNOUNCEMENT_S:g} s', True),
+            (0.0, 'peers at the Fast DDS default (3 s)', False)):
+        with nodeload.reserved_domain() as domain:
+            command = [sys.executable, '-m', 'relloc_ros.bench.startup_probe', str(runs),
+                       '--pause', '3.0'] + (['--announce', str(announce)] if announce else [])
+            done = subprocess.run(command, env=nodeload.ros_env(domain), capture_output=True,
+                                  text=True, timeout=120 + 45 * runs)
+        if done.returncode != 0:
+            raise BenchmarkCheckError(f'startup_probe failed: {done.stderr[-2000:]}')
+        probe = json.loads(done.stdout.strip().splitlines()[-1])
+        node_s = [float(s) for s in probe['seconds']]
+        median = float(np.median(node_s)) if node_s else math.inf
+        why = ("the node's own start: the wait for the peer's announcement is at most "
+               f'{announce:g} s' if target else 'informational: the node waits for the '
+               "running peer's next periodic participant announcement, uniform over its "
+               "period (the peer's setting)")
+        rows.append(Row('startup', f'estimator_node, exec to inputs matched ({case})', median,
+                        's', target=f'<= {NODE_START_TARGET_S:g} s' if target else '',
+                        met=(median <= NODE_START_TARGET_S) if target else None,
+                        note=f'median of {len(node_s)} starts at random phases '
+                        f'({probe["timeouts"]} timed out): '
+                        + ', '.join(f'{s:.2f}' for s in node_s) + f'; {why}'))
     return rows
 
 

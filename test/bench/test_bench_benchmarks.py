@@ -148,9 +148,13 @@ def test_an_unknown_benchmark_is_refused() -> None:
 
 def test_startup_rows_time_the_three_processes(smoke: dict[str, Any]) -> None:
     rows = {r['case']: r for r in smoke['rows'] if r['benchmark'] == 'startup'}
-    assert 'relloc --help' in rows and 'estimator_node, exec to inputs matched' in rows
+    target = 'estimator_node, exec to inputs matched (peers announcing every 0.1 s)'
+    default = 'estimator_node, exec to inputs matched (peers at the Fast DDS default (3 s))'
+    assert 'relloc --help' in rows and target in rows and default in rows
     assert any(case.startswith('relloc eval, 30 s bag') for case in rows)
     for row in rows.values():
         assert row['unit'] == 's' and 0.0 < row['figure'] < 60.0, row
-    node = rows['estimator_node, exec to inputs matched']
-    assert node['note'].startswith('median of 2 starts (0 timed out)'), node
+    for case in (target, default):
+        assert rows[case]['note'].startswith('median of 2 starts at random phases (0 timed '
+                                             'out)'), rows[case]
+    assert rows[target]['target'] and not rows[default]['target']
