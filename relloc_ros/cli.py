@@ -81,7 +81,7 @@ def _study_table(filters: list[tuple[str, EstimatorConfig]], sim_config: SimConf
     from relloc_ros.filters import scheduled
     out = []
     for label, cfg in filters:
-        if cfg.filter.value == 'iekf_scheduled' and not cfg.gain_table:
+        if scheduled.is_scheduled(cfg) and not cfg.gain_table:
             path = workdir / f'gains-{cfg.measurement_model.value}.json'
             table = scheduled.build(cfg, odometry_period=1.0 / sim_config.odom_rate_hz)
             table.write(path)
@@ -422,7 +422,7 @@ def cmd_gains(args: argparse.Namespace) -> int:
                                 for name, a in zip(scheduled.AXES, table.axes))
           + f' = {n} entries, {table.covered} with a steady state ({seconds:.1f} s)')
     print(f'wrote {out} ({out.stat().st_size / 1e6:.2f} MB) and {header} '
-          f'({n * 38 * 4 / 1e3:.0f} kB of float32 entries)')
+          f'({n * scheduled.HEADER_ENTRY * 4 / 1e3:.0f} kB of float32 entries)')
     if errors.size:
         print(f'interpolation error of the gain at {errors.size} cell centres (relative, '
               f'Frobenius): median {100 * np.median(errors):.2f}%, 95th percentile '

@@ -577,8 +577,8 @@ def sighting(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamp:
         return STALE, math.nan
     predict_to(fp, ip, fs, is_, stamp)
     schedule = ip[I_SCHEDULE] != 0 and own and model != kernels.RECIPROCAL
-    where = np.empty(5)
     if schedule:
+        where = np.empty(5)  # (allocated for the scheduled observer only: a hot path)
         last = is_[LAST_SIGHT]
         if last != NONE and stamp > last:
             _running_period(fs, is_, SIGHT_PERIOD, SEEN_SIGHT, (stamp - last) * 1e-9)
@@ -604,8 +604,10 @@ def sighting(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamp:
         fs[GAIN:GAIN + 12] = k.ravel()
         if own:
             is_[GATED_RUN] = 0
-        if schedule and _lookup_point(fs, model, z, where):
-            _maybe_enter_schedule(fp, ip, fs, is_, k, where)
+        if schedule:
+            where = np.empty(5)
+            if _lookup_point(fs, model, z, where):
+                _maybe_enter_schedule(fp, ip, fs, is_, k, where)
         return ACCEPTED, nis
     if outcome != kernels.GATED:
         return INVALID, math.nan

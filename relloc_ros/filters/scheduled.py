@@ -78,6 +78,9 @@ AXES = ('vx', 'vy', 'w', 'period', 'range')
 #: Floats per entry (kernels.TABLE_ENTRY): gain (4 x 3) | S^-1 (3 x 3), S = H P- H^T + N |
 #: steady posterior (4 x 4) | steady prior (4 x 4).
 ENTRY = 53
+#: Floats per entry in the C header: gain (12) and the upper triangles of S^-1 (6), the
+#: posterior and the prior (10 each).
+HEADER_ENTRY = 38
 #: Format version of the JSON file.
 FORMAT = 1
 #: The default grid (relloc gains): ground robots forward and back, little sideways motion.
@@ -136,7 +139,7 @@ class GainTable:
 
     def mismatches(self, config: EstimatorConfig) -> list[str]:
         """Say how config differs from what the table assumes (empty: the table applies)."""
-        out = [f'{why}' for why in refusals(config)]
+        out = refusals(config)
         if config.measurement_model.value != self.measurement_model:
             out.append(f'measurement_model is {config.measurement_model.value!r}, the table '
                        f'is for {self.measurement_model!r}')
@@ -222,14 +225,6 @@ class GainTable:
 
     def as_json(self) -> dict[str, Any]:
         """Plain values for JSON (NaN entries as null)."""
-        def nested(a: FloatArray) -> Any:
-            return np.where(np.isfinite(a), a, np.nan).tolist()
-
-        def clean(v: Any) -> Any:
-            if isinstance(v, list):
-                return [clean(x) for x in v]
-            return None if isinstance(v, float) and math.isnan(v) else v
-
         return {
             'format': FORMAT, 'observer': 'iekf_scheduled',
             'measurement_model': self.measurement_model,
@@ -237,8 +232,8 @@ class GainTable:
             'odometry_period': self.odometry_period,
             'axes': {name: list(values) for name, values in zip(AXES, self.axes)},
             'entries': self.covered,
-            'gain': clean(nested(self.gain)), 'posterior': clean(nested(self.posterior)),
-            'prior': clean(nested(self.prior)),
+            'gain': _null(self.gain.tolist()), 'posterior': _null(self.posterior.tolist()),
+            'prior': _null(self.prior.tolist()),
         }
 
     def write(self, path: Path) -> None:
@@ -307,7 +302,7 @@ class GainTable:
         for axis, values in zip(AXES, self.axes):
             lines.append(f'#define {macro}_N_{axis.upper()} {len(values)}')
         lines.append(f'#define {macro}_ENTRIES {n}')
-        lines.append(f'#define {macro}_ENTRY_FLOATS 38')
+        lines.append(f'#define {macro}_ENTRY_FLOATS {HEADER_ENTRY}')
         lines.append('')
         for axis, values in zip(AXES, self.axes):
             body = ', '.join(_c_float(v) for v in values)
@@ -318,7 +313,7 @@ class GainTable:
             vals = np.concatenate([e[:12], e[12:21].reshape(3, 3)[upper3],
                                    e[21:37].reshape(4, 4)[upper], e[37:].reshape(4, 4)[upper]])
             rows.append('  ' + ', '.join(_c_float(v) for v in vals))
-        lines.append(f'static const float {name}_entries[{n}][38] = {{')
+        lines.append(f'static const float {name}_entries[{n}][{HEADER_ENTRY}] = {{')
         lines.append(',\n'.join('{' + r.strip() + '}' for r in rows))
         lines.append('};')
         lines.append(f'#endif /* {macro}_H */')
@@ -331,6 +326,13 @@ def _c_float(v: float) -> str:
         return 'NAN'
     text = f'{v:.9g}'
     return (text if any(c in text for c in '.e') else text + '.0') + 'f'
+
+
+def _null(v: Any) -> Any:
+    """Nested lists with NaN as None (JSON null); :func:`_nan` reads them back."""
+    if isinstance(v, list):
+        return [_null(x) for x in v]
+    return None if isinstance(v, float) and math.isnan(v) else v
 
 
 def _nan(v: Any) -> Any:

@@ -188,6 +188,21 @@ def test_odometry_noise_in_auto_mode_keeps_the_iekf(table_path, sim):
     assert np.any(run(events, config(table_path, process_noise_mode='auto'), sim).out_mode[0])
 
 
+def _feed(est: RelativeEstimator, events: InputEvents, until: int, skip=None) -> None:
+    for i in range(events.count):
+        if events.stamps_ns[i] > until:
+            break
+        if skip is not None and skip[i]:
+            continue
+        if events.kinds[i] == ODOMETRY:
+            est.add_odometry(Robot(int(events.robots[i])), int(events.stamps_ns[i]),
+                             events.values[i])
+        else:
+            est.add_sighting(int(events.stamps_ns[i]), events.values[i, :3],
+                             est.config.measurement_model)
+    est.advance(until)
+
+
 def test_the_live_estimator_runs_the_same_and_a_reset_forgets_the_table(table_path, sim):
     cfg = config(table_path)
     est = RelativeEstimator(cfg)
@@ -195,16 +210,7 @@ def test_the_live_estimator_runs_the_same_and_a_reset_forgets_the_table(table_pa
     replayed = run(events, cfg, sim)
     switch = int(np.argmax(replayed.out_mode[0]))
     until = int(sim.truth_stamps_ns[switch + 50])
-    for i in range(events.count):
-        if events.stamps_ns[i] > until:
-            break
-        if events.kinds[i] == ODOMETRY:
-            est.add_odometry(Robot(int(events.robots[i])), int(events.stamps_ns[i]),
-                             events.values[i])
-        else:
-            est.add_sighting(int(events.stamps_ns[i]), events.values[i, :3],
-                             cfg.measurement_model)
-    est.advance(until)
+    _feed(est, events, until)
     assert est.scheduled
     e = est.estimate_at(until)
     assert e is not None
@@ -221,21 +227,6 @@ def test_a_table_that_does_not_match_is_refused(table_path):
         RelativeEstimator(config(table_path, process_noise=(1e-2, 1e-5, 1e-5, 2e-2)))
     with pytest.raises(ConfigError, match='needs a gain table'):
         RelativeEstimator(IEKF.replace(filter='iekf_scheduled'))
-
-
-def _feed(est: RelativeEstimator, events: InputEvents, until: int, skip=None) -> None:
-    for i in range(events.count):
-        if events.stamps_ns[i] > until:
-            break
-        if skip is not None and skip[i]:
-            continue
-        if events.kinds[i] == ODOMETRY:
-            est.add_odometry(Robot(int(events.robots[i])), int(events.stamps_ns[i]),
-                             events.values[i])
-        else:
-            est.add_sighting(int(events.stamps_ns[i]), events.values[i, :3],
-                             est.config.measurement_model)
-    est.advance(until)
 
 
 def test_the_observer_status_says_why_the_table_is_not_used(table_path, sim, tmp_path):
