@@ -198,17 +198,17 @@ def _eval_configs(args: argparse.Namespace) -> dict[str, EstimatorConfig]:
 
 def _format_eval(result: dict[str, object]) -> str:
     head = ('filter', 'pos RMSE m', 'head RMSE deg', 'NEES mean', 'NEES in 95%', 'updates',
-            'estimates')
+            'estimates', 'scored')
 
     def fmt(v: object, spec: str) -> str:
         return '-' if v is None else format(v, spec)
     rows = []
     for label, r in result.items():
-        if not isinstance(r, dict):
+        if not isinstance(r, dict) or 'position_rmse_m' not in r:
             continue
         rows.append((label, fmt(r['position_rmse_m'], '.4f'), fmt(r['heading_rmse_deg'], '.3f'),
                      fmt(r['nees_mean'], '.3f'), fmt(r['nees_in_95'], '.3f'),
-                     fmt(r['updates'], 'd'), fmt(r['estimates'], 'd')))
+                     fmt(r['updates'], 'd'), fmt(r['estimates'], 'd'), fmt(r['scored'], 'd')))
     widths = [max(len(h), *(len(x[k]) for x in rows)) for k, h in enumerate(head)]
     line = '  '.join(f'{{:>{w}}}' for w in widths)
     return '\n'.join([line.format(*head), line.format(*('-' * w for w in widths))]
@@ -223,27 +223,49 @@ def _plot_path(plot: str, bag: str, several: bool) -> str:
     return str(p.with_name(f'{p.stem}_{Path(bag).resolve().name}{p.suffix or ".png"}'))
 
 
+def _export_dir(export: str, bag: str, several: bool) -> Path:
+    """Return the export directory of one bag: ``export`` itself, or ``export/BAGNAME``."""
+    return Path(export) / Path(bag).resolve().name if several else Path(export)
+
+
+def _window_text(window: dict[str, float | None]) -> str:
+    skip, until = window['skip_s'], window['until_s']
+    if not skip and until is None:
+        return 'scored over the whole run'
+    return (f'scored from {skip or 0.0:g} s' + ('' if until is None else f' to {until:g} s')
+            + " after the bag's first message")
+
+
 def cmd_eval(args: argparse.Namespace) -> int:
     """Run ``relloc eval`` on each bag in turn: a table (or a JSON object) per bag.
 
     A bag that cannot be read is reported on stderr and the others are still evaluated; the
     exit code is then 2.
     """
-    from relloc_ros.eval.bag_eval import evaluate
+    from relloc_ros.eval.bag_eval import evaluate, Window
+    window = Window(args.skip, args.until)
     configs = ({args.estimate_topic: EstimatorConfig()} if args.estimate_topic
                else _eval_configs(args))
     several = len(args.bags) > 1
     failed = 0
     for k, bag in enumerate(args.bags):
         try:
-            result = evaluate(bag, configs, args.estimate_topic, keep_traces=bool(args.plot))
+            result = evaluate(bag, configs, args.estimate_topic, keep_traces=bool(args.plot),
+                              window=window,
+                              export_dir=(_export_dir(args.export, bag, several)
+                                          if args.export else None))
         except RellocError as err:
             text = str(err)  # (a bag's errors name the bag already)
             print(f'relloc eval: error: {text if text.startswith(bag) else f"{bag}: {text}"}',
                   file=sys.stderr)
             failed += 1
             continue
+        except OSError as err:  # the export directory
+            print(f'relloc eval: error: {bag}: cannot write the export: {err}', file=sys.stderr)
+            failed += 1
+            continue
         traces = result.pop('traces', None)
+        recorded = result.pop('recorded', None)
         rate = result['messages'] / result['seconds'] if result['seconds'] > 0 else math.inf
         if args.json:
             # one bag: one indented object; several: one object per line (JSON Lines)
@@ -254,15 +276,29 @@ def cmd_eval(args: argparse.Namespace) -> int:
                     else 'offline filters, ticks as the node')
             print(('\n' if k else '')
                   + f'relloc eval {bag}: {mode}; {result["messages"]} messages in '
-                  f'{result["seconds"]:.2f} s ({rate:,.0f} messages/s)')
+                  f'{result["seconds"]:.2f} s ({rate:,.0f} messages/s); '
+                  + _window_text(result['window']))
             if not result['has_ground_truth']:
                 print('no /ground_truth/relative_pose in the bag: nothing to score against '
                       '(estimates and updates only)')
             print(_format_eval(result), flush=True)
-        if args.plot and traces:
-            from relloc_ros.eval.plots import plot_errors_and_gains
+            if 'exported' in result:
+                print(f'exported {len(result["exported"])} files to '
+                      f'{_export_dir(args.export, bag, several)}', flush=True)
+        if args.plot and (traces or recorded is not None):
+            from relloc_ros.eval import plots
             out = _plot_path(args.plot, bag, several)
-            plot_errors_and_gains(traces, out, f'relloc eval {Path(bag).name}')
+            title = f'relloc eval {Path(bag).name}'
+            if recorded is not None:
+                truth_ns, truth, stamps, est, cov = recorded
+                if truth_ns.size < 2 or stamps.size == 0:
+                    print(f'relloc eval: {bag}: no plot (no ground truth or no estimates on '
+                          f'{args.estimate_topic})', file=sys.stderr)
+                    continue
+                plots.plot_live_run(truth_ns, truth, stamps, est, cov, out,
+                                    f'{title}: {args.estimate_topic}')
+            else:
+                plots.plot_errors_and_gains(traces, out, title)
             print(f'wrote {out}', file=sys.stderr)
     return 2 if failed else 0
 
@@ -441,6 +477,13 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _non_negative_float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value) or value < 0.0:
+        raise argparse.ArgumentTypeError(f'must be a number >= 0, got {text}')
+    return value
+
+
 def _positive_float(text: str) -> float:
     value = float(text)
     if not math.isfinite(value) or value <= 0.0:
@@ -495,7 +538,14 @@ def build_parser() -> argparse.ArgumentParser:
                     metavar='VAR')
     rs.set_defaults(func=cmd_record_sim)
 
-    ev = sub.add_parser('eval', help='run the filters offline over a bag and score them')
+    ev = sub.add_parser(
+        'eval', help='run the filters offline over a bag and score them',
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog='examples:\n'
+        '  relloc eval bags/permanent --skip 5          score from 5 s on\n'
+        '  relloc eval bags/permanent --export out/     then: evo_ape tum out/iekf.truth.tum '
+        'out/iekf.tum\n'
+        '  relloc eval live_bag --estimate-topic /relative_pose --plot live.png')
     ev.add_argument('bags', nargs='+', metavar='BAG',
                     help='one or more bags, each scored on its own (start-up paid once)')
     ev.add_argument('--filter', choices=('all', 'configured', *EVAL_FILTERS), default='all',
@@ -507,7 +557,17 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument('--json', action='store_true',
                     help='print one JSON object (several bags: one per line)')
     ev.add_argument('--plot', metavar='PNG',
-                    help="the paper's Fig. 2, 3 and 4 (several bags: PNG_BAGNAME.png each)")
+                    help="the paper's Fig. 2, 3 and 4 (several bags: PNG_BAGNAME.png each); "
+                    'with --estimate-topic the recorded estimates against the truth')
+    ev.add_argument('--skip', type=_non_negative_float, default=0.0, metavar='S',
+                    help="score only from S seconds after the bag's first message (leave the "
+                    'convergence out; default 0)')
+    ev.add_argument('--until', type=_positive_float, metavar='S',
+                    help="score only up to S seconds after the bag's first message")
+    ev.add_argument('--export', metavar='DIR',
+                    help='write per filter LABEL.tum, LABEL.truth.tum (TUM trajectories, for '
+                    'evo) and LABEL.csv (with the 4x4 covariance) of the scored estimates '
+                    '(several bags: DIR/BAGNAME/)')
     ev.set_defaults(func=cmd_eval)
 
     wu = sub.add_parser('warm-up', help='compile the numba kernels into their cache (once, '

@@ -9,6 +9,11 @@ advances and records the estimate. The recorded estimates are scored against
 
 ``--estimate-topic`` scores an estimator's recorded output instead (e.g. a node's
 ``/relative_pose`` recorded while the bag played), with the same metrics.
+
+A scoring window (``--skip S``, ``--until U``: :class:`Window`) keeps only the estimates
+stamped from S to U seconds after the bag's first message (its log time: the time line of the
+offline ticks, and of a recorder on the node's clock), to leave the convergence out. The
+scored rows can be written out for other tools (:mod:`relloc_ros.eval.export`).
 """
 from __future__ import annotations
 
@@ -21,11 +26,11 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 from relloc_ros.core.config import EstimatorConfig, MeasurementModel
-from relloc_ros.core.errors import BagError
+from relloc_ros.core.errors import BagError, ConfigError
 from relloc_ros.dataio import cdr, conversions, mcap
 from relloc_ros.dataio.bags import BagReader, TOPIC_TYPES
 from relloc_ros.estimator.timeline import Robot
-from relloc_ros.eval import metrics
+from relloc_ros.eval import export, metrics
 from relloc_ros.eval.replay import (InputEvents, merge_inputs, ODOMETRY, RECIPROCAL, replay,
                                     replay_many, RunTrace, scored_trace, SIGHTING, Trace)
 
@@ -50,6 +55,7 @@ class BagData:
         truth_ns, truth: ground truth stamps (K,) and poses (K, 4); empty when absent.
         messages: number of messages read (all topics the evaluation uses).
         ignored: topic -> count of messages on topics the evaluation does not use.
+        start_ns: log time of the bag's first message (any topic).
     """
 
     inputs: InputEvents
@@ -57,6 +63,49 @@ class BagData:
     truth: FloatArray
     messages: int
     ignored: dict[str, int]
+    start_ns: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class Window:
+    """The span of a run that is scored: from skip_s to until_s after the bag's first message.
+
+    Attributes:
+        skip_s: seconds left out at the start (0: from the first message).
+        until_s: seconds after the first message where scoring ends (None: the end).
+    """
+
+    skip_s: float = 0.0
+    until_s: float | None = None
+
+    def __post_init__(self) -> None:
+        """Check the bounds.
+
+        Raises:
+            ConfigError: a negative or non-finite skip, or an end not after the skip.
+        """
+        if not math.isfinite(self.skip_s) or self.skip_s < 0.0:
+            raise ConfigError(f'--skip must be a finite number >= 0, got {self.skip_s:g}')
+        if self.until_s is not None and (not math.isfinite(self.until_s)
+                                         or self.until_s <= self.skip_s):
+            raise ConfigError(f'--until ({self.until_s:g} s) must be after --skip '
+                              f'({self.skip_s:g} s)')
+
+    @property
+    def whole(self) -> bool:
+        """Whether the window is the whole run."""
+        return self.skip_s == 0.0 and self.until_s is None
+
+    def mask(self, stamps_ns: IntArray, start_ns: int) -> npt.NDArray[np.bool_]:
+        """Return which stamps lie in the window, for a run whose first message is start_ns."""
+        inside = stamps_ns >= start_ns + int(round(self.skip_s * 1e9))
+        if self.until_s is not None:
+            inside &= stamps_ns <= start_ns + int(round(self.until_s * 1e9))
+        return np.asarray(inside, dtype=np.bool_)
+
+    def as_dict(self) -> dict[str, float | None]:
+        """Return the window as ``relloc eval --json`` reports it."""
+        return {'skip_s': self.skip_s, 'until_s': self.until_s}
 
 
 def _joined(parts: list[IntArray]) -> IntArray:
@@ -78,6 +127,7 @@ def load_bag(path: str | os.PathLike[str], model: MeasurementModel) -> BagData:
     count = 0
     with BagReader(path) as reader:
         info = reader.info()
+        start_ns = info.start_ns
         for topic, (msgtype, n) in info.topics.items():
             if topic in used and msgtype != TOPIC_TYPES[topic]:
                 raise BagError(f'{path}: {topic} has type {msgtype}, expected '
@@ -163,7 +213,7 @@ def load_bag(path: str | os.PathLike[str], model: MeasurementModel) -> BagData:
                                 (1.0 - 2.0 * (qy * qy + qz * qz)).tolist())))
         truth_ns = stamps[by_stamp]
         truth = np.column_stack([pose[:, :3], yaw])[by_stamp]
-    return BagData(inputs, truth_ns, truth, count, ignored)
+    return BagData(inputs, truth_ns, truth, count, ignored, int(start_ns))
 
 
 def tick_times(data: BagData, frequency: float) -> IntArray:
@@ -222,74 +272,156 @@ def load_estimates(path: str | os.PathLike[str],
             np.array([r[1] for r in rows]).reshape(-1, 4, 4)[order])
 
 
+def bag_start_ns(path: str | os.PathLike[str]) -> int:
+    """Return the log time (ns) of a bag's first message, the origin of a scoring window."""
+    with BagReader(path) as reader:
+        return int(reader.info().start_ns)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ScoredRows:
+    """The rows of a run that are scored: inside the window and, with truth, inside its span.
+
+    Attributes:
+        stamps_ns: (N,) estimate stamps.
+        estimate: (N, 4) estimates, local frame.
+        covariance: (N, 4, 4) their covariances.
+        truth: (N, 4) the ground truth interpolated at the stamps; None without ground truth.
+    """
+
+    stamps_ns: IntArray
+    estimate: FloatArray
+    covariance: FloatArray
+    truth: FloatArray | None
+
+
+def scored_rows(stamps_ns: IntArray, estimate: FloatArray, covariance: FloatArray,
+                truth_ns: IntArray, truth: FloatArray, window: Window = Window(),
+                start_ns: int = 0) -> ScoredRows:
+    """Select the rows :func:`score` scores (and ``--export`` writes).
+
+    Args:
+        stamps_ns: (N,) stamps of the run's estimates.
+        estimate: (N, 4) the estimates.
+        covariance: (N, 4, 4) their covariances.
+        truth_ns: (K,) ground truth stamps; fewer than 2: no ground truth.
+        truth: (K, 4) ground truth poses.
+        window: the scoring window, relative to start_ns.
+        start_ns: log time of the bag's first message.
+    """
+    keep = window.mask(stamps_ns, start_ns)
+    ref = None
+    if truth_ns.size >= 2:
+        full = metrics.interpolate_truth(stamps_ns, truth_ns, truth)
+        keep &= ~np.isnan(full[:, 0])
+        ref = full[keep]
+    return ScoredRows(stamps_ns[keep], estimate[keep], covariance[keep], ref)
+
+
 def score(stamps_ns: IntArray, estimate: FloatArray, covariance: FloatArray,
-          truth_ns: IntArray, truth: FloatArray) -> dict[str, Any]:
+          truth_ns: IntArray, truth: FloatArray, window: Window = Window(),
+          start_ns: int = 0) -> dict[str, Any]:
     """Score estimates against the ground truth interpolated at their stamps.
+
+    Args:
+        stamps_ns: (N,) stamps of the run's estimates.
+        estimate: (N, 4) the estimates.
+        covariance: (N, 4, 4) their covariances.
+        truth_ns: (K,) ground truth stamps.
+        truth: (K, 4) ground truth poses.
+        window: only the estimates stamped inside it (relative to start_ns) are scored.
+        start_ns: log time of the bag's first message.
 
     Returns:
         position_rmse_m, heading_rmse_deg, nees_mean (dof 4), nees_in_95 (fraction below the
-        95% chi-square quantile), scored (estimates inside the truth's time span); None for
-        every figure when there is no ground truth to score against.
+        95% chi-square quantile), scored (estimates inside the window and the truth's time
+        span); None for every figure when there is no ground truth or no row to score.
     """
-    empty = {'position_rmse_m': None, 'heading_rmse_deg': None, 'nees_mean': None,
-             'nees_in_95': None, 'scored': 0}
-    if truth_ns.size < 2 or stamps_ns.size == 0:
-        return empty
-    ref = metrics.interpolate_truth(stamps_ns, truth_ns, truth)
-    ok = ~np.isnan(ref[:, 0])
-    if not np.any(ok):
-        return empty
-    err = metrics.state_errors(ref[ok], estimate[ok])
-    nees = metrics.nees(err, covariance[ok])
+    rows = scored_rows(stamps_ns, estimate, covariance, truth_ns, truth, window, start_ns)
+    if rows.truth is None or rows.stamps_ns.size == 0:
+        return {'position_rmse_m': None, 'heading_rmse_deg': None, 'nees_mean': None,
+                'nees_in_95': None, 'scored': 0}
+    err = metrics.state_errors(rows.truth, rows.estimate)
+    nees = metrics.nees(err, rows.covariance)
     return {'position_rmse_m': metrics.position_rmse(err),
             'heading_rmse_deg': math.degrees(metrics.heading_rmse(err)),
             'nees_mean': float(np.mean(nees)),
-            'nees_in_95': metrics.fraction_inside(nees, 4, 0.95), 'scored': int(ok.sum())}
+            'nees_in_95': metrics.fraction_inside(nees, 4, 0.95),
+            'scored': int(rows.stamps_ns.size)}
 
 
 def evaluate(path: str | os.PathLike[str], configs: dict[str, EstimatorConfig],
-             estimate_topic: str | None = None, keep_traces: bool = False) -> dict[str, Any]:
+             estimate_topic: str | None = None, keep_traces: bool = False,
+             window: Window = Window(),
+             export_dir: str | os.PathLike[str] | None = None) -> dict[str, Any]:
     """Run (or score) every configuration on a bag; the result of ``relloc eval --json``.
 
+    Args:
+        path: the bag.
+        configs: label -> filter configuration (with estimate_topic: one label, its name).
+        estimate_topic: score this recorded PoseWithCovarianceStamped topic instead.
+        keep_traces: also return what the plots need.
+        window: the scoring window.
+        export_dir: write each label's scored rows there (:func:`export.export_run`).
+
     Returns:
-        ``{"<label>": {position_rmse_m, heading_rmse_deg, nees_mean, nees_in_95, updates,
-        ...}, "messages": N, "seconds": s, "has_ground_truth": bool}``; with keep_traces also
-        ``"traces": {label: RunTrace}`` (for plots; only where there is ground truth).
+        ``{"<label>": {position_rmse_m, heading_rmse_deg, nees_mean, nees_in_95, scored,
+        updates, ...}, "messages": N, "seconds": s, "has_ground_truth": bool, "window":
+        {skip_s, until_s}}``; with export_dir also ``"exported": [file, ...]``; with
+        keep_traces also ``"traces": {label: RunTrace}`` (filters run here, where there is
+        ground truth) or ``"recorded": (truth_ns, truth, stamps, estimate, covariance)``
+        (estimate_topic).
     """
     traces: dict[str, RunTrace] = {}
     out: dict[str, Any] = {}
+    exported: list[str] = []
     start = time.perf_counter()
     has_truth = False
     cache: dict[MeasurementModel, BagData] = {}
+
+    def finish(label: str, stamps: IntArray, est: FloatArray, cov: FloatArray,
+               truth_ns: IntArray, truth: FloatArray, start_ns: int) -> dict[str, Any]:
+        if export_dir is not None:
+            rows = scored_rows(stamps, est, cov, truth_ns, truth, window, start_ns)
+            exported.extend(str(f) for f in export.export_run(
+                export_dir, label, rows.stamps_ns, rows.estimate, rows.covariance, rows.truth))
+        return score(stamps, est, cov, truth_ns, truth, window, start_ns)
+
     if estimate_topic is not None:
         truth_ns, truth = load_truth(path)
         stamps, est, cov = load_estimates(path, estimate_topic)
         label = next(iter(configs), 'estimate')
-        out[label] = {**score(stamps, est, cov, truth_ns, truth), 'updates': None,
-                      'estimates': int(stamps.size)}
-        return {**out, 'messages': int(stamps.size + truth_ns.size),
-                'seconds': time.perf_counter() - start, 'has_ground_truth': truth_ns.size >= 2}
-    labels = list(configs)
-    for model in dict.fromkeys(cfg.measurement_model for cfg in configs.values()):
-        cache[model] = load_bag(path, model)
-    runs: dict[str, Trace] = {}
-    for model, data in cache.items():
-        mine = [label for label in labels if configs[label].measurement_model is model]
-        runs.update(zip(mine, run_all_on_bag(data, [configs[label] for label in mine])))
-    for label, cfg in configs.items():
-        data = cache[cfg.measurement_model]
-        has_truth = data.truth_ns.size >= 2
-        trace = runs[label]
-        if keep_traces and data.truth_ns.size >= 2:
-            traces[label] = scored_trace(trace, data.truth_ns, data.truth)
-        out[label] = {**score(trace.stamps_ns, trace.estimate, trace.covariance,
-                              data.truth_ns, data.truth),
-                      'updates': trace.updates, 'rejected': trace.rejected,
-                      'estimates': int(trace.stamps_ns.size)}
-    seconds = time.perf_counter() - start
-    out['messages'] = sum(d.messages for d in cache.values())
-    out['seconds'] = seconds
+        out[label] = {**finish(label, stamps, est, cov, truth_ns, truth, bag_start_ns(path)),
+                      'updates': None, 'estimates': int(stamps.size)}
+        if keep_traces:
+            out['recorded'] = (truth_ns, truth, stamps, est, cov)
+        has_truth = truth_ns.size >= 2
+        messages = int(stamps.size + truth_ns.size)
+    else:
+        labels = list(configs)
+        for model in dict.fromkeys(cfg.measurement_model for cfg in configs.values()):
+            cache[model] = load_bag(path, model)
+        runs: dict[str, Trace] = {}
+        for model, data in cache.items():
+            mine = [label for label in labels if configs[label].measurement_model is model]
+            runs.update(zip(mine, run_all_on_bag(data, [configs[label] for label in mine])))
+        for label, cfg in configs.items():
+            data = cache[cfg.measurement_model]
+            has_truth = data.truth_ns.size >= 2
+            trace = runs[label]
+            if keep_traces and data.truth_ns.size >= 2:
+                traces[label] = scored_trace(trace, data.truth_ns, data.truth)
+            out[label] = {**finish(label, trace.stamps_ns, trace.estimate, trace.covariance,
+                                   data.truth_ns, data.truth, data.start_ns),
+                          'updates': trace.updates, 'rejected': trace.rejected,
+                          'estimates': int(trace.stamps_ns.size)}
+        messages = sum(d.messages for d in cache.values())
+        if keep_traces:
+            out['traces'] = traces
+    out['messages'] = messages
+    out['seconds'] = time.perf_counter() - start
     out['has_ground_truth'] = has_truth
-    if keep_traces:
-        out['traces'] = traces
+    out['window'] = window.as_dict()
+    if export_dir is not None:
+        out['exported'] = exported
     return out
