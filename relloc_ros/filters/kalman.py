@@ -397,19 +397,20 @@ def kalman_update(p: FloatArray, nu: FloatArray, H: FloatArray, N: FloatArray,
     """Run steps (1)-(5) of the module docstring, in the filter's error coordinates.
 
     Args:
-        p: (4, 4) error covariance before the update (not modified).
-        nu: (m,) innovation; H: (m, 4) its Jacobian with respect to the error; N: (m, m) its
+        p: (n, n) error covariance before the update (not modified): n = 4 for one target,
+            4 per target for the joint filter (filters.joint).
+        nu: (m,) innovation; H: (m, n) its Jacobian with respect to the error; N: (m, m) its
             noise covariance (the filter's linearization).
         gate: reject when NIS > gate; gate <= 0 accepts every measurement.
 
     Returns:
-        (d (4,), P (4, 4), result): the correction ``d = K nu`` and the covariance after the
+        (d (n,), P (n, n), result): the correction ``d = K nu`` and the covariance after the
         update; when gated, d = 0, P a copy of p, result.accepted False and the gain zeros.
 
     Raises:
         MeasurementError: S is not positive definite (or not finite).
     """
-    m = nu.shape[0]
+    m, n = nu.shape[0], p.shape[0]
     # (1) S = H P H^T + N
     s = H @ p @ H.T + N
     try:
@@ -421,12 +422,12 @@ def kalman_update(p: FloatArray, nu: FloatArray, H: FloatArray, N: FloatArray,
     if not math.isfinite(nis):
         raise MeasurementError('innovation covariance is singular')
     if gate > 0.0 and nis > gate:
-        return np.zeros(4), p.copy(), UpdateResult(False, nu.copy(), s, nis, np.zeros((4, m)))
+        return np.zeros(n), p.copy(), UpdateResult(False, nu.copy(), s, nis, np.zeros((n, m)))
     # (3) K = P H^T S^-1 = (S^-1 H P)^T (S and P symmetric)
     k = np.asarray(np.linalg.solve(s, H @ p).T, dtype=np.float64)
     # (4) d = K nu
     d = k @ nu
     # (5) P = (I - K H) P (I - K H)^T + K N K^T, symmetrized
-    i_kh = np.eye(4) - k @ H
+    i_kh = np.eye(n) - k @ H
     p_new = i_kh @ p @ i_kh.T + k @ N @ k.T
     return d, 0.5 * (p_new + p_new.T), UpdateResult(True, nu.copy(), s, nis, k)
