@@ -144,3 +144,9 @@ estimator_node:
     # filter iekf_scheduled: switch to the table once the IEKF gain is within this fraction
     # (Frobenius norm) of the tabulated one. Allowed: > 0 and <= 1. Default: 0.05.
     schedule_threshold: 0.05
+    # Self-check: sightings per window of the mean NIS, compared with its 99% chi-square band
+    # (/diagnostics; relloc eval without ground truth). Allowed: 1 to 100000. Default: 20.
+    nis_window: 20
+    # Self-check: WARN overconfident (underconfident) when this many consecutive windows of
+    # nis_window sightings lie above (below) the band. Allowed: 1 to 1000. Default: 3.
+    nis_alarm_windows: 3

@@ -228,6 +228,18 @@ def _export_dir(export: str, bag: str, several: bool) -> Path:
     return Path(export) / Path(bag).resolve().name if several else Path(export)
 
 
+def _self_check_text(label: str, check: dict[str, object]) -> str:
+    band = check['band']
+    mean = check['nis_mean']
+    inside = check['windows_inside']
+    assert isinstance(band, list)
+    return (f'self-check {label}: {check["verdict"]} (NIS over {check["windows"]} windows of '
+            f'{check["window"]} sightings, 99% band {band[0]:.2f}..{band[1]:.2f}'
+            + ('' if inside is None else f', {100 * float(inside):.0f}% inside')
+            + ('' if mean is None else f'; mean of all {check["sightings"]}: {mean:.2f}')
+            + ')')
+
+
 def _window_text(window: dict[str, float | None]) -> str:
     skip, until = window['skip_s'], window['until_s']
     if not skip and until is None:
@@ -266,6 +278,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
             continue
         traces = result.pop('traces', None)
         recorded = result.pop('recorded', None)
+        checks = result.pop('self_checks', None)
         rate = result['messages'] / result['seconds'] if result['seconds'] > 0 else math.inf
         if args.json:
             # one bag: one indented object; several: one object per line (JSON Lines)
@@ -282,9 +295,21 @@ def cmd_eval(args: argparse.Namespace) -> int:
                 print('no /ground_truth/relative_pose in the bag: nothing to score against '
                       '(estimates and updates only)')
             print(_format_eval(result), flush=True)
+            for label, r in result.items():
+                check = r.get('self_check') if isinstance(r, dict) else None
+                if check:
+                    print(_self_check_text(label, check), flush=True)
             if 'exported' in result:
                 print(f'exported {len(result["exported"])} files to '
                       f'{_export_dir(args.export, bag, several)}', flush=True)
+        if args.plot and checks:
+            # the self-check: beside the error plot, or in its place without ground truth
+            from relloc_ros.eval import plots
+            out = _plot_path(args.plot, bag, several)
+            if traces:
+                out = str(Path(out).with_name(f'{Path(out).stem}_nis{Path(out).suffix}'))
+            plots.plot_self_check(checks, out, f'relloc eval {Path(bag).name}: self-check')
+            print(f'wrote {out}', file=sys.stderr)
         if args.plot and (traces or recorded is not None):
             from relloc_ros.eval import plots
             out = _plot_path(args.plot, bag, several)

@@ -92,7 +92,8 @@ def test_eval_table(capsys):
     assert cli.main(['eval', str(PERMANENT), '--filter', 'iekf']) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[1].split()[:3] == ['filter', 'pos', 'RMSE']
-    assert [line.split()[0] for line in lines[3:]] == ['iekf']
+    assert [line.split()[0] for line in lines[3:]] == ['iekf', 'self-check']
+    assert lines[4].startswith('self-check iekf: consistent (NIS over 29 windows of 20 sightings')
 
 
 def test_params_file_with_the_defaults_gives_the_default_figures(default_result, capsys):

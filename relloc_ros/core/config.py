@@ -131,6 +131,8 @@ class EstimatorConfig:
     publish_on_sighting: bool = False
     gain_table: str = ''
     schedule_threshold: float = 0.05
+    nis_window: int = 20
+    nis_alarm_windows: int = 3
 
     def __post_init__(self) -> None:
         """Coerce and validate every field; raise ConfigError naming the first bad one."""
@@ -195,6 +197,12 @@ class EstimatorConfig:
         if self.schedule_threshold > 1.0:
             raise ConfigError('schedule_threshold: must be in (0, 1], got '
                               f'{self.schedule_threshold}')
+        for name, top in (('nis_window', 100_000), ('nis_alarm_windows', 1000)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or \
+                    not 1 <= value <= top:
+                raise ConfigError(f'{name}: expected an integer in 1..{top}, got {value!r}')
+            coerce(self, name, int(value))
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -406,6 +414,13 @@ FIELD_DOCS: dict[str, FieldDoc] = {
     'schedule_threshold': FieldDoc(
         'filter iekf_scheduled: switch to the table once the IEKF gain is within this '
         'fraction (Frobenius norm) of the tabulated one.', (1e-6, 1.0), '> 0 and <= 1'),
+    'nis_window': FieldDoc(
+        'Self-check: sightings per window of the mean NIS, compared with its 99% chi-square '
+        'band (/diagnostics; relloc eval without ground truth).', (1, 100_000),
+        '1 to 100000'),
+    'nis_alarm_windows': FieldDoc(
+        'Self-check: WARN overconfident (underconfident) when this many consecutive windows '
+        'of nis_window sightings lie above (below) the band.', (1, 1000), '1 to 1000'),
 }
 
 # (name, length, non-negative, strictly positive)

@@ -29,6 +29,7 @@ from relloc_ros.core.config import EstimatorConfig, MeasurementModel
 from relloc_ros.core.errors import BagError, ConfigError
 from relloc_ros.dataio import cdr, conversions, mcap
 from relloc_ros.dataio.bags import BagReader, TOPIC_TYPES
+from relloc_ros.estimator import consistency
 from relloc_ros.estimator.timeline import Robot
 from relloc_ros.eval import export, metrics
 from relloc_ros.eval.replay import (InputEvents, merge_inputs, ODOMETRY, RECIPROCAL, replay,
@@ -350,6 +351,22 @@ def score(stamps_ns: IntArray, estimate: FloatArray, covariance: FloatArray,
             'scored': int(rows.stamps_ns.size)}
 
 
+def run_self_check(trace: Trace, config: EstimatorConfig, window: Window = Window(),
+                   start_ns: int = 0) -> consistency.SelfCheck:
+    """Return the NIS self-check of a run (estimator.consistency), over the scoring window.
+
+    Every sighting whose innovation was computed counts (accepted and gated, local and
+    reciprocal), in windows of ``config.nis_window`` sightings, with the node's alarm rule
+    (``config.nis_alarm_windows``).
+    """
+    stamps = (trace.nis_stamps_ns if trace.nis_stamps_ns is not None
+              else np.zeros(0, dtype=np.int64))
+    nis = trace.all_nis if trace.all_nis is not None else np.zeros(0)
+    keep = window.mask(stamps, start_ns)
+    return consistency.self_check(stamps[keep], nis[keep], config.nis_window,
+                                  config.nis_alarm_windows)
+
+
 def evaluate(path: str | os.PathLike[str], configs: dict[str, EstimatorConfig],
              estimate_topic: str | None = None, keep_traces: bool = False,
              window: Window = Window(),
@@ -366,13 +383,15 @@ def evaluate(path: str | os.PathLike[str], configs: dict[str, EstimatorConfig],
 
     Returns:
         ``{"<label>": {position_rmse_m, heading_rmse_deg, nees_mean, nees_in_95, scored,
-        updates, ...}, "messages": N, "seconds": s, "has_ground_truth": bool, "window":
-        {skip_s, until_s}}``; with export_dir also ``"exported": [file, ...]``; with
-        keep_traces also ``"traces": {label: RunTrace}`` (filters run here, where there is
-        ground truth) or ``"recorded": (truth_ns, truth, stamps, estimate, covariance)``
-        (estimate_topic).
+        updates, self_check, ...}, "messages": N, "seconds": s, "has_ground_truth": bool,
+        "window": {skip_s, until_s}}`` (self_check: :func:`run_self_check`, the filters run
+        here only); with export_dir also ``"exported": [file, ...]``; with keep_traces also
+        ``"traces": {label: RunTrace}`` (where there is ground truth) and ``"self_checks":
+        {label: SelfCheck}``, or ``"recorded": (truth_ns, truth, stamps, estimate,
+        covariance)`` (estimate_topic).
     """
     traces: dict[str, RunTrace] = {}
+    checks: dict[str, consistency.SelfCheck] = {}
     out: dict[str, Any] = {}
     exported: list[str] = []
     start = time.perf_counter()
@@ -411,13 +430,18 @@ def evaluate(path: str | os.PathLike[str], configs: dict[str, EstimatorConfig],
             trace = runs[label]
             if keep_traces and data.truth_ns.size >= 2:
                 traces[label] = scored_trace(trace, data.truth_ns, data.truth)
+            check = run_self_check(trace, cfg, window, data.start_ns)
+            if keep_traces:
+                checks[label] = check
             out[label] = {**finish(label, trace.stamps_ns, trace.estimate, trace.covariance,
                                    data.truth_ns, data.truth, data.start_ns),
                           'updates': trace.updates, 'rejected': trace.rejected,
-                          'estimates': int(trace.stamps_ns.size)}
+                          'estimates': int(trace.stamps_ns.size),
+                          'self_check': check.as_dict(per_window=True)}
         messages = sum(d.messages for d in cache.values())
         if keep_traces:
             out['traces'] = traces
+            out['self_checks'] = checks
     out['messages'] = messages
     out['seconds'] = time.perf_counter() - start
     out['has_ground_truth'] = has_truth

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from relloc_ros.estimator.consistency import SelfCheck
 from relloc_ros.eval.replay import RunTrace
 
 GAIN_ENTRIES = (('K_x', 0, 0), ('K_y', 1, 1), ('K_z', 2, 2), ('K_theta', 3, 1))
@@ -193,6 +194,39 @@ def plot_gain_table(table: Any, path: str, speeds: tuple[float, ...] = (0.25, 0.
         ax.set_xlabel('w_i (rad/s)')
     fig.suptitle(f'steady-state IEKF gains ({table.measurement_model} sightings, period '
                  f'{period:g} s, v_iy {vy:g} m/s)')
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def plot_self_check(checks: Mapping[str, SelfCheck], path: str, title: str = '') -> None:
+    """Write one PNG: each filter's windowed mean NIS against its 99% chi-square band.
+
+    Args:
+        checks: label -> the self-check of that filter's run (estimator.consistency).
+        path: output PNG path.
+        title: figure title.
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(11, 4.5))
+    colors = plt.rcParams['axes.prop_cycle'].by_key()['color']
+    t0 = min((int(c.start_ns[0]) for c in checks.values() if c.start_ns.size), default=0)
+    for k, (label, c) in enumerate(checks.items()):
+        if not c.means.size:
+            continue
+        mid = 0.5 * (c.start_ns + c.end_ns)
+        ax.plot((mid - t0) * 1e-9, c.means, 'o-', color=colors[k % len(colors)], ms=3,
+                label=f'{label}: {c.verdict.value}')
+    for k, c in enumerate(checks.values()):  # the bands (the same when the windows are)
+        ax.axhspan(c.band[0], c.band[1], color='0.85', alpha=0.5, zorder=0,
+                   label=f'99% band, {c.window} sightings' if k == 0 else None)
+    ax.axhline(3.0, color='0.4', ls=':', lw=1.0, label='expected (3 dof)')
+    ax.set_yscale('log')
+    ax.set_xlabel('time (s)')
+    ax.set_ylabel('mean NIS per window')
+    ax.legend(fontsize='small')
+    ax.grid(True, which='both', alpha=0.3)
+    ax.set_title(title or 'self-check: NIS against its chi-square band')
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)

@@ -82,6 +82,10 @@ class Trace:
         reciprocal_updates: accepted reciprocal updates.
         reciprocal_rejected: reciprocal sightings not applied.
         mode: (S,) 1 where the filter ran on its table's gains (iekf_scheduled), else 0.
+        nis_stamps_ns: (M,) stamps of every sighting whose innovation was computed (accepted
+            or gated, local and reciprocal), in processing order: the self-check's input
+            (estimator.consistency).
+        all_nis: (M,) their NIS.
     """
 
     stamps_ns: IntArray
@@ -97,6 +101,8 @@ class Trace:
     reciprocal_updates: int = 0
     reciprocal_rejected: int = 0
     mode: npt.NDArray[np.int8] | None = None
+    nis_stamps_ns: IntArray | None = None
+    all_nis: FloatArray | None = None
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -170,6 +176,8 @@ def replay_stepwise(events: InputEvents, config: EstimatorConfig, sample_ns: Int
     nis: list[float] = []
     updates = rejected = 0
     reciprocal: Counter[SightingStatus] = Counter()
+    nis_stamps: list[int] = []
+    all_nis: list[float] = []
     k = i = 0
     n = events.count
     arrival, kinds, robots = events.arrival_ns, events.kinds, events.robots
@@ -187,6 +195,9 @@ def replay_stepwise(events: InputEvents, config: EstimatorConfig, sample_ns: Int
                 est.add_sighting(int(stamps_ns[i]), values[i, :3], MeasurementModel.RECIPROCAL)
             i += 1
         for out in est.advance(now):
+            if out.result is not None and math.isfinite(out.result.nis):
+                nis_stamps.append(out.stamp_ns)
+                all_nis.append(out.result.nis)
             if out.model is MeasurementModel.RECIPROCAL:
                 reciprocal[out.status] += 1
                 continue
@@ -209,7 +220,7 @@ def replay_stepwise(events: InputEvents, config: EstimatorConfig, sample_ns: Int
                  np.array(gains).reshape(-1, 4, 3), np.array(nis), updates, rejected,
                  dict(est.counters), reciprocal[SightingStatus.ACCEPTED],
                  sum(v for s, v in reciprocal.items() if s is not SightingStatus.ACCEPTED),
-                 mode[:k])
+                 mode[:k], np.array(nis_stamps, dtype=np.int64), np.array(all_nis))
 
 
 def scored_trace(trace: Trace, truth_ns: IntArray, truth: FloatArray) -> RunTrace:
@@ -519,6 +530,8 @@ def _trace(prep: _Prepared, m: int, out_stamp: IntArray, out_x: FloatArray, out_
     rejected = int(np.count_nonzero(own & (done != engine.ACCEPTED) & ~started))
     recip_ok = int(np.count_nonzero(reciprocal & (done == engine.ACCEPTED)))
     recip_not = int(np.count_nonzero(reciprocal & (done != engine.ACCEPTED)))
+    computed = np.flatnonzero(np.isfinite(nis[:m]))
     return Trace(out_stamp[rows], out_x[rows], out_p[rows], rows.astype(np.intp),
                  prep.stamps[accepted], gains[accepted], nis[accepted], int(accepted.size),
-                 rejected, dict(counters), recip_ok, recip_not, mode[rows])
+                 rejected, dict(counters), recip_ok, recip_not, mode[rows],
+                 prep.stamps[computed], nis[computed])

@@ -1,0 +1,148 @@
+"""The NIS self-check (estimator.consistency): its band, the live monitor, a recorded run.
+
+The band is checked against chi-square quantiles; the monitor and the offline check against
+NIS drawn from chi-square (consistent), scaled up (overconfident) and down (underconfident);
+``relloc eval`` reports it for a shipped bag, and flags a filter told its sensor is four times
+better than it is.
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from relloc_ros import cli
+from relloc_ros.core.config import EstimatorConfig
+from relloc_ros.core.errors import ConfigError
+from relloc_ros.estimator import consistency
+from relloc_ros.estimator.consistency import NisMonitor, self_check, Verdict
+from relloc_ros.eval.bag_eval import load_bag, tick_times
+from relloc_ros.eval.replay import replay
+from scipy import stats
+
+ROOT = Path(__file__).resolve().parents[2]
+PERMANENT = ROOT / 'bags' / 'permanent'
+
+
+def test_band_is_the_chi_square_quantiles_of_the_window_mean():
+    lo, hi = consistency.nis_band(20)
+    assert lo == pytest.approx(stats.chi2.ppf(0.005, 60) / 20)
+    assert hi == pytest.approx(stats.chi2.ppf(0.995, 60) / 20)
+    assert lo < 3.0 < hi
+    lo_wide, hi_wide = consistency.nis_band(5)
+    assert lo_wide < lo and hi_wide > hi  # fewer sightings: a wider band
+    with pytest.raises(ConfigError):
+        consistency.nis_band(0)
+
+
+def _chi2(rng: np.random.Generator, n: int) -> np.ndarray:
+    return rng.chisquare(3, n)
+
+
+@pytest.mark.parametrize('scale, verdict', [(1.0, Verdict.CONSISTENT),
+                                            (4.0, Verdict.OVERCONFIDENT),
+                                            (0.3, Verdict.UNDERCONFIDENT)])
+def test_monitor_verdicts(scale, verdict):
+    monitor = NisMonitor(window=20, alarm_windows=3)
+    rng = np.random.default_rng(1)
+    for k, nis in enumerate(scale * _chi2(rng, 60)):
+        assert monitor.verdict is Verdict.TOO_FEW  # fewer than three whole windows
+        monitor.add(float(nis))
+    assert monitor.windows == 3 and monitor.sightings == 60
+    assert monitor.verdict is verdict
+    assert monitor.mean == pytest.approx(scale * float(np.mean(_chi2(
+        np.random.default_rng(1), 60)[-20:])))
+    keys = dict(monitor.values())
+    assert keys['NIS self-check'] == verdict.value
+    monitor.reset()
+    assert monitor.verdict is Verdict.TOO_FEW and monitor.mean is None
+
+
+def test_monitor_needs_every_recent_window_outside():
+    monitor = NisMonitor(window=10, alarm_windows=3)
+    rng = np.random.default_rng(2)
+    for nis in np.concatenate([5.0 * _chi2(rng, 20), _chi2(rng, 10)]):
+        monitor.add(float(nis))
+    assert monitor.verdict is Verdict.CONSISTENT  # the last window is back inside
+    for nis in 5.0 * _chi2(rng, 20):
+        monitor.add(float(nis))
+    assert monitor.verdict is Verdict.CONSISTENT  # two of the last three windows outside
+    for nis in 5.0 * _chi2(rng, 10):
+        monitor.add(float(nis))
+    assert monitor.verdict is Verdict.OVERCONFIDENT
+
+
+def test_monitor_ignores_non_finite_values():
+    monitor = NisMonitor(window=2, alarm_windows=1)
+    for nis in (float('nan'), float('inf'), -1.0, 3.0):
+        monitor.add(nis)
+    assert monitor.sightings == 1
+
+
+@pytest.mark.parametrize('scale, verdict', [(1.0, Verdict.CONSISTENT),
+                                            (4.0, Verdict.OVERCONFIDENT),
+                                            (0.3, Verdict.UNDERCONFIDENT)])
+def test_offline_check_applies_the_monitor_rule(scale, verdict):
+    rng = np.random.default_rng(3)
+    nis = scale * _chi2(rng, 205)
+    stamps = np.arange(205, dtype=np.int64) * 50_000_000
+    check = self_check(stamps, nis, 20, 3)
+    assert check.verdict is verdict
+    assert check.means.size == 10 and check.sightings == 205
+    np.testing.assert_allclose(check.means, nis[:200].reshape(10, 20).mean(axis=1))
+    assert check.start_ns[1] == stamps[20] and check.end_ns[0] == stamps[19]
+    monitor = NisMonitor(20, 3)
+    for v in nis:
+        monitor.add(float(v))
+    if verdict is not Verdict.CONSISTENT:  # the live monitor ends in the same alarm
+        assert monitor.verdict is verdict
+    out = check.as_dict()
+    assert out['verdict'] == verdict.value and len(out['per_window']) == 10
+
+
+def test_offline_check_with_too_few_sightings():
+    check = self_check(np.arange(30, dtype=np.int64), np.full(30, 3.0), 20, 3)
+    assert check.verdict is Verdict.TOO_FEW and check.means.size == 1
+
+
+@pytest.mark.parametrize('name', ['nis_window', 'nis_alarm_windows'])
+@pytest.mark.parametrize('value', [0, -1, 2.5, True, 'ten'])
+def test_config_refuses_bad_windows(name, value):
+    with pytest.raises(ConfigError, match=name):
+        EstimatorConfig.from_mapping({name: value})
+
+
+def test_fast_and_stepwise_replays_count_the_same_sightings():
+    data = load_bag(PERMANENT, EstimatorConfig().measurement_model)
+    cfg = EstimatorConfig.from_mapping({'measurement_noise': [0.0025, 0.000625, 0.000625],
+                                        'gate_threshold': 16.27})
+    ticks = tick_times(data, cfg.frequency)
+    fast, step = replay(data.inputs, cfg, ticks), replay(data.inputs, cfg, ticks, fast=False)
+    assert fast.rejected > 0  # gated sightings count in the check as well
+    assert fast.all_nis.size == fast.updates + fast.rejected
+    order_f, order_s = np.argsort(fast.nis_stamps_ns), np.argsort(step.nis_stamps_ns)
+    assert fast.nis_stamps_ns[order_f].tolist() == step.nis_stamps_ns[order_s].tolist()
+    np.testing.assert_allclose(fast.all_nis[order_f], step.all_nis[order_s], rtol=1e-9)
+
+
+def _eval(*args: str) -> dict:
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert cli.main(['eval', str(PERMANENT), '--json', *args]) == 0
+    return json.loads(out.getvalue())
+
+
+def test_eval_reports_the_self_check(tmp_path):
+    right = _eval('--filter', 'iekf')['iekf']['self_check']
+    assert right['verdict'] == 'consistent'
+    assert right['sightings'] == 599 and right['windows'] == 29
+    assert right['nis_mean_band'][0] < right['nis_mean'] < right['nis_mean_band'][1]
+    params = tmp_path / 'params.yaml'
+    params.write_text('estimator_node:\n  ros__parameters:\n'
+                      '    measurement_noise: [0.0025, 0.000625, 0.000625]\n')
+    wrong = _eval('--filter', 'iekf', '--params-file', str(params))['iekf']['self_check']
+    assert wrong['verdict'] == 'overconfident'
+    assert wrong['windows_inside'] < 0.1
