@@ -240,8 +240,8 @@ def _self_check_text(label: str, check: dict[str, object]) -> str:
             + ')')
 
 
-def _window_text(window: dict[str, float | None]) -> str:
-    skip, until = window['skip_s'], window['until_s']
+def _window_text(window: list[float | None]) -> str:
+    skip, until = window
     if not skip and until is None:
         return 'scored over the whole run'
     return (f'scored from {skip or 0.0:g} s' + ('' if until is None else f' to {until:g} s')
@@ -290,7 +290,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
             print(('\n' if k else '')
                   + f'relloc eval {bag}: {mode}; {result["messages"]} messages in '
                   f'{result["seconds"]:.2f} s ({rate:,.0f} messages/s); '
-                  + _window_text(result['window']))
+                  + _window_text(result['window_s']))
             if not result['has_ground_truth']:
                 print('no /ground_truth/relative_pose in the bag: nothing to score against '
                       '(estimates and updates only)')

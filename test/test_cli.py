@@ -76,8 +76,8 @@ def _check_figures(result: dict, labels: tuple[str, ...] = ('iekf', 'ekf')) -> N
 def test_eval_json(default_result):
     assert set(default_result) >= {'iekf', 'ekf', 'messages', 'seconds'}
     assert set(default_result) - {'iekf', 'ekf', 'messages', 'seconds'} <= {'has_ground_truth',
-                                                                            'window'}
-    assert default_result['window'] == {'skip_s': 0.0, 'until_s': None}
+                                                                            'window_s'}
+    assert default_result['window_s'] == [0.0, None]
     _check_figures(default_result)
     # Odometry of both robots, range-bearing sightings, truth; not /relative_position.
     with BagReader(PERMANENT) as reader:

@@ -19,6 +19,21 @@ ones gated); reciprocal sightings count as well (3 dof each).
 apart (disjoint, so independent), were all above the band (overconfident) or all below
 (underconfident). :func:`self_check` applies the same rule to a whole recorded run (``relloc
 eval``): per window values, and the verdict the node would have reached.
+
+Heading observability (:class:`HeadingObservability`)
+    The relative heading is seen only through the target's motion (a position or a
+    range-bearing sighting carries theta through the correlation the target's translation
+    builds between position and heading) or through reciprocal sightings. A target that does
+    not translate, sighted only by the local robot, leaves it unobservable: its variance then
+    grows by the process noise and no sighting takes any of it back. The test is on the
+    heading variance P_theta_theta (the same entry in the EKF's and the IEKF's error): over
+    the sightings of the last ``window_s`` seconds, the fraction of its growth (predictions,
+    from one sighting to the next) that the updates removed::
+
+        rho = sum_k (P-_k - P+_k) / sum_k (P-_k - P+_{k-1})
+
+    about 1 in a steady state, above 1 while it converges, and about 0 when nothing is learned
+    of the heading; below ``fraction`` (0.5) the heading is reported not observable.
 """
 from __future__ import annotations
 
@@ -244,3 +259,83 @@ def self_check(stamps_ns: IntArray, nis: FloatArray, window: int, alarm_windows:
                      float(values.mean()) if values.size else None,
                      nis_band(int(values.size), level) if values.size else None,
                      int(values.size))
+
+
+#: Seconds of recent sightings over which the heading's observability is judged.
+OBSERVABILITY_WINDOW_S = 10.0
+#: Below this fraction of the heading variance's growth removed by the sightings, the heading
+#: is not observable.
+OBSERVABLE_FRACTION = 0.5
+#: Fewest sightings in the window for a judgement.
+OBSERVABILITY_MIN_SIGHTINGS = 5
+
+
+class HeadingObservability:
+    """Whether the recent sightings inform the relative heading (module docstring).
+
+    Args:
+        window_s: seconds of sightings judged.
+        fraction: the least fraction of the heading variance's growth the sightings must
+            remove.
+    """
+
+    def __init__(self, window_s: float = OBSERVABILITY_WINDOW_S,
+                 fraction: float = OBSERVABLE_FRACTION) -> None:
+        """Start with no sightings."""
+        self.window_ns = int(window_s * 1e9)
+        self.window_s = window_s
+        self.fraction_needed = fraction
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every sighting (a restart, a new state)."""
+        self._rows: deque[tuple[int, float, float]] = deque()
+        self._last_after: float | None = None
+
+    def add(self, stamp_ns: int, before: float, after: float) -> None:
+        """Count one sighting: the heading variance before its update and after it.
+
+        A gated sighting has after == before. The first sighting after a reset only sets the
+        baseline.
+        """
+        if not (math.isfinite(before) and math.isfinite(after)):
+            self.reset()
+            return
+        if self._last_after is not None:
+            self._rows.append((stamp_ns, max(before - self._last_after, 0.0),
+                               max(before - after, 0.0)))
+        self._last_after = after
+        while self._rows and self._rows[0][0] < stamp_ns - self.window_ns:
+            self._rows.popleft()
+
+    def restart(self, variance: float) -> None:
+        """Set a new baseline (the filter started again, or was set) with this variance."""
+        self.reset()
+        self._last_after = variance if math.isfinite(variance) else None
+
+    @property
+    def fraction(self) -> float | None:
+        """Return rho over the window (None: too few sightings, or no growth to judge)."""
+        if len(self._rows) < OBSERVABILITY_MIN_SIGHTINGS:
+            return None
+        growth = sum(r[1] for r in self._rows)
+        if growth <= 1e-15:
+            return None
+        return sum(r[2] for r in self._rows) / growth
+
+    @property
+    def observable(self) -> bool | None:
+        """Whether the heading is observable from the recent sightings (None: undecided)."""
+        rho = self.fraction
+        return None if rho is None else rho >= self.fraction_needed
+
+    def values(self) -> tuple[tuple[str, str], ...]:
+        """Return the /diagnostics key-value pair."""
+        rho = self.fraction
+        if rho is None:
+            text = 'unknown (too few sightings, or a variance that does not grow)'
+        else:
+            text = (f'{"yes" if rho >= self.fraction_needed else "no"} (the sightings of the '
+                    f'last {self.window_s:g} s removed {100 * min(rho, 9.99):.0f}% of the '
+                    "heading variance's growth)")
+        return (('heading observable', text),)

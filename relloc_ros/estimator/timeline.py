@@ -60,7 +60,7 @@ from typing import cast
 import numpy as np
 import numpy.typing as npt
 from relloc_ros.core.config import EstimatorConfig, FilterKind, MeasurementModel
-from relloc_ros.estimator import engine, validation
+from relloc_ros.estimator import consistency, engine, validation
 from relloc_ros.filters import kalman, scheduled
 from relloc_ros.filters.ekf import EKF
 from relloc_ros.filters.iekf import IEKF
@@ -174,6 +174,8 @@ _OdomPayload = tuple[Robot, FloatArray, FloatArray | None, int]
 _SightingPayload = tuple[MeasurementModel, FloatArray, FloatArray]
 
 _NO_VARIANCE = np.zeros(4)
+#: Where the engine's state row holds the heading variance (P[3, 3] of the filter's error).
+_HEADING_VARIANCE = engine.P + 15
 
 
 class RelativeEstimator:
@@ -193,11 +195,13 @@ class RelativeEstimator:
         # whether engine.calibrated_odometry changes anything (at the defaults it is skipped)
         self._calibrate_odometry = self._scale != (1.0, 1.0) or self._odometry_delay_ns != 0
         self.counters: Counter[str] = Counter()
+        self.heading = consistency.HeadingObservability()
         self.reset()
 
     def reset(self) -> None:
         """Forget everything: filter, held twists, buffered events, the time (not counters)."""
         self._bank.reset(0)
+        self.heading.reset()
         self._fs, self._is = self._bank.fs[0], self._bank.is_[0]
         self._events: list[tuple[int, int, int, object]] = []
         self._seq = 0
@@ -315,6 +319,7 @@ class RelativeEstimator:
         self._inversions = 0
         self._is[engine.GATED_RUN] = 0
         self._is[engine.SCHEDULED] = 0
+        self.heading.restart(float(self._fs[_HEADING_VARIANCE]))
         self.counters['set_state'] += 1
 
     def add_odometry(self, robot: Robot, stamp_ns: int, twist: FloatArray,
@@ -430,10 +435,19 @@ class RelativeEstimator:
         """Run one sighting through the engine; count it and describe its outcome."""
         k = np.zeros((4, 3))  # a new array each time: it is handed out in the result
         nu, s = np.empty(3), np.empty((3, 3))
+        before = float(self._fs[_HEADING_VARIANCE])
+        on_table = bool(self._is[engine.SCHEDULED])
         code, nis = engine.sighting(self._fp, self._ip, self._fs, self._is, stamp,
                                     engine.MODEL_CODES[model],
                                     model is not MeasurementModel.RECIPROCAL, z, noise, nu, s, k)
         self._count(code)
+        if not self._replaying and not on_table and not self._is[engine.SCHEDULED]:
+            # (the table's observer propagates no covariance: nothing to judge there)
+            after = float(self._fs[_HEADING_VARIANCE])
+            if code in (engine.INITIALIZED, engine.REINITIALIZED):
+                self.heading.restart(after)
+            elif code in (engine.ACCEPTED, engine.GATED):
+                self.heading.add(stamp, before, after)
         result = None
         if code in (engine.ACCEPTED, engine.GATED, engine.REINITIALIZED):
             # (kernels.update writes K only when it accepts: zeros otherwise)

@@ -104,9 +104,9 @@ class Window:
             inside &= stamps_ns <= start_ns + int(round(self.until_s * 1e9))
         return np.asarray(inside, dtype=np.bool_)
 
-    def as_dict(self) -> dict[str, float | None]:
-        """Return the window as ``relloc eval --json`` reports it."""
-        return {'skip_s': self.skip_s, 'until_s': self.until_s}
+    def as_list(self) -> list[float | None]:
+        """Return the window as ``relloc eval --json`` reports it: [skip_s, until_s]."""
+        return [self.skip_s, self.until_s]
 
 
 def _joined(parts: list[IntArray]) -> IntArray:
@@ -384,7 +384,7 @@ def evaluate(path: str | os.PathLike[str], configs: dict[str, EstimatorConfig],
     Returns:
         ``{"<label>": {position_rmse_m, heading_rmse_deg, nees_mean, nees_in_95, scored,
         updates, self_check, ...}, "messages": N, "seconds": s, "has_ground_truth": bool,
-        "window": {skip_s, until_s}}`` (self_check: :func:`run_self_check`, the filters run
+        "window_s": [skip_s, until_s]}`` (self_check: :func:`run_self_check`, the filters run
         here only); with export_dir also ``"exported": [file, ...]``; with keep_traces also
         ``"traces": {label: RunTrace}`` (where there is ground truth) and ``"self_checks":
         {label: SelfCheck}``, or ``"recorded": (truth_ns, truth, stamps, estimate,
@@ -445,7 +445,7 @@ def evaluate(path: str | os.PathLike[str], configs: dict[str, EstimatorConfig],
     out['messages'] = messages
     out['seconds'] = time.perf_counter() - start
     out['has_ground_truth'] = has_truth
-    out['window'] = window.as_dict()
+    out['window_s'] = window.as_list()
     if export_dir is not None:
         out['exported'] = exported
     return out

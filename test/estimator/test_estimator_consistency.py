@@ -146,3 +146,76 @@ def test_eval_reports_the_self_check(tmp_path):
     wrong = _eval('--filter', 'iekf', '--params-file', str(params))['iekf']['self_check']
     assert wrong['verdict'] == 'overconfident'
     assert wrong['windows_inside'] < 0.1
+
+
+# --- heading observability ---
+
+def _run_live(target_twist: list[float], model: str = 'range_bearing',
+              reciprocal: bool = False) -> list[float | None]:
+    """Feed a simulated run to the live estimator; the observability fraction once a second."""
+    from relloc_ros.core import models
+    from relloc_ros.core.config import MeasurementModel
+    from relloc_ros.estimator.timeline import RelativeEstimator, Robot
+    from relloc_ros.eval.replay import ODOMETRY, sim_inputs, SIGHTING
+    from relloc_ros.sim import simulate, SimConfig, VelocitySchedule
+    sched = VelocitySchedule.from_rows([[0.0, 0.4, 0.0, 0.0, 0.2, *target_twist]])
+    moving = any(target_twist)
+    sim = simulate(sched, SimConfig(duration_s=20.0, process_noise=(
+        (5e-3, 1e-5, 1e-5, 2e-2) if moving else (0.0,) * 4)), np.random.default_rng(0))
+    cfg = EstimatorConfig.from_mapping({'measurement_model': model,
+                                        'use_reciprocal': reciprocal})
+    events = sim_inputs(sim, cfg.measurement_model)
+    truth = dict(zip(sim.truth_stamps_ns.tolist(), sim.truth))
+    rng = np.random.default_rng(1)
+    est = RelativeEstimator(cfg)
+    fractions: list[float | None] = []
+    next_report = int(events.arrival_ns[0])
+    for i in range(events.count):
+        stamp = int(events.stamps_ns[i])
+        if events.kinds[i] == ODOMETRY:
+            est.add_odometry(Robot(int(events.robots[i])), stamp, events.values[i])
+        elif events.kinds[i] == SIGHTING:
+            est.add_sighting(stamp, events.values[i, :3], cfg.measurement_model)
+            if reciprocal:  # the target's sighting of the local robot, from the truth
+                z = models.range_bearing(models.reciprocal_position(truth[stamp]))
+                est.add_sighting(stamp, z + rng.normal(size=3) * np.sqrt(
+                    cfg.measurement_noise), MeasurementModel.RECIPROCAL)
+        est.advance(int(events.arrival_ns[i]))
+        if events.arrival_ns[i] >= next_report:
+            fractions.append(est.heading.fraction)
+            next_report += 1_000_000_000
+    return fractions
+
+
+@pytest.mark.parametrize('model', ['range_bearing', 'position'])
+def test_a_stationary_target_is_flagged_and_a_circling_one_is_not(model):
+    still = _run_live([0.0, 0.0, 0.0, 0.0], model)
+    circle = _run_live([0.5, 0.0, 0.0, 0.3], model)
+    # judged from the first seconds on: nothing removes the stationary target's heading growth
+    assert all(f is not None and f < 0.05 for f in still[2:]), still
+    # the circling target: converging (above 1) then in a steady state (about 1)
+    assert all(f is not None and f > 0.8 for f in circle[2:]), circle
+    assert circle[-1] == pytest.approx(1.0, abs=0.15)
+
+
+def test_reciprocal_sightings_make_a_stationary_target_observable():
+    both = _run_live([0.0, 0.0, 0.0, 0.0], reciprocal=True)
+    assert all(f is not None and f > 0.8 for f in both[2:]), both
+
+
+def test_observability_values_and_restart():
+    obs = consistency.HeadingObservability(window_s=10.0)
+    assert obs.observable is None
+    var = 1.0
+    for k in range(10):  # every step grows by 0.1; the update takes it back
+        obs.add(k * 10**9, var + 0.1, var)
+    assert obs.fraction == pytest.approx(1.0)
+    assert obs.observable is True
+    assert dict(obs.values())['heading observable'].startswith('yes')
+    for k in range(10, 30):  # nothing taken back: after 10 s only these count
+        var += 0.1
+        obs.add(k * 10**9, var, var)
+    assert obs.fraction == pytest.approx(0.0)
+    assert dict(obs.values())['heading observable'].startswith('no')
+    obs.restart(0.5)
+    assert obs.fraction is None

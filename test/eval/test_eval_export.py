@@ -139,7 +139,7 @@ def test_skip_leaves_the_convergence_out():
     """The first seconds, started from a coarse sighting, dominate the whole-run NEES."""
     whole = _eval_json(NON_PERMANENT, '--filter', 'ekf')
     later = _eval_json(NON_PERMANENT, '--filter', 'ekf', '--skip', '5')
-    assert later['window'] == {'skip_s': 5.0, 'until_s': None}
+    assert later['window_s'] == [5.0, None]
     assert later['ekf']['scored'] < whole['ekf']['scored']
     assert later['ekf']['estimates'] == whole['ekf']['estimates']  # the run is the same
     assert later['ekf']['nees_mean'] < whole['ekf']['nees_mean']
