@@ -18,9 +18,9 @@ stamp is its publication time. The publishing loop sleeps until the next message
 publishes what is due; how late it ran is recorded, and a slot overdue by more than CATCH_UP_S
 (the process was not scheduled) is skipped and counted rather than sent in a burst.
 
-The load starts ``settle`` seconds after every input publisher has matched a subscription
-(and, with ``observe_estimate``, the estimate's publisher has matched ours). A warm-up at the
-slow WARMUP_RATES follows (the node's first calls may stall it for seconds: imports,
+The load starts ``settle`` seconds after every input publisher has matched ``subscribers``
+subscriptions (and, with ``observe_estimate``, the estimate's publisher has matched ours). A
+warm-up at the slow WARMUP_RATES follows (the node's first calls may stall it for seconds: imports,
 compilation caches; at these rates its input queues hold everything meanwhile), until
 ``warmup`` seconds after the first estimate reflecting an update (after the start without
 ``observe_estimate``); then ``duration`` seconds at the set rates, the measured part; then the
@@ -71,6 +71,8 @@ LOAD_PARAMETERS: dict[str, tuple[Any, FieldDoc]] = {
                             (0.0, 60.0), '>= 0')),
     'match_timeout': (30.0, FieldDoc('Seconds to wait for the subscribers to match.',
                                      (0.1, 600.0), '> 0')),
+    'subscribers': (1, FieldDoc('Subscriptions each input waits for before the load starts '
+                                '(2: the node and a recorder).', (1, 100), '>= 1')),
     'observe_estimate': (True, FieldDoc('Wait for a relative_pose publisher and record the '
                                         'estimates (false for bare_subscriber).')),
     'output': ('', FieldDoc('Path of the JSON record ("": not written).')),
@@ -163,8 +165,8 @@ class LoadGenerator(Node):
         self._stamps: list[int] = []
 
     def matched(self, observer: Observer) -> bool:
-        """Whether every input has a subscriber (and the estimate a publisher, if observed)."""
-        inputs = all(p.get_subscription_count() > 0 for p in self.pubs)
+        """Whether every input has its subscribers (and the estimate a publisher, if observed)."""
+        inputs = all(p.get_subscription_count() >= self.p['subscribers'] for p in self.pubs)
         sub = observer.estimate_sub
         return inputs and (sub is None or sub.get_publisher_count() > 0)
 

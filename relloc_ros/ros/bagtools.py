@@ -8,13 +8,21 @@ play
 record
     Subscribes to the given topics with raw (serialized) subscriptions and writes what
     arrives into a new mcap bag with the receive time as log time (the system clock, or
-    /clock with ``use_sim_time``). The bag is written atomically: interrupted by Ctrl-C it is
-    finished properly; on an error nothing is left.
+    /clock with ``use_sim_time``). As rosbag2 does, each topic's subscription matches its
+    publishers (:func:`adapt_qos`: reliable when every publisher offers reliable, transient
+    local when every one offers it, keep last RECORD_DEPTH); a topic is subscribed once its
+    first publisher is on the graph, and a later publisher that the QoS does not match makes
+    the recorder take over with a new subscription (:class:`_Recorder`). It prints on stderr
+    each topic's matched publishers as they change, so that a caller can wait for them before
+    it publishes. The bag is written atomically: interrupted by Ctrl-C it is finished properly
+    (with what waits in the subscriptions' queues); on an error nothing is left.
 Both take topic types from the bag or from the ROS graph.
 """
 from __future__ import annotations
 
 from collections.abc import Sequence
+import dataclasses
+import gc
 import importlib
 import signal
 import sys
@@ -28,6 +36,17 @@ from relloc_ros.dataio.bags import BagReader, BagWriter
 CLOCK_RATE_HZ = 100.0
 #: How long --wait-for waits for a subscriber (s).
 WAIT_FOR_TIMEOUT_S = 30.0
+#: History depth (keep last) of the recorder's subscriptions: 5 s of the fastest stream it is
+#: meant to keep up with, 1 kHz odometry (10x the default rate, test_ros_record.py), so
+#: that a stall of the recorder of up to 5 s (the writer, the garbage collector, a loaded
+#: machine) loses nothing; a queue holds only what waits, at most this many messages.
+RECORD_DEPTH = 5000
+#: Seconds between looks at each topic's publishers on the graph (rosbag2 polls every 0.1 s).
+RECHECK_PERIOD_S = 0.1
+#: Most messages a recorder callback takes from its queue after its own.
+TAKE_PER_CALLBACK = 100
+#: Longest wait (s) of one pass of the recorder's executor.
+SPIN_TIMEOUT_S = 0.05
 
 
 def message_class(msgtype: str) -> Any:
@@ -137,12 +156,14 @@ def record(out: str, topics: Sequence[str], duration: float | None = None,
            discovery_timeout: float = 10.0) -> int:
     """Record live topics into a new bag (see the module docstring); returns the exit code."""
     import rclpy
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
-    from rclpy.qos import qos_profile_sensor_data
 
     rclpy.init()
     node = rclpy.create_node('relloc_record', parameter_overrides=[
         Parameter('use_sim_time', Parameter.Type.BOOL, use_sim_time)])
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
     stop = False
 
     def on_signal(signum: int, frame: object) -> None:
@@ -151,45 +172,242 @@ def record(out: str, topics: Sequence[str], duration: float | None = None,
     old = signal.signal(signal.SIGINT, on_signal), signal.signal(signal.SIGTERM, on_signal)
     try:
         types = _discover(node, topics, discovery_timeout)
-        # With use_sim_time the node clock reads 0 until the first /clock arrives; what comes
-        # before it waits here and is logged at the first clock time, not at 0.
-        early: list[tuple[str, str, bytes]] = []
         with BagWriter(out) as writer:
-            def make_callback(topic: str, msgtype: str) -> Any:
-                def callback(data: bytes) -> None:
-                    now = node.get_clock().now().nanoseconds
-                    if use_sim_time and now == 0:
-                        early.append((topic, msgtype, data))
-                        return
-                    for item in early:
-                        writer.write_raw(item[0], item[1], now, item[2])
-                    early.clear()
-                    writer.write_raw(topic, msgtype, now, data)
-                return callback
-            for topic, msgtype in types.items():
-                # Best effort accepts reliable and best-effort publishers alike.
-                node.create_subscription(message_class(msgtype), topic,
-                                         make_callback(topic, msgtype),
-                                         qos_profile_sensor_data, raw=True)
+            recorder = _Recorder(node, writer, types, use_sim_time)
+            # What lives from here on lives as long as the recording: out of the garbage
+            # collector's reach, so that no full collection over the imports stalls the
+            # callbacks (as in run.run_node).
+            gc.collect()
+            gc.freeze()
             t0 = time.monotonic()
+            next_check = t0
             bar = _Progress(progress and duration is not None, duration or 0.0)
             while not stop and (duration is None or time.monotonic() - t0 < duration):
-                rclpy.spin_once(node, timeout_sec=0.05)
+                if time.monotonic() >= next_check:
+                    recorder.check_publishers()
+                    next_check = time.monotonic() + RECHECK_PERIOD_S
+                executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
                 bar.show(time.monotonic() - t0, 'record')
-            end = node.get_clock().now().nanoseconds
-            if early and end == 0:
-                print(f'no /clock received: {len(early)} messages logged at time 0',
-                      file=sys.stderr)
-            for topic, msgtype, data in early:
-                writer.write_raw(topic, msgtype, end, data)
-        print(f'recorded {writer.count} messages into {out}', file=sys.stderr)
+            recorder.finish()
+        counts = ', '.join(f'{t} {n}' for t, n in sorted(recorder.counts.items()))
+        print(f'recorded {writer.count} messages into {out} ({counts})', file=sys.stderr)
     finally:
         signal.signal(signal.SIGINT, old[0])
         signal.signal(signal.SIGTERM, old[1])
+        executor.shutdown()
         node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
     return 0
+
+
+@dataclasses.dataclass(frozen=True)
+class Offer:
+    """What one publisher offers: reliable or best effort, transient local or volatile."""
+
+    reliable: bool
+    transient_local: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class RecordQos:
+    """The QoS the recorder asks of a topic: reliability, durability, keep-last depth."""
+
+    reliable: bool
+    transient_local: bool
+    depth: int = RECORD_DEPTH
+
+    def matches(self, offer: Offer) -> bool:
+        """Whether a subscription with this QoS matches a publisher offering ``offer``."""
+        return ((offer.reliable or not self.reliable)
+                and (offer.transient_local or not self.transient_local))
+
+    def describe(self) -> str:
+        """Return the QoS in words, e.g. 'reliable, volatile, keep last 5000'."""
+        return (f'{"reliable" if self.reliable else "best effort"}, '
+                f'{"transient local" if self.transient_local else "volatile"}, '
+                f'keep last {self.depth}')
+
+
+def adapt_qos(offers: Sequence[Offer], depth: int = RECORD_DEPTH) -> RecordQos:
+    """Return the QoS that matches every publisher and asks the most of them, as rosbag2 does.
+
+    Reliable when every publisher offers reliable (best effort otherwise: a reliable
+    subscription does not match a best-effort publisher), transient local when every publisher
+    offers it (volatile otherwise), keep last ``depth``.
+
+    Raises:
+        BagError: no offers (with no publisher there is nothing to adapt to).
+    """
+    if not offers:
+        raise BagError('no publisher to adapt the QoS to')
+    return RecordQos(all(o.reliable for o in offers), all(o.transient_local for o in offers),
+                     depth)
+
+
+class _Topic:
+    """One recorded topic: its type, subscriptions, QoS and counts."""
+
+    def __init__(self, name: str, msgtype: str) -> None:
+        self.name = name
+        self.msgtype = msgtype
+        self.msg_class = message_class(msgtype)
+        self.qos: RecordQos | None = None
+        #: The subscription recorded from, last; while it takes over from an earlier one (whose
+        #: QoS no longer matched every publisher) both, the earlier first.
+        self.subs: list[Any] = []
+        #: Keys (source timestamp, sequence number) of the messages taken during a take-over,
+        #: each taken by one subscription and not yet by the other.
+        self.overlap: set[tuple[int, int]] | None = None
+        self.matched = -1
+        self.count = 0
+        self.duplicates = 0
+
+
+class _Recorder:
+    """Subscriptions matched to each topic's publishers, writing what arrives into a bag.
+
+    A topic gets its subscription once it has a publisher, with the QoS adapted to the
+    publishers then on the graph (:func:`adapt_qos`); :meth:`check_publishers`, called every
+    RECHECK_PERIOD_S, subscribes topics whose first publisher appeared and takes over with a
+    new subscription when a new publisher is not matched by the current QoS. Every change of
+    a topic's matched publishers is printed on stderr (``record: TOPIC: M of N publisher(s)
+    matched (QOS)``). Each callback writes the serialized bytes as they come, then takes what
+    else waits in its queue (up to TAKE_PER_CALLBACK).
+    """
+
+    def __init__(self, node: Any, writer: BagWriter, types: dict[str, str],
+                 use_sim_time: bool) -> None:
+        self._node = node
+        self._writer = writer
+        self._clock = node.get_clock()
+        self._use_sim_time = use_sim_time
+        self._topics = {name: _Topic(name, msgtype) for name, msgtype in types.items()}
+        # With use_sim_time the node clock reads 0 until the first /clock arrives; what comes
+        # before it waits here and is logged at the first clock time, not at 0.
+        self._early: list[tuple[_Topic, bytes]] = []
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Return the messages written so far, by topic."""
+        return {t.name: t.count for t in self._topics.values()}
+
+    def check_publishers(self) -> None:
+        """Subscribe, or subscribe again, where the publishers on the graph ask for it."""
+        from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+        for topic in self._topics.values():
+            offers = [Offer(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE,
+                            i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL)
+                      for i in self._node.get_publishers_info_by_topic(topic.name)]
+            if not offers:
+                if topic.matched < 0:
+                    _say(f'{topic.name}: no publisher yet')
+                    topic.matched = 0
+            elif topic.qos is None:
+                self._subscribe(topic, adapt_qos(offers))
+            elif len(topic.subs) == 1 and not all(topic.qos.matches(o) for o in offers):
+                qos = adapt_qos(offers)
+                _say(f'{topic.name}: a new publisher does not offer {topic.qos.describe()}: '
+                     f'taking over with {qos.describe()}')
+                topic.overlap = set()
+                self._subscribe(topic, qos)
+            if len(topic.subs) == 2 and topic.subs[1].get_publisher_count() >= len(offers):
+                # The new subscription matches every publisher: the old one goes, with what
+                # waits in its queue (taken while both are there, so that the new one's
+                # copies of these are known as copies).
+                self._take(topic, topic.subs[0], RECORD_DEPTH)
+                self._node.destroy_subscription(topic.subs.pop(0))
+            if topic.subs:
+                matched = topic.subs[-1].get_publisher_count()
+                if matched != topic.matched:
+                    topic.matched = matched
+                    assert topic.qos is not None
+                    _say(f'{topic.name}: {matched} of {len(offers)} publisher(s) matched '
+                         f'({topic.qos.describe()})')
+
+    def finish(self) -> None:
+        """Write what waits in the subscriptions' queues, and what waited for the clock."""
+        for topic in self._topics.values():
+            for sub in topic.subs:
+                self._take(topic, sub, RECORD_DEPTH)
+        if self._early:
+            end = self._clock.now().nanoseconds
+            if end == 0:
+                _say(f'no /clock received: {len(self._early)} messages logged at time 0')
+            for topic, data in self._early:
+                self._write(topic, end, data)
+            self._early.clear()
+        for topic in self._topics.values():
+            if topic.duplicates:
+                _say(f'{topic.name}: {topic.duplicates} message(s) received twice while '
+                     'taking over, written once')
+
+    def _subscribe(self, topic: _Topic, qos: RecordQos) -> None:
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        profile = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=qos.depth,
+            reliability=(ReliabilityPolicy.RELIABLE if qos.reliable
+                         else ReliabilityPolicy.BEST_EFFORT),
+            durability=(DurabilityPolicy.TRANSIENT_LOCAL if qos.transient_local
+                        else DurabilityPolicy.VOLATILE))
+        holder: list[Any] = []
+
+        def callback(data: bytes, info: dict[str, int]) -> None:
+            self._store(topic, data, info)
+            self._take(topic, holder[0], TAKE_PER_CALLBACK)
+        holder.append(self._node.create_subscription(topic.msg_class, topic.name, callback,
+                                                     profile, raw=True))
+        topic.subs.append(holder[0])
+        topic.qos = qos
+        topic.matched = -1
+
+    def _take(self, topic: _Topic, sub: Any, limit: int) -> None:
+        """Write up to ``limit`` more messages waiting in a subscription's queue, oldest first.
+
+        The executor takes one message per subscription per pass and rebuilds its wait set for
+        each pass, so a callback takes what else waits (as estimator_node.take_queued, here
+        with the message info).
+        """
+        from rclpy.exceptions import InvalidHandle
+        for _ in range(limit):
+            try:
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, True)
+            except InvalidHandle:
+                return
+            if taken is None:
+                return
+            self._store(topic, taken[0], taken[1])
+
+    def _store(self, topic: _Topic, data: bytes, info: dict[str, int]) -> None:
+        if topic.overlap is not None:
+            # Taking over: a message may come through both subscriptions; keep its first copy.
+            key = (int(info.get('source_timestamp', 0)),
+                   int(info.get('publication_sequence_number', 0)))
+            if key[0]:
+                if key in topic.overlap:
+                    topic.overlap.discard(key)
+                    topic.duplicates += 1
+                    return
+                if len(topic.subs) == 2:
+                    topic.overlap.add(key)
+        now = self._clock.now().nanoseconds
+        if self._use_sim_time and now == 0:
+            self._early.append((topic, data))
+            return
+        if self._early:
+            for early_topic, early_data in self._early:
+                self._write(early_topic, now, early_data)
+            self._early.clear()
+        self._write(topic, now, data)
+
+    def _write(self, topic: _Topic, t_ns: int, data: bytes) -> None:
+        self._writer.write_raw(topic.name, topic.msgtype, t_ns, data)
+        topic.count += 1
+
+
+def _say(line: str) -> None:
+    print(f'record: {line}', file=sys.stderr, flush=True)
 
 
 def _discover(node: Any, topics: Sequence[str], timeout: float) -> dict[str, str]:

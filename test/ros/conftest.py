@@ -25,7 +25,8 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from relloc_ros.bench import nodeload
 from relloc_ros.dataio import conversions
-from ros_processes import ros_env, RosProcess, STOP_TIMEOUT_S  # noqa: F401 (re-exported)
+from ros_processes import (  # noqa: F401 (re-exported)
+    RellocProcess, ros_env, RosProcess, STOP_TIMEOUT_S)
 
 #: Largest ROS_DOMAIN_ID that keeps the DDS ports valid on Linux.
 MAX_DOMAIN_ID = 232
@@ -224,6 +225,29 @@ def ros_process(request: pytest.FixtureRequest, ros_domain: int,
     yield start
     for proc in started:
         proc.stop()
+
+
+@pytest.fixture
+def relloc_process(request: pytest.FixtureRequest, ros_domain: int, tmp_path: Path,
+                   ros_process: Callable[..., object]) -> Iterator[Callable[..., RellocProcess]]:
+    """Give a factory ``start(*args, name=...)`` of ``relloc`` processes on the test's domain.
+
+    Each is stopped after the test; their output joins the node processes' in the report of a
+    failed test (the ``ros_processes`` list of :func:`ros_process`).
+    """
+    started: list[RellocProcess] = []
+    shown = request.node.ros_processes
+
+    def start(*args: str | Path, name: str) -> RellocProcess:
+        proc = RellocProcess([str(a) for a in args], ros_domain, tmp_path, name)
+        started.append(proc)
+        shown.append(proc)
+        return proc
+
+    yield start
+    for proc in started:
+        proc.stop()
+        shown.remove(proc)  # stopped here, without the fixture's last resort
 
 
 @pytest.fixture

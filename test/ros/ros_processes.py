@@ -22,6 +22,8 @@ import sys
 
 from relloc_ros.bench.nodeload import NODE_PACKAGES
 
+#: The repository.
+ROOT = Path(__file__).resolve().parents[2]
 #: Seconds a process gets to exit after SIGINT, then after SIGTERM.
 STOP_TIMEOUT_S = 5.0
 #: Where Fast DDS keeps its shared-memory files on Linux.
@@ -110,6 +112,15 @@ class RosProcess:
         """Describe it for a failure message: command, exit code, output."""
         return (f'$ {" ".join(self.command)}\n(exit code {self.returncode})\n'
                 f'{self.output()}')
+
+
+class RellocProcess(RosProcess):
+    """One ``python -m relloc_ros.cli ARGS`` process on a domain, output in files."""
+
+    def __init__(self, args: list[str], domain_id: int, log_dir: Path, name: str) -> None:
+        """Start the process (in the repository, as a user would)."""
+        super().__init__(name, domain_id, log_dir, name=name,
+                         command=[sys.executable, '-m', 'relloc_ros.cli', *args], cwd=ROOT)
 
 
 def _flock_holders() -> dict[tuple[int, int, int], set[int]]:

@@ -12,7 +12,6 @@ of :func:`ros_process`, and are stopped the same way (SIGINT, then SIGTERM).
 """
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
 import json
 from pathlib import Path
 import subprocess
@@ -26,45 +25,12 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from relloc_ros.dataio import conversions
 from relloc_ros.dataio.bags import BagReader
 from relloc_ros.eval.bag_eval import score
-from ros_processes import RosProcess
 from std_msgs.msg import String
 
 ROOT = Path(__file__).resolve().parents[2]
 PERMANENT = ROOT / 'bags' / 'permanent'
 #: Wall seconds to wait for discovery (matched endpoints).
 DISCOVERY_TIMEOUT_S = 20.0
-
-
-class RellocProcess(RosProcess):
-    """One ``python -m relloc_ros.cli ARGS`` process on the test's domain, output in files."""
-
-    def __init__(self, args: list[str], domain_id: int, log_dir: Path, name: str) -> None:
-        """Start the process."""
-        super().__init__(name, domain_id, log_dir, name=name,
-                         command=[sys.executable, '-m', 'relloc_ros.cli', *args], cwd=ROOT)
-
-
-@pytest.fixture
-def relloc_process(request: pytest.FixtureRequest, ros_domain: int, tmp_path: Path,
-                   ros_process: Callable[..., object]) -> Iterator[Callable[..., RellocProcess]]:
-    """Give a factory ``start(*args, name=...)`` of ``relloc`` processes on the test's domain.
-
-    Each is stopped after the test; their output joins the node processes' in the report of a
-    failed test (the ``ros_processes`` list of :func:`ros_process`).
-    """
-    started: list[RellocProcess] = []
-    shown = request.node.ros_processes
-
-    def start(*args: str | Path, name: str) -> RellocProcess:
-        proc = RellocProcess([str(a) for a in args], ros_domain, tmp_path, name)
-        started.append(proc)
-        shown.append(proc)
-        return proc
-
-    yield start
-    for proc in started:
-        proc.stop()
-        shown.remove(proc)  # stopped here, without the fixture's last resort
 
 
 def relloc_json(*args: str | Path) -> dict:
@@ -97,10 +63,10 @@ def test_played_bag_scores_as_offline(tmp_path, ros_client, ros_process, relloc_
                               '/ground_truth/relative_pose', '--use-sim-time', '--quiet',
                               name='record')
     node = ros_client.node
+    # The recorder subscribes to a topic once it has a publisher: /relative_pose now (the
+    # estimator's), /ground_truth/relative_pose when the player starts.
     ros_client.spin_until(
-        lambda: (node.count_subscribers('/relative_pose') >= 1
-                 and node.count_subscribers('/ground_truth/relative_pose') >= 1
-                 and node.count_publishers('/relative_pose') >= 1
+        lambda: ('record: /relative_pose: 1 of 1 publisher(s) matched' in recorder.output()
                  and node.count_subscribers('/range_bearing') >= 1),
         DISCOVERY_TIMEOUT_S, "the recorder's and the estimator's endpoints")
     started = time.monotonic()
