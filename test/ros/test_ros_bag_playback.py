@@ -96,7 +96,7 @@ def test_played_bag_scores_as_offline(tmp_path, ros_client, ros_process, relloc_
           f'{live["heading_rmse_deg"]:.2f} deg; NEES {offline["nees_mean"]:.2f} vs '
           f'{live["nees_mean"]:.2f}; playback {wall:.1f} s')
     assert live_result['has_ground_truth'] is True
-    # 50 Hz ticks over 30 s of bag time; a few may be lost (best-effort recording).
+    # 50 Hz ticks over 30 s of bag time; a few may be missed (ticks the node misses).
     assert live['estimates'] > 0.9 * offline['estimates'], live
     assert live['scored'] > 0.9 * offline['scored'], live
     assert live['position_rmse_m'] == pytest.approx(offline['position_rmse_m'], rel=0.10)
