@@ -12,6 +12,7 @@ Subcommands
     bench       performance benchmarks against baselines measured in the same run.
     gains       the scheduled observer's table of steady-state gains (JSON and a C header).
     warm-up     compile the numba kernels into their cache, once after an install.
+    topic       list, echo and hz of live topics, laid out as ros2 topic does (no ROS install).
 """
 from __future__ import annotations
 
@@ -434,6 +435,104 @@ def cmd_gains(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_topic(args: argparse.Namespace) -> int:
+    """Run ``relloc topic list|echo|hz``; a topic, type or field that fails: exit code 1."""
+    from relloc_ros.dataio.topictext import EchoFormat, parse_field, TopicError
+    from relloc_ros.ros import topic
+    try:
+        if args.verb == 'list':
+            return topic.topic_list(args.show_types, args.include_hidden_topics,
+                                    args.spin_time, args.json)
+        if args.verb == 'echo':
+            fmt = EchoFormat(parse_field(args.field) if args.field is not None else (),
+                             None if args.full_length else args.truncate_length,
+                             args.no_arr, args.no_str, args.flow_style)
+            return topic.topic_echo(args.topic_name, fmt, args.once, args.timeout,
+                                    args.qos_reliability, args.qos_depth, args.json)
+        return topic.topic_hz(args.topic_name, args.window, args.count, args.duration,
+                              args.timeout, args.json)
+    except TopicError as err:
+        print(f'relloc topic {args.verb}: error: {err}', file=sys.stderr)
+        return 1
+
+
+TOPIC_EPILOGS = {
+    'list': 'examples:\n  relloc topic list -t\n  relloc topic list --json',
+    'echo': ('examples:\n  relloc topic echo --once relative_pose\n'
+             '  relloc topic echo /relative_pose --field pose.pose.position\n'
+             '  relloc topic echo /diagnostics --once --timeout 10 --json'),
+    'hz': ('examples:\n  relloc topic hz /local/odom\n'
+           '  relloc topic hz /local/odom --duration 5 --json'),
+}
+
+
+def _add_topic_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add ``relloc topic`` and its verbs, with ros2 topic's flag names."""
+    from relloc_ros.dataio.topictext import (DEFAULT_SPIN_TIME_S, DEFAULT_TIMEOUT_S,
+                                             DEFAULT_TRUNCATE_LENGTH, DEFAULT_WINDOW)
+    raw = argparse.RawDescriptionHelpFormatter
+    tp = sub.add_parser('topic', help='list, echo, hz of live topics, as ros2 topic prints them',
+                        description='Inspect live topics over DDS without a ROS install, '
+                        'laid out as ros2 topic lays it out.',
+                        epilog='\n\n'.join(TOPIC_EPILOGS.values()), formatter_class=raw)
+    verbs = tp.add_subparsers(dest='verb', required=True)
+    tl = verbs.add_parser('list', help='the topics of the graph', epilog=TOPIC_EPILOGS['list'],
+                          formatter_class=raw)
+    tl.add_argument('-t', '--show-types', action='store_true',
+                    help='additionally show the topic type')
+    tl.add_argument('--include-hidden-topics', action='store_true',
+                    help='consider hidden topics as well')
+    tl.add_argument('--spin-time', type=_positive_float, default=DEFAULT_SPIN_TIME_S,
+                    metavar='S', help=f'seconds to wait for discovery (default '
+                    f'{DEFAULT_SPIN_TIME_S:g}: running nodes announce themselves every 3 s)')
+    tl.add_argument('--json', action='store_true',
+                    help='print one JSON array of {name, types}')
+
+    te = verbs.add_parser('echo', help="print a topic's messages",
+                          epilog=TOPIC_EPILOGS['echo'], formatter_class=raw)
+    te.add_argument('topic_name', help="topic to listen to (e.g. '/relative_pose')")
+    te.add_argument('--once', action='store_true',
+                    help='print the first message received and then exit')
+    te.add_argument('--field', metavar='F',
+                    help="echo a selected field: '.' selects sub-fields, e.g. "
+                    "'pose.pose.position'")
+    te.add_argument('--full-length', '-f', action='store_true',
+                    help='print all elements of arrays, bytes and strings (no truncation)')
+    te.add_argument('--truncate-length', '-l', type=_positive_int,
+                    default=DEFAULT_TRUNCATE_LENGTH, metavar='N',
+                    help='cut arrays, bytes and strings after N elements with ... (default '
+                    f'{DEFAULT_TRUNCATE_LENGTH})')
+    te.add_argument('--no-arr', action='store_true', help="don't print array fields")
+    te.add_argument('--no-str', action='store_true', help="don't print string fields")
+    te.add_argument('--flow-style', action='store_true',
+                    help='print sequences in flow style ([a, b])')
+    te.add_argument('--qos-reliability', choices=('reliable', 'best_effort'),
+                    help='reliability to subscribe with (default: compatible with the '
+                    'publishers)')
+    te.add_argument('--qos-depth', type=_positive_int, metavar='N',
+                    help='queue depth to subscribe with (default 5)')
+    te.add_argument('--timeout', type=_positive_float, metavar='S',
+                    help=f'wait at most S s for the topic (default {DEFAULT_TIMEOUT_S:g}); '
+                    'when given, stop after S s (with --once: exit 1 if no message came)')
+    te.add_argument('--json', action='store_true',
+                    help='print each message (or field) as one JSON line')
+
+    th = verbs.add_parser('hz', help="print a topic's average rate about once a second",
+                          epilog=TOPIC_EPILOGS['hz'], formatter_class=raw)
+    th.add_argument('topic_name', help="topic to listen to (e.g. '/local/odom')")
+    th.add_argument('--window', '-w', type=_positive_int, default=DEFAULT_WINDOW, metavar='N',
+                    help=f'window size, in messages, of the statistics (default {DEFAULT_WINDOW})')
+    th.add_argument('--count', type=_positive_int, metavar='N',
+                    help='stop after N messages (and report them)')
+    th.add_argument('--duration', type=_positive_float, metavar='S',
+                    help='stop after S seconds (and report them)')
+    th.add_argument('--timeout', type=_positive_float, default=DEFAULT_TIMEOUT_S, metavar='S',
+                    help=f'wait at most S s for the topic to appear (default '
+                    f'{DEFAULT_TIMEOUT_S:g})')
+    th.add_argument('--json', action='store_true', help='print each report as one JSON line')
+    tp.set_defaults(func=cmd_topic)
+
+
 def _positive_int(text: str) -> int:
     value = int(text)
     if value < 1:
@@ -581,6 +680,8 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument('--only', nargs='+', choices=BENCHMARK_NAMES, metavar='NAME',
                     help='run only these: ' + ', '.join(BENCHMARK_NAMES))
     be.set_defaults(func=cmd_bench)
+
+    _add_topic_parser(sub)
     return parser
 
 

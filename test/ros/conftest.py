@@ -196,6 +196,22 @@ def ros_domain() -> Iterator[int]:
         yield domain_id
 
 
+@pytest.fixture(scope='module')
+def ros_module_domain() -> Iterator[int]:
+    """Give a ROS_DOMAIN_ID reserved for a whole test module (for nodes its tests share)."""
+    domain_id, lock = reserve_domain_id()
+    with lock:
+        yield domain_id
+
+
+@pytest.fixture(scope='module')
+def ros_module_client(ros_module_domain: int) -> Iterator[RosClient]:
+    """Give an rclpy client node on the module's domain, closed after the module."""
+    client = RosClient(ros_module_domain)
+    yield client
+    client.close()
+
+
 @pytest.fixture
 def ros_client(ros_domain: int) -> Iterator[RosClient]:
     """Give an rclpy client node on the test's domain, closed after the test."""
