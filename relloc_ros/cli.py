@@ -12,6 +12,7 @@ Subcommands
     bench       performance benchmarks against baselines measured in the same run.
     gains       the scheduled observer's table of steady-state gains (JSON and a C header).
     warm-up     compile the numba kernels into their cache, once after an install.
+    view        live view in Foxglove: estimates, ellipses, truth and errors over WebSocket.
 """
 from __future__ import annotations
 
@@ -434,6 +435,34 @@ def cmd_gains(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_view(args: argparse.Namespace) -> int:
+    """Run ``relloc view``: a Foxglove WebSocket server streaming the live estimates."""
+    from relloc_ros.ros.view import format_summary, run_view
+
+    def ready(url: str, estimate_topic: str, truth_topic: str) -> None:
+        try:
+            from relloc_ros.dataio.paths import share_file
+            layout = f'; layout: {share_file("config/foxglove_layout.json")}'
+        except FileNotFoundError:
+            layout = ''
+        print(f'relloc view: serving {url} (Foxglove WebSocket) from {estimate_topic} and '
+              f'{truth_topic}, ROS_DOMAIN_ID {os.environ.get("ROS_DOMAIN_ID", "0")}{layout}; '
+              'Ctrl-C to stop', file=sys.stderr, flush=True)
+    summary = run_view(args.host, args.port, args.namespace, args.frame, args.duration,
+                       on_ready=ready)
+    print(format_summary(summary), file=sys.stderr)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    return 0
+
+
+def _port(text: str) -> int:
+    value = int(text)
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f'must be 0 to 65535, got {value}')
+    return value
+
+
 def _positive_int(text: str) -> int:
     value = int(text)
     if value < 1:
@@ -581,6 +610,30 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument('--only', nargs='+', choices=BENCHMARK_NAMES, metavar='NAME',
                     help='run only these: ' + ', '.join(BENCHMARK_NAMES))
     be.set_defaults(func=cmd_bench)
+
+    vi = sub.add_parser(
+        'view', help='live view in Foxglove: estimates, ellipses, truth, errors',
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description='Serve a Foxglove WebSocket server streaming relative_pose (and '
+        'ground_truth/relative_pose when published) in the local frame: the estimate, its '
+        '2-sigma ellipse, the truth and the errors. In the Foxglove app: Open connection, '
+        'Foxglove WebSocket, the URL printed; then import config/foxglove_layout.json.',
+        epilog='example:\n  relloc play bags/permanent &\n  estimator_node --ros-args -p '
+        'use_sim_time:=true &\n  relloc view --port 8765\n'
+        'under a namespace: relloc view --namespace /robot1 --port 8766')
+    vi.add_argument('--host', default='127.0.0.1', help='address to listen on (default '
+                    '127.0.0.1: this machine only)')
+    vi.add_argument('--port', type=_port, default=8765, help='WebSocket port (default 8765; 0: '
+                    'any free port)')
+    vi.add_argument('--namespace', default='', metavar='NS',
+                    help='namespace of the topics, e.g. /robot1 (default: the root)')
+    vi.add_argument('--frame', default='base_link',
+                    help='frame of messages with an empty frame_id (default base_link)')
+    vi.add_argument('--duration', type=_positive_float, metavar='S',
+                    help='stop after S seconds (default: until Ctrl-C)')
+    vi.add_argument('--json', action='store_true',
+                    help='at the end, print one JSON object: messages and rate per channel')
+    vi.set_defaults(func=cmd_view)
     return parser
 
 
