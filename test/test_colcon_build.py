@@ -113,7 +113,7 @@ def test_share_files_are_installed(workspace):
     assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' / PACKAGE).is_file()
     share = prefix / 'share' / PACKAGE
     for rel in ('package.xml', 'config/estimator.yaml', 'config/sim.yaml',
-                'launch/sim_estimator.launch.py'):
+                'config/foxglove_layout.json', 'launch/sim_estimator.launch.py'):
         assert (share / rel).is_file(), rel
         assert (share / rel).read_bytes() == (ROOT / rel).read_bytes(), rel
 
