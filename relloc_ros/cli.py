@@ -614,9 +614,9 @@ def build_parser() -> argparse.ArgumentParser:
     vi = sub.add_parser(
         'view', help='live view in Foxglove: estimates, ellipses, truth, errors',
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        description='Serve a Foxglove WebSocket server streaming relative_pose (and '
-        'ground_truth/relative_pose when published) in the local frame: the estimate, its '
-        '2-sigma ellipse, the truth and the errors. In the Foxglove app: Open connection, '
+        description='Serve a Foxglove WebSocket server streaming relative_pose (and\n'
+        'ground_truth/relative_pose when published) in the local frame: the estimate, its\n'
+        '2-sigma ellipse, the truth and the errors. In the Foxglove app: Open connection,\n'
         'Foxglove WebSocket, the URL printed; then import config/foxglove_layout.json.',
         epilog='example:\n  relloc play bags/permanent &\n  estimator_node --ros-args -p '
         'use_sim_time:=true &\n  relloc view --port 8765\n'

@@ -53,10 +53,10 @@ def test_a_flat_covariance_gives_a_segment_not_an_error():
 
 
 @pytest.mark.parametrize('bad', [
-    dict(center=[np.nan, 0.0]), dict(cov=np.full((4, 4), np.inf)), dict(cov=np.eye(3)),
-    dict(k=0.0), dict(n=2)])
+    {'center': [np.nan, 0.0]}, {'cov': np.full((4, 4), np.inf)}, {'cov': np.eye(3)},
+    {'k': 0.0}, {'n': 2}])
 def test_ellipse_refuses_bad_input(bad):
-    args = dict(center=[0.0, 0.0], cov=np.eye(4), k=2.0, n=8) | bad
+    args = {'center': [0.0, 0.0], 'cov': np.eye(4), 'k': 2.0, 'n': 8} | bad
     with pytest.raises(ConfigError):
         view.ellipse_points(args['center'], args['cov'], args['k'], args['n'])
 
