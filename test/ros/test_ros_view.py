@@ -182,12 +182,18 @@ def test_view_streams_the_published_estimates(ros_client, ros_process, ros_domai
         assert r.message['heading_rad'] == pytest.approx(np.sqrt(cov[3, 3]), rel=1e-12)
 
     # (4) the errors: against the truth this client received, interpolated at the stamps
-    # every streamed estimate inside the truth's time span, and no other, has its error
+    # every streamed estimate inside the time span of the truth the view had, and no other,
+    # has its error (sim_node waits for this client's and the estimator's subscriptions, not
+    # for the view's: the view may match it a little later and miss the first samples)
     errors = by_topic[view.ERRORS_CHANNEL]
     truth_ns = np.array([conversions.pose_from_msg(m)[0] for m in truth], dtype=np.int64)
     truth_x = np.array([conversions.pose_from_msg(m)[1] for m in truth])
+    seen = [r.log_time for r in by_topic[view.TRUTH_CHANNEL]]
+    assert seen == [t for t in truth_ns.tolist() if t >= seen[0]], 'truth samples missing'
+    assert seen[-1] == truth_ns[-1]
     err_ns = np.array([r.log_time for r in errors], dtype=np.int64)
-    assert err_ns.tolist() == [t for t in stamps if truth_ns[0] <= t <= truth_ns[-1]]
+    assert err_ns.tolist() == [t for t in stamps if seen[0] <= t <= seen[-1]]
+    assert len(err_ns) >= 0.5 * len(stamps)
     ref = metrics.interpolate_truth(err_ns, truth_ns, truth_x)
     est = np.array([conversions.pose_from_msg(published[t])[1] for t in err_ns])
     expected = metrics.state_errors(ref, est)
@@ -199,7 +205,7 @@ def test_view_streams_the_published_estimates(ros_client, ros_process, ros_domai
     # plausible: converged over the second half (end_to_end's tolerance, tolerances.yaml)
     late = err_ns >= err_ns[0] + (err_ns[-1] - err_ns[0]) // 2
     assert np.sqrt(np.mean(position[late] ** 2)) < 0.14
-    assert len(by_topic[view.TRUTH_CHANNEL]) > 0 and len(by_topic[view.TF_CHANNEL]) > 0
+    assert len(by_topic[view.TF_CHANNEL]) == len(streamed) + len(seen)
 
 
 @pytest.mark.ros
