@@ -2,8 +2,8 @@
 #   ros2 run relloc_ros estimator_node --ros-args --params-file config/estimator.yaml
 #   ros2 launch relloc_ros sim_estimator.launch.py      (passes this file, then the overrides)
 # The names are the fields of relloc_ros.core.config.EstimatorConfig; the meanings below are
-# its FIELD_DOCS. The node declares typed parameters: write a double as 2.0, not 2 (an integer
-# for a double parameter is rejected), and exponents with a dot and a sign (1.0e-5), which YAML
+# its FIELD_DOCS. The node declares typed parameters; an integer for a double (50, or [1, 0, 0,
+# 0.5]) is taken as that double. Write exponents with a dot and a sign (1.0e-5), which YAML
 # readers other than rcl's also take as a number. Units and frames follow REP-103.
 estimator_node:
   ros__parameters:

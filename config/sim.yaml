@@ -2,7 +2,7 @@
 #   ros2 run relloc_ros sim_node --ros-args --params-file config/sim.yaml -p duration:=60.0
 #   ros2 launch relloc_ros sim_estimator.launch.py      (passes this file)
 # The names and meanings are relloc_ros.ros.params.SIM_PARAMETERS. The node declares typed
-# parameters: write a double as 2.0, not 2 (an integer for a double parameter is rejected), and
+# parameters; an integer for a double (60, or [2, 0, 0.5, 0]) is taken as that double. Write
 # exponents with a dot and a sign (1.0e-5). Units and frames follow REP-103.
 sim_node:
   ros__parameters:

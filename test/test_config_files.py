@@ -104,7 +104,7 @@ def _is_type(value, ptype):
     if ptype == ParameterType.PARAMETER_INTEGER:
         return isinstance(value, int) and not isinstance(value, bool)
     if ptype == ParameterType.PARAMETER_DOUBLE:
-        return isinstance(value, float)  # an int here is rejected by the typed declaration
+        return isinstance(value, float)  # (a node takes an int too; the files show the type)
     if ptype == ParameterType.PARAMETER_DOUBLE_ARRAY:
         return isinstance(value, list) and all(isinstance(v, float) for v in value)
     if ptype == ParameterType.PARAMETER_INTEGER_ARRAY:

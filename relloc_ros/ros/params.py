@@ -5,6 +5,12 @@ The estimator's parameters are the fields of :class:`EstimatorConfig`, with thei
 bool, integer). :func:`estimator_config` declares them all on a node and returns the validated
 config, or raises :class:`ParameterError` with a message naming the parameter and what it
 accepts.
+
+An integer given for a double (``frequency:=50``, ``initial_state: [1, 0, 0, 0]``) is taken as
+that double: :func:`declare` reads the override first (declared for a moment with dynamic
+typing, then undeclared) and declares the typed parameter with the converted value, so its
+descriptor (range, read_only) checks it as it checks a double. Everything else is refused as
+before: a string, a bool or a double for an integer.
 """
 from __future__ import annotations
 
@@ -17,6 +23,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
                               ParameterException)
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from relloc_ros.core.config import EstimatorConfig, FIELD_DOCS, FieldDoc
 from relloc_ros.core.errors import ConfigError, RellocError
 
@@ -66,20 +73,64 @@ def descriptor(name: str, doc: FieldDoc, ptype: int) -> ParameterDescriptor:
     return d
 
 
+def widened(value: Any, ptype: int) -> Any:
+    """Return an override value as the parameter's type takes it: integers for doubles as doubles.
+
+    Anything else (a string, a bool, a double for an integer) is returned as it is, for the
+    typed declaration to refuse.
+    """
+    def integer(v: Any) -> bool:
+        return isinstance(v, int) and not isinstance(v, bool)
+    if ptype == ParameterType.PARAMETER_DOUBLE and integer(value):
+        return float(value)
+    if ptype == ParameterType.PARAMETER_DOUBLE_ARRAY and not isinstance(value, (str, bytes)) \
+            and hasattr(value, '__len__') and len(value) and all(integer(v) for v in value):
+        return [float(v) for v in value]
+    return value
+
+
+#: Default of the probe in :func:`_override`: no override can give this value.
+_NO_OVERRIDE = '\0relloc: no override'
+
+
+def _override(node: Node, name: str) -> tuple[bool, Any]:
+    """Return (whether the node's overrides set a parameter, its value), leaving it undeclared.
+
+    An override rcl read as no value (``name:=[]``) is present, with the value None.
+    """
+    param = node.declare_parameter(name, _NO_OVERRIDE, ParameterDescriptor(dynamic_typing=True))
+    node.undeclare_parameter(name)
+    return param.value != _NO_OVERRIDE, param.value
+
+
 def declare(node: Node, name: str, default: Any, doc: FieldDoc) -> Any:
     """Declare one parameter and return its value as plain Python.
+
+    A parameter declared already (by an earlier attempt, e.g. a lifecycle node's configure)
+    keeps its value.
 
     Raises:
         ParameterError: the override has the wrong type or is out of range.
     """
     value, ptype = ros_default(default)
+    wrong_type = ParameterError(f"parameter '{name}': expected a {_TYPE_NAMES[ptype]}; "
+                                f'{doc.constraints or doc.description}')
     try:
-        param = node.declare_parameter(name, value, descriptor(name, doc, ptype))
+        if node.has_parameter(name):
+            param = node.get_parameter(name)
+        elif ptype in (ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_DOUBLE_ARRAY):
+            # (rclpy types the parameter by the value given; the override is applied here)
+            overridden, override = _override(node, name)
+            if overridden:
+                value = widened(override, ptype)
+                if value is None or Parameter.Type.from_parameter_value(value).value != ptype:
+                    raise wrong_type
+            param = node.declare_parameter(name, value, descriptor(name, doc, ptype),
+                                           ignore_override=True)
+        else:
+            param = node.declare_parameter(name, value, descriptor(name, doc, ptype))
     except InvalidParameterTypeException as err:
-        doubles = (ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_DOUBLE_ARRAY)
-        hint = ' (write 2.0, not 2)' if ptype in doubles else ''
-        raise ParameterError(f"parameter '{name}': expected a {_TYPE_NAMES[ptype]}{hint}; "
-                             f'{doc.constraints or doc.description}') from err
+        raise wrong_type from err
     except (InvalidParameterValueException, ParameterException) as err:
         raise ParameterError(f"parameter '{name}': {err}; allowed: "
                              f'{doc.constraints or doc.description}') from err

@@ -16,6 +16,10 @@ main thread looping in ``std::chrono::system_clock::now()`` inside the wait whil
 executor's queue lock, most likely an overflow of the "forever" deadline): no callback ever
 ran, and SIGINT and SIGTERM were ignored. ``spin_once`` with a finite timeout waits correctly,
 so it is spun that way.
+
+Before rcl reads the command line, a list mixing integers and doubles in a ``-p`` value or a
+``--params-file`` (which rcl refuses: a YAML list must have one type) is made a list of doubles
+(:func:`widen_arguments`); a command line rcl still cannot read stops the node with its message.
 """
 from __future__ import annotations
 
@@ -23,13 +27,16 @@ from collections.abc import Callable
 import gc
 import os
 import sys
+import tempfile
 from typing import TypeVar
 
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.duration import Duration
 from rclpy.executors import (Executor, ExternalShutdownException, MultiThreadedExecutor,
                              SingleThreadedExecutor)
 from rclpy.node import Node
+from relloc_ros.dataio.paramsfile import widen_mixed_arrays
 from relloc_ros.ros.params import ParameterError
 from relloc_ros.ros.transport import apply_fastdds_profile
 
@@ -72,21 +79,71 @@ def make_executor(name: str) -> Executor:
     return SingleThreadedExecutor()
 
 
+def widen_arguments(args: list[str]) -> tuple[list[str], list[str]]:
+    """Return the command line with mixed integer/double lists made doubles, and files written.
+
+    Within each ``--ros-args`` section (up to ``--``): the value of every ``-p``/``--param
+    name:=value``, and every ``--params-file`` whose text :func:`widen_mixed_arrays` changes,
+    which is replaced by a rewritten copy in the temporary directory (the caller removes the
+    files once rcl has read them). A file that cannot be read is left for rcl to report.
+    """
+    out: list[str] = []
+    written: list[str] = []
+    in_ros_args = False
+    k = 0
+    while k < len(args):
+        arg = args[k]
+        out.append(arg)
+        k += 1
+        if arg == '--ros-args':
+            in_ros_args = True
+        elif arg == '--':
+            in_ros_args = False
+        elif in_ros_args and k < len(args) and arg in ('-p', '--param'):
+            name, sep, value = args[k].partition(':=')
+            out.append(name + sep + widen_mixed_arrays(value) if sep else args[k])
+            k += 1
+        elif in_ros_args and k < len(args) and arg == '--params-file':
+            path = args[k]
+            k += 1
+            try:
+                with open(path, encoding='utf-8') as f:
+                    text = f.read()
+            except (OSError, UnicodeDecodeError):
+                out.append(path)
+                continue
+            widened = widen_mixed_arrays(text)
+            if widened == text:
+                out.append(path)
+                continue
+            fd, copy = tempfile.mkstemp(prefix='relloc-params-', suffix='.yaml')
+            with os.fdopen(fd, 'w', encoding='utf-8') as f:
+                f.write(widened)
+            written.append(copy)
+            out.append(copy)
+    return out, written
+
+
 def run_node(name: str, make: Callable[[], N], args: list[str] | None = None,
              done: Callable[[N], bool] | None = None) -> int:
     """Run a node until Ctrl-C/SIGTERM (or until ``done(node)``); return the exit code.
 
-    A ParameterError while building the node (or a bad RELLOC_EXECUTOR) prints
-    ``name: message`` on stderr and gives exit code 1, with no traceback. Under Fast DDS the
-    node's endpoints listen on UDP only, so that a node restarted after a crash is heard again
-    (relloc_ros.ros.transport).
+    A ParameterError while building the node (or a bad RELLOC_EXECUTOR, or a command line rcl
+    cannot read) prints ``name: message`` on stderr and gives exit code 1, with no traceback.
+    Under Fast DDS the node's endpoints listen on UDP only, so that a node restarted after a
+    crash is heard again (relloc_ros.ros.transport).
     """
     apply_fastdds_profile()
-    rclpy.init(args=args)
     node = None
     executor = None
     code = 0
+    argv, written = widen_arguments(list(sys.argv if args is None else args))
     try:
+        try:
+            rclpy.init(args=argv)
+        finally:  # rcl has read the files now
+            for path in written:
+                os.unlink(path)
         kind = executor_name()
         executor = make_executor(kind)
         node = make()
@@ -111,6 +168,12 @@ def run_node(name: str, make: Callable[[], N], args: list[str] | None = None,
                     pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S))
     except ParameterError as err:
         print(f'{name}: {err}', file=sys.stderr)
+        code = 1
+    except RCLError as err:
+        if rclpy.ok():
+            raise
+        # rclpy.init refused the command line (a params file or -p value rcl cannot parse)
+        print(f'{name}: cannot read the ROS arguments: {err}', file=sys.stderr)
         code = 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

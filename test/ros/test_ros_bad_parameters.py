@@ -1,4 +1,8 @@
-"""A bad parameter stops estimator_node at once: exit code 1, a message naming it, no traceback."""
+"""A bad parameter stops estimator_node at once: exit code 1, a message naming it, no traceback.
+
+An integer for a double is not bad (test_ros_parameter_types.py); a string or a bool for a
+double, a double for an integer, and a value out of range still are.
+"""
 from __future__ import annotations
 
 import pytest
@@ -12,7 +16,12 @@ BAD = [
     ('measurement_model:=lidar', ['measurement_model', "'range_bearing', 'position'"]),
     ('process_noise:=[1.0,2.0]', ['process_noise', 'expected 4 values']),
     ('frequency:=-5.0', ['frequency', '0.1', '1000']),
-    ('frequency:=5', ['frequency', 'double']),
+    ('frequency:=5000', ['frequency', '0.1', '1000']),
+    ('frequency:=fast', ["parameter 'frequency'", 'expected a double']),
+    ('frequency:=true', ["parameter 'frequency'", 'expected a double']),
+    ('initial_state:=[1, true, 0, 0]', ['cannot read the ROS arguments', 'same type']),
+    ('initial_state:=[a, b, c, d]', ["parameter 'initial_state'", 'expected a double array']),
+    ('queue_limit:=5.0', ["parameter 'queue_limit'", 'expected a integer']),
     ('initial_covariance:=[1.0,1.0,1.0,0.0]', ['initial_covariance', '> 0']),
 ]
 
@@ -33,6 +42,8 @@ def test_bad_parameter_exits_with_a_message(override, fragments, ros_process):
 BAD_SIM = [
     # (parameter overrides, fragments the message must contain)
     (['on_end:=loop'], ["sim_node: parameter 'on_end'", "'stop', 'hold'"]),
+    (['duration:=long'], ["sim_node: parameter 'duration'", 'expected a double']),
+    (['seed:=1.0'], ["sim_node: parameter 'seed'", 'expected a integer']),
     (['clock_speed:=5.0', 'use_sim_time:=true'],
      ["sim_node: parameter 'clock_speed'", 'use_sim_time must then be false']),
 ]

@@ -5,7 +5,9 @@ is an unrelated tool), so the file is not run by ``ros2 launch`` here. Instead i
 statically against setup.py (executables, installed config and launch files), then its
 ``generate_launch_description()`` is run against small stand-ins for the launch API that record
 what they are given, and the result is resolved against the source tree, which mirrors the
-installed share directory (config/ and launch/).
+installed share directory (config/ and launch/). Last, the parameters it gives for integer
+arguments are written as launch_ros writes them and handed to the real nodes, which take an
+integer for a double.
 """
 
 import ast
@@ -18,6 +20,7 @@ import sys
 import types
 from unittest import mock
 
+from parameter_client import get_parameters
 import pytest
 from relloc_ros.core.config import EstimatorConfig
 import yaml
@@ -143,7 +146,8 @@ def test_declares_the_arguments_it_uses(tree):
     for call in calls(tree, 'DeclareLaunchArgument'):
         name = string_value(call.args[0] if call.args else keyword(call, 'name'), constants)
         declared[name] = string_value(keyword(call, 'default_value'), constants)
-    assert declared == {'filter': 'iekf', 'measurement_model': 'range_bearing', 'gain_table': ''}
+    assert declared == {'filter': 'iekf', 'measurement_model': 'range_bearing', 'gain_table': '',
+                        'frequency': '50.0', 'duration': '30.0'}
     used = {string_value(call.args[0], constants) for call in calls(tree, 'LaunchConfiguration')}
     assert used <= set(declared)
 
@@ -253,14 +257,30 @@ def resolve(value, launch_args):
     raise AssertionError(f'unexpected substitution {value!r}')
 
 
+def typed(value, launch_args):
+    """Evaluate a dict entry of Node parameters as launch_ros does.
+
+    launch_ros reads a substitution's text as YAML and keeps a scalar result (so ``50`` becomes
+    an integer), an empty one as ''.
+    """
+    if isinstance(value, (bool, int, float)):
+        return value
+    text = resolve(value, launch_args)
+    if isinstance(value, str):
+        return text
+    loaded = yaml.safe_load(text)
+    if loaded is None:
+        return ''
+    return loaded if isinstance(loaded, (bool, int, float, str)) else text
+
+
 def node_parameters(action, launch_args):
     """Merge a Node's parameters as launch_ros passes them: files, then dicts, in order."""
     merged = {}
     files = []
     for entry in action.kwargs['parameters']:
         if isinstance(entry, dict):
-            merged.update({k: resolve(v, launch_args) if not isinstance(v, (bool, int, float))
-                           else v for k, v in entry.items()})
+            merged.update({k: typed(v, launch_args) for k, v in entry.items()})
         else:
             path = Path(resolve(entry, launch_args))
             files.append(path)
@@ -271,7 +291,7 @@ def node_parameters(action, launch_args):
 
 def test_declared_arguments_and_defaults(description):
     assert arguments(description) == {'filter': 'iekf', 'measurement_model': 'range_bearing',
-                                      'gain_table': ''}
+                                      'gain_table': '', 'frequency': '50.0', 'duration': '30.0'}
 
 
 @pytest.mark.parametrize('executable', ['sim_node', 'estimator_node'])
@@ -303,3 +323,34 @@ def test_sim_gets_its_file(description):
     params, files = node_parameters(node(description, 'sim_node'), arguments(description))
     assert files == [ROOT / 'config' / 'sim.yaml']
     assert params['wait_for_subscribers'] == 1  # starts once the estimator listens
+    assert params['duration'] == 30.0
+
+
+def dict_parameters(action, launch_args):
+    """Return the evaluated dict entries of a Node's parameters (launch_ros writes a file)."""
+    out = {}
+    for entry in action.kwargs['parameters']:
+        if isinstance(entry, dict):
+            out.update({k: typed(v, launch_args) for k, v in entry.items()})
+    return out
+
+
+@pytest.mark.ros
+def test_integer_arguments_reach_the_nodes_as_doubles(description, tmp_path, ros_process,
+                                                      ros_client):
+    launch_args = {**arguments(description), 'frequency': '20', 'duration': '2'}
+    started = {}
+    for executable, extra in (('estimator_node', ()), ('sim_node', ('-p', 'on_end:=hold'))):
+        action = node(description, executable)
+        given = dict_parameters(action, launch_args)
+        assert isinstance(given.get('frequency', given.get('duration')), int)  # as launch_ros
+        # launch_ros passes the files, then its dict entries as a params file of its own
+        _, files = node_parameters(action, launch_args)
+        own = tmp_path / f'{executable}_launch_params.yaml'
+        own.write_text(yaml.safe_dump({'/**': {'ros__parameters': given}}))
+        args = [a for f in [*files, own] for a in ('--params-file', str(f))]
+        started[executable] = ros_process(executable, *args, *extra)
+    values = get_parameters(ros_client, '/estimator_node', ['frequency'])
+    assert values == {'frequency': ('double', 20.0)}, started['estimator_node'].report()
+    values = get_parameters(ros_client, '/sim_node', ['duration'])
+    assert values == {'duration': ('double', 2.0)}, started['sim_node'].report()
