@@ -27,6 +27,7 @@ setup(
     entry_points={
         'console_scripts': [
             'estimator_node = relloc_ros.ros.estimator_node:main',
+            'estimator_lifecycle_node = relloc_ros.ros.estimator_lifecycle_node:main',
             'sim_node = relloc_ros.ros.sim_node:main',
             'relloc = relloc_ros.cli:main',
         ],

@@ -97,7 +97,7 @@ def workspace(tmp_path_factory):
 
 def test_executables_are_installed_where_ros2_run_looks(workspace):
     ws, _ = workspace
-    for name in ('estimator_node', 'sim_node', 'relloc'):
+    for name in ('estimator_node', 'estimator_lifecycle_node', 'sim_node', 'relloc'):
         script = ws / 'install' / PACKAGE / 'lib' / PACKAGE / name
         assert script.is_file(), script
         assert os.access(script, os.X_OK), script
@@ -155,6 +155,14 @@ def test_installed_estimator_rejects_a_bad_parameter(workspace):
     assert done.returncode == 1, done.stdout + done.stderr
     assert "estimator_node: parameter filter: 'bogus' is not one of 'iekf', 'ekf'" \
         in done.stderr, done.stderr
+
+
+def test_installed_lifecycle_estimator_runs_until_interrupted(workspace):
+    ws, env = workspace
+    rc, output = run_until_line_then_interrupt(
+        sourced(f'install/{PACKAGE}/lib/{PACKAGE}/estimator_lifecycle_node'), env,
+        'unconfigured: configure, then activate', cwd=ws, up_s=0.5)
+    assert rc == 0, output
 
 
 def test_installed_estimator_runs_until_interrupted(workspace):

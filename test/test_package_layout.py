@@ -12,7 +12,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 NAME = 'relloc_ros'
-EXECUTABLES = {'estimator_node', 'sim_node', 'relloc'}  # the contract (docs/design.md section 5)
+#: The contract (docs/design.md section 5), and the lifecycle form of estimator_node.
+EXECUTABLES = {'estimator_node', 'estimator_lifecycle_node', 'sim_node', 'relloc'}
 
 
 @pytest.fixture(scope='module')
@@ -44,7 +45,8 @@ def test_package_xml():
     assert root.findtext('license') == 'Apache-2.0'
     exec_depends = {e.text for e in root.iter('exec_depend')}
     assert {'rclpy', 'nav_msgs', 'geometry_msgs', 'sensor_msgs', 'diagnostic_msgs', 'std_srvs',
-            'std_msgs', 'rosgraph_msgs', 'builtin_interfaces', 'python3-numpy', 'python3-scipy',
+            'std_msgs', 'rosgraph_msgs', 'builtin_interfaces', 'lifecycle_msgs', 'rcl_interfaces',
+            'python3-numpy', 'python3-scipy',
             'python3-matplotlib', 'python3-yaml'} <= exec_depends
     assert {'ament_flake8', 'ament_pep257', 'python3-pytest'} <= {
         e.text for e in root.iter('test_depend')}

@@ -220,6 +220,10 @@ class HealthMonitor:
             return True
         return False
 
+    def resume_ticks(self) -> None:
+        """Forget the last tick: the timer (re)starts, and the gap to its next one is no miss."""
+        self._last_wall_ns = None
+
     def rate(self, stream: str, now_ns: int) -> float:
         """Arrivals per second of a stream over the last RATE_WINDOW_S (node clock)."""
         horizon = now_ns - int(RATE_WINDOW_S * _NS)

@@ -19,6 +19,12 @@ Publishes (reliable)
 Services
     ~/reset              std_srvs/Trigger: forget the estimate; the next sighting starts it
 
+Every subscription and publication takes rclpy's QoS overrides (relloc_ros.ros.params
+``QOS_OVERRIDES``: history, depth, reliability, durability), read-only parameters named after the
+resolved topic: ``qos_overrides./local/odom.subscription.reliability:=reliable``, under a
+namespace ``qos_overrides./robot1/local/odom.subscription.depth:=500``. The QoS above is the
+default. A tick takes from each input queue as many messages as its depth.
+
 ``~/set_pose`` is a topic, not a service: the available packages (std_srvs, geometry_msgs,
 nav_msgs, diagnostic_msgs) define no service carrying a PoseWithCovarianceStamped, and a
 topic of that type is what RViz's "2D Pose Estimate" and nav2's ``initialpose`` use. The pose
@@ -39,6 +45,9 @@ message cost more than everything the node does with it, and a sighting that has
 tick is in that tick's estimate. With ``publish_on_sighting`` each local sighting accepted by
 the screening is also estimated when it arrives (the inputs up to its stamp) and the estimate at
 the node clock published at once, between the ticks.
+
+The work (inputs, commands, tick, diagnostics) is a :class:`LiveEstimator` that the node owns;
+the lifecycle node (relloc_ros.ros.estimator_lifecycle_node) runs the same one by transitions.
 """
 from __future__ import annotations
 
@@ -53,15 +62,18 @@ from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from rclpy.publisher import Publisher
+from rclpy.qos import HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
+from rclpy.service import Service
 from rclpy.subscription import Subscription
+from rclpy.timer import Timer
 from relloc_ros.core.config import FilterKind, MeasurementModel
 from relloc_ros.core.errors import ConfigError
 from relloc_ros.dataio import conversions
 from relloc_ros.estimator import engine, health
 from relloc_ros.estimator.timeline import RelativeEstimator, Robot, SightingStatus
-from relloc_ros.ros.params import estimator_config, ParameterError
+from relloc_ros.ros.params import estimator_config, ParameterError, with_qos_overrides
 from relloc_ros.ros.run import run_node
 from std_srvs.srv import Trigger
 
@@ -82,17 +94,34 @@ INPUT_QOS = QoSProfile(depth=INPUT_DEPTH, reliability=qos_profile_sensor_data.re
                        history=qos_profile_sensor_data.history)
 
 
-class EstimatorNode(Node):
-    """Thin shell around :class:`RelativeEstimator`: convert, screen, buffer, tick, publish."""
+class LiveEstimator:
+    """The estimator's work on a node: inputs, commands, the tick, diagnostics, publishing.
 
-    def __init__(self, **kwargs: object) -> None:
-        """Declare parameters, validate them, create subscriptions, publishers and timers.
+    One of these is what :class:`EstimatorNode` runs from start to end, and what the lifecycle
+    node (relloc_ros.ros.estimator_lifecycle_node) builds on configure, starts on activate,
+    stops on deactivate and destroys on cleanup. It declares the parameters on the node and
+    creates the subscriptions, the ``~/reset`` service and the publishers (through
+    ``create_publisher``: the node's own, or its lifecycle publishers); the timers are created
+    by :meth:`start` and destroyed by :meth:`stop`. While stopped, inputs keep being screened
+    and buffered (up to ``queue_limit``; beyond it the oldest are dropped and counted), and
+    ``~/reset`` and ``~/set_pose`` work; the first tick after :meth:`start` processes what was
+    buffered.
 
-        Raises:
-            ParameterError: a parameter is invalid (the message names it).
-        """
-        super().__init__('estimator_node', **kwargs)
-        self.config = estimator_config(self)
+    Args:
+        node: the node it works on (parameters, clock, logger, entities).
+        create_publisher: the node's ``create_publisher`` or ``create_lifecycle_publisher``.
+        destroy_publisher: the matching destroy method.
+
+    Raises:
+        ParameterError: a parameter (or a QoS override) is invalid; the message names it.
+    """
+
+    def __init__(self, node: Node, create_publisher: Callable[..., Publisher],
+                 destroy_publisher: Callable[[Publisher], object]) -> None:
+        """Declare and validate the parameters; create subscriptions, service and publishers."""
+        self._node = node
+        self._destroy_publisher = destroy_publisher
+        self.config = estimator_config(node)
         try:  # (a gain table is read and checked against the parameters here)
             self.estimator = RelativeEstimator(self.config)
         except ConfigError as err:
@@ -101,12 +130,29 @@ class EstimatorNode(Node):
         self._reported: Counter[str] = Counter()
         self._warned: dict[str, float] = {}
         self._last_tick_ns: int | None = None
+        self._resumed = False
         self._pending_pose: tuple[np.ndarray, np.ndarray] | None = None
         self._most_pending = 0
-        self._inputs: list[tuple[Subscription, Callable[[bytes], None]]] = []
+        self._inputs: list[tuple[Subscription, Callable[[bytes], None], int]] = []
+        self._timers: list[Timer] = []
         self.resets = 0
-        sim_time = bool(self.get_parameter('use_sim_time').value)
+        sim_time = bool(node.get_parameter('use_sim_time').value)
         self.health = health.HealthMonitor(self.config, self._now(), sim_time)
+        self._subscriptions: list[Subscription] = []
+        self._publishers: list[Publisher] = []
+        self._service: Service | None = None
+        try:
+            self._create_entities(create_publisher)
+        except ParameterError:
+            self.destroy()
+            raise
+        # The filters' compiled kernels, loaded (or compiled, on a first run after an install)
+        # now that the subscriptions exist: discovery goes on meanwhile, and no input waits for
+        # a kernel's first call.
+        engine.warm_up(offline=False)
+
+    def _create_entities(self, create_publisher: Callable[..., Publisher]) -> None:
+        node = self._node
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         # Inputs arrive serialized (raw) and are read straight from the bytes (conversions);
         # each callback also takes what else its subscription holds (take_queued).
@@ -118,26 +164,68 @@ class EstimatorNode(Node):
             self._input(PointStamped, 'relative_position', self._on_position)
         if self.config.use_reciprocal:
             self._input(Vector3Stamped, 'target/range_bearing', self._on_reciprocal)
-        self.create_subscription(PoseWithCovarianceStamped, '~/set_pose', self._on_set_pose,
-                                 reliable)
-        self.create_service(Trigger, '~/reset', self._on_reset)
-        self._pub = self.create_publisher(PoseWithCovarianceStamped, 'relative_pose', reliable)
-        self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', reliable)
-        self._status_name = f'{self.get_name()}: relative localization'
-        self._timer = self.create_timer(1.0 / self.config.frequency, self._on_tick)
-        self._diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD_S, self._on_diagnostics)
-        # The filters' compiled kernels, loaded (or compiled, on a first run after an install)
-        # now that the subscriptions exist: discovery goes on meanwhile, and no input waits for
-        # a kernel's first call.
-        engine.warm_up(offline=False)
-        self.get_logger().info(
-            f'{self.config.filter.value} filter, {self._model.value} sightings, '
-            f'{self.config.frequency:g} Hz, process noise {self.config.process_noise_mode.value}'
-            + (f', range-bearing form {self.config.range_bearing_form.value}'
-               if self._model is MeasurementModel.RANGE_BEARING else ''))
+        self._subscriptions.append(with_qos_overrides(
+            node, node.create_subscription, PoseWithCovarianceStamped, '~/set_pose',
+            self._on_set_pose, reliable))
+        self._service = node.create_service(Trigger, '~/reset', self._on_reset)
+        self._pub = with_qos_overrides(node, create_publisher, PoseWithCovarianceStamped,
+                                       'relative_pose', reliable)
+        self._publishers.append(self._pub)
+        self._diagnostics = with_qos_overrides(node, create_publisher, DiagnosticArray,
+                                               '/diagnostics', reliable)
+        self._publishers.append(self._diagnostics)
+        self._status_name = f'{node.get_name()}: relative localization'
+
+    def describe(self) -> str:
+        """Return the line the node logs at its start: filter, sightings, rate, noise."""
+        return (f'{self.config.filter.value} filter, {self._model.value} sightings, '
+                f'{self.config.frequency:g} Hz, process noise '
+                f'{self.config.process_noise_mode.value}'
+                + (f', range-bearing form {self.config.range_bearing_form.value}'
+                   if self._model is MeasurementModel.RANGE_BEARING else ''))
+
+    @property
+    def running(self) -> bool:
+        """Whether the timers run (between :meth:`start` and :meth:`stop`)."""
+        return bool(self._timers)
+
+    def start(self) -> None:
+        """Create the tick and diagnostics timers (node clock); a restart resumes the estimate.
+
+        The time spent stopped is neither a forward clock jump (max_time_jump) nor missed
+        ticks: the inputs that arrived meanwhile are processed at the first tick.
+        """
+        if self.running:
+            return
+        node = self._node
+        self._resumed = self._last_tick_ns is not None
+        self.health.resume_ticks()
+        self._timers = [node.create_timer(1.0 / self.config.frequency, self._on_tick),
+                        node.create_timer(DIAGNOSTICS_PERIOD_S, self._on_diagnostics)]
+
+    def stop(self) -> None:
+        """Destroy the timers; the estimate and the buffered inputs are kept."""
+        for timer in self._timers:
+            self._node.destroy_timer(timer)
+        self._timers = []
+
+    def destroy(self) -> None:
+        """Destroy the timers, subscriptions, service and publishers."""
+        self.stop()
+        for sub, _, _ in self._inputs:
+            self._node.destroy_subscription(sub)
+        for sub in self._subscriptions:
+            self._node.destroy_subscription(sub)
+        self._inputs, self._subscriptions = [], []
+        if self._service is not None:
+            self._node.destroy_service(self._service)
+            self._service = None
+        for pub in self._publishers:
+            self._destroy_publisher(pub)
+        self._publishers = []
 
     def _now(self) -> int:
-        return int(self.get_clock().now().nanoseconds)
+        return int(self._node.get_clock().now().nanoseconds)
 
     def _input(self, msg_type: type, topic: str, handle: Callable[[bytes], None]) -> None:
         """Subscribe to an input (raw); its callback handles the message and the queued ones."""
@@ -148,8 +236,14 @@ class EstimatorNode(Node):
             if sub is not None:
                 for more in take_queued(sub, QUEUED_PER_CALLBACK):
                     handle(more)
-        sub = self.create_subscription(msg_type, topic, callback, INPUT_QOS, raw=True)
-        self._inputs.append((sub, handle))
+        sub = with_qos_overrides(self._node, self._node.create_subscription, msg_type, topic,
+                                 callback, INPUT_QOS, raw=True)
+        # A tick takes at most what the queue can hold (its depth, as overridden): a deeper
+        # history is drained as far.
+        qos = sub.qos_profile
+        limit = self.config.queue_limit if qos.history is HistoryPolicy.KEEP_ALL \
+            else max(int(qos.depth), 1)
+        self._inputs.append((sub, handle, limit))
 
     # --- inputs: convert, screen and buffer ---
 
@@ -188,8 +282,8 @@ class EstimatorNode(Node):
         if self.health.screen(topic, key, stamp, now, frame_id) is None and \
                 self.estimator.add_sighting(stamp, z, model) is None:
             self.health.arrived(health.SIGHTINGS, now)
-            if self.config.publish_on_sighting and model is self._model and \
-                    (self._last_tick_ns is None or now >= self._last_tick_ns):
+            if self.config.publish_on_sighting and self.running and model is self._model \
+                    and (self._last_tick_ns is None or now >= self._last_tick_ns):
                 # (not on a clock gone back: the next tick resets) Only up to the sighting's
                 # stamp: odometry stamped after it may still be on its way.
                 self._estimate(min(stamp, now), now)
@@ -204,7 +298,7 @@ class EstimatorNode(Node):
         return response
 
     def _reset(self, why: str) -> None:
-        self.get_logger().warning(f'{why}: filter and buffered inputs reset')
+        self._node.get_logger().warning(f'{why}: filter and buffered inputs reset')
         self.estimator.reset()
         self.health.restart(self._now())
         self._pending_pose = None
@@ -222,7 +316,8 @@ class EstimatorNode(Node):
         if self.estimator.started:
             self._apply_pose()
         else:
-            self.get_logger().info('~/set_pose held until the first sighting starts the filter')
+            self._node.get_logger().info(
+                '~/set_pose held until the first sighting starts the filter')
 
     def _apply_pose(self) -> None:
         if self._pending_pose is None:
@@ -230,8 +325,8 @@ class EstimatorNode(Node):
         x, cov = self._pending_pose
         self._pending_pose = None
         self.estimator.set_state(x, cov)
-        self.get_logger().info(f'filter set to x={x[0]:.3f} y={x[1]:.3f} z={x[2]:.3f} '
-                               f'theta={x[3]:.3f} (~/set_pose)')
+        self._node.get_logger().info(f'filter set to x={x[0]:.3f} y={x[1]:.3f} '
+                                     f'z={x[2]:.3f} theta={x[3]:.3f} (~/set_pose)')
 
     # --- the tick: process in stamp order, publish ---
 
@@ -247,18 +342,19 @@ class EstimatorNode(Node):
             # The clock went back (a bag loop, a restarted simulation): everything buffered
             # and estimated belongs to the old time line.
             self._reset(f'clock jumped back by {(self._last_tick_ns - now) * 1e-9:.3f} s')
-        elif self._last_tick_ns is not None and \
+        elif self._last_tick_ns is not None and not self._resumed and \
                 now - self._last_tick_ns > int(self.config.max_time_jump * 1e9):
             # A jump forward (a bag skipped ahead, a suspended process): predicting across it
             # would extrapolate the old twists for that long; start again from the next sighting.
             self._reset(f'clock jumped forward by {(now - self._last_tick_ns) * 1e-9:.3f} s '
                         f'(max_time_jump {self.config.max_time_jump:g} s)')
         self._last_tick_ns = now
+        self._resumed = False
         # What has arrived but not been taken yet belongs to this tick too: a sighting
         # waiting in its queue is estimated now, not a tick later, and odometry stamped
         # before it is not taken after it (which would replay the history).
-        for sub, handle in self._inputs:
-            for data in take_queued(sub, INPUT_DEPTH):
+        for sub, handle, limit in self._inputs:
+            for data in take_queued(sub, limit):
                 handle(data)
         self._most_pending = max(self._most_pending, self.estimator.pending)
         self._estimate(now, now)
@@ -269,7 +365,7 @@ class EstimatorNode(Node):
             if out.result is not None:
                 self.health.last_nis = health.finite_or_none(out.result.nis)
             if out.status is SightingStatus.INITIALIZED:
-                self.get_logger().info('initialized from the first sighting')
+                self._node.get_logger().info('initialized from the first sighting')
                 self._apply_pose()
             elif out.status is not SightingStatus.ACCEPTED:
                 self._warn(out.status.name.lower(),
@@ -315,7 +411,22 @@ class EstimatorNode(Node):
         now = time.monotonic()
         if now - self._warned.get(key, -WARN_PERIOD_S) >= WARN_PERIOD_S:
             self._warned[key] = now
-            self.get_logger().warning(text)
+            self._node.get_logger().warning(text)
+
+
+class EstimatorNode(Node):
+    """Thin shell around :class:`LiveEstimator`, running from its start to its end."""
+
+    def __init__(self, **kwargs: object) -> None:
+        """Declare parameters, validate them, create subscriptions, publishers and timers.
+
+        Raises:
+            ParameterError: a parameter is invalid (the message names it).
+        """
+        super().__init__('estimator_node', **kwargs)
+        self.live = LiveEstimator(self, self.create_publisher, self.destroy_publisher)
+        self.live.start()
+        self.get_logger().info(self.live.describe())
 
 
 def take_queued(sub: Subscription, limit: int) -> Iterator[bytes]:

@@ -14,16 +14,19 @@ before: a string, a bool or a double for an integer.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 import dataclasses
 from enum import Enum
-from typing import Any
+from typing import Any, TypeVar
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType)
+                                ParameterType, SetParametersResult)
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
                               ParameterException)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSPolicyKind, QoSProfile
+from rclpy.qos_overriding_options import InvalidQosOverridesError, QoSOverridingOptions
 from relloc_ros.core.config import EstimatorConfig, FIELD_DOCS, FieldDoc
 from relloc_ros.core.errors import ConfigError, RellocError
 
@@ -39,6 +42,46 @@ _TYPE_NAMES = {
 
 class ParameterError(RellocError):
     """A node parameter has a wrong type or value; the message names it."""
+
+
+E = TypeVar('E')
+
+
+def _valid_depth(qos: QoSProfile) -> SetParametersResult:
+    """Refuse a negative history depth (rcl's own error names no parameter)."""
+    if qos.depth < 0:
+        return SetParametersResult(successful=False, reason=f'depth {qos.depth} is negative')
+    return SetParametersResult(successful=True)
+
+
+#: The QoS policies the parameters ``qos_overrides.<topic>.<publisher|subscription>.<policy>``
+#: may set on every publication and subscription of the nodes: rclpy's default set (history,
+#: depth, reliability) and durability.
+QOS_OVERRIDES = QoSOverridingOptions(policy_kinds=(
+    *QoSOverridingOptions.with_default_policies().policy_kinds, QoSPolicyKind.DURABILITY),
+    callback=_valid_depth)
+
+
+def with_qos_overrides(node: Node, create: Callable[..., E], msg_type: Any, topic: str,
+                       *args: Any, **kwargs: Any) -> E:
+    """Create a publisher or subscription open to QoS overrides: ``create(msg_type, topic, ...)``.
+
+    The overrides are read-only parameters named after the resolved topic name (namespace and
+    remapping applied), e.g. ``qos_overrides./robot1/local/odom.subscription.depth``; the QoS
+    given is the default, and is not changed (rclpy applies the overrides to the profile it is
+    given: a copy here, so a profile shared by several topics keeps its values).
+
+    Raises:
+        ParameterError: an override of the wrong type or value (naming the topic).
+    """
+    args = tuple(QoSProfile(**{k.lstrip('_'): getattr(a, k) for k in QoSProfile.__slots__})
+                 if isinstance(a, QoSProfile) else a for a in args)
+    try:
+        return create(msg_type, topic, *args, qos_overriding_options=QOS_OVERRIDES, **kwargs)
+    except (InvalidParameterTypeException, InvalidParameterValueException, ParameterException,
+            InvalidQosOverridesError, RuntimeError, ValueError, AssertionError) as err:
+        raise ParameterError(f"qos_overrides of '{node.resolve_topic_name(topic)}': {err}") \
+            from err
 
 
 def ros_default(value: Any) -> tuple[Any, int]:

@@ -6,6 +6,8 @@ Publishes (reliable)
     relative_position              geometry_msgs/PointStamped
     ground_truth/relative_pose     geometry_msgs/PoseStamped
     /clock                         rosgraph_msgs/Clock (only with clock_speed > 0)
+Each publication takes rclpy's QoS overrides (relloc_ros.ros.params ``QOS_OVERRIDES``), e.g.
+``qos_overrides./local/odom.publisher.reliability:=best_effort``; the QoS above is the default.
 
 The whole run is simulated at start (relloc_ros.sim, seeded); a timer at the odometry rate on
 the node clock then publishes every message whose time has come, stamped with the start time
@@ -33,7 +35,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from relloc_ros.core.errors import ConfigError
 from relloc_ros.dataio import conversions
-from relloc_ros.ros.params import ParameterError, sim_parameters
+from relloc_ros.ros.params import ParameterError, sim_parameters, with_qos_overrides
 from relloc_ros.ros.run import run_node
 from relloc_ros.sim import SimConfig, SimResult, simulate, VelocitySchedule
 from rosgraph_msgs.msg import Clock
@@ -107,17 +109,18 @@ class SimNode(Node):
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         self._clock_pub = None
         if clock_speed > 0.0:
-            self._clock_pub = self.create_publisher(Clock, '/clock', qos)
+            self._clock_pub = with_qos_overrides(self, self.create_publisher, Clock, '/clock',
+                                                 qos)
             self._clock_ns = int(round(p['clock_start'] * 1e9))
             self._step_ns = int(round(1e9 / p['odom_rate']))
             self._wall0 = 0.0
-        self._pubs = {
-            _LOCAL: self.create_publisher(Odometry, 'local/odom', qos),
-            _TARGET: self.create_publisher(Odometry, 'target/odom', qos),
-            _RB: self.create_publisher(Vector3Stamped, 'range_bearing', qos),
-            _POS: self.create_publisher(PointStamped, 'relative_position', qos),
-            _TRUTH: self.create_publisher(PoseStamped, 'ground_truth/relative_pose', qos),
-        }
+        self._pubs = {kind: with_qos_overrides(self, self.create_publisher, msg_type, topic, qos)
+                      for kind, msg_type, topic in (
+                          (_LOCAL, Odometry, 'local/odom'),
+                          (_TARGET, Odometry, 'target/odom'),
+                          (_RB, Vector3Stamped, 'range_bearing'),
+                          (_POS, PointStamped, 'relative_position'),
+                          (_TRUTH, PoseStamped, 'ground_truth/relative_pose'))}
         if self._clock_pub is None:
             self._timer = self.create_timer(1.0 / p['odom_rate'], self._on_tick)
         else:

@@ -87,6 +87,15 @@ def test_missed_ticks_only_beyond_one_and_a_half_periods_and_not_on_sim_time() -
     assert not sim.tick(10 * S + 4) and sim.missed_ticks == 1
 
 
+def test_a_resumed_timer_counts_no_missed_ticks_for_its_pause() -> None:
+    m = monitor(frequency=50.0)  # 20 ms
+    period = 20_000_000
+    assert not m.tick(0) and not m.tick(period)
+    m.resume_ticks()  # stopped (a deactivated lifecycle node), started 10 s later
+    assert not m.tick(10 * S) and not m.tick(10 * S + period)
+    assert m.tick(10 * S + 3 * period) and m.missed_ticks == 1  # then late ticks count again
+
+
 def test_replays_restarts_and_set_pose_are_not_refusals() -> None:
     m = monitor()
     for benign in ('replayed', 'reinitialized', 'set_state', 'accepted_sighting'):

@@ -22,6 +22,10 @@ BAD = [
     ('initial_state:=[1, true, 0, 0]', ['cannot read the ROS arguments', 'same type']),
     ('initial_state:=[a, b, c, d]', ["parameter 'initial_state'", 'expected a double array']),
     ('queue_limit:=5.0', ["parameter 'queue_limit'", 'expected a integer']),
+    ('qos_overrides./local/odom.subscription.reliability:=sometimes',
+     ["qos_overrides of '/local/odom'", 'sometimes']),
+    ('qos_overrides./local/odom.subscription.depth:=-1', ["qos_overrides of '/local/odom'",
+                                                          'negative']),
     ('initial_covariance:=[1.0,1.0,1.0,0.0]', ['initial_covariance', '> 0']),
 ]
 

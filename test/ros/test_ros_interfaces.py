@@ -108,7 +108,8 @@ def test_estimator_parameters_are_declared_with_descriptions(ros_client, ros_pro
         ListParameters.Request())
     declared = set(listing.result.names)
     assert set(FIELD_DOCS) <= declared, f'not declared: {sorted(set(FIELD_DOCS) - declared)}'
-    extra = declared - set(FIELD_DOCS)
+    # (and the read-only QoS override parameters of each topic: test_ros_qos_overrides.py)
+    extra = {n for n in declared - set(FIELD_DOCS) if not n.startswith('qos_overrides./')}
     assert extra <= {'use_sim_time', 'start_type_description_service'}, f'extra: {extra}'
 
     names = sorted(FIELD_DOCS)
