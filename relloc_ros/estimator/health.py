@@ -25,8 +25,10 @@ Levels (:class:`Level`, the DiagnosticStatus byte values), thresholds
            start, once ``sensor_timeout`` has passed), or the filter covariance is not finite
            or not symmetric positive definite
     WARN   one odometry stream missing for ``sensor_timeout``; no sighting for
-           ``SIGHTING_TIMEOUT_FACTOR`` x ``sensor_timeout``; or a refusal (any counter other
-           than :data:`NOT_REFUSALS`) since the previous report
+           ``SIGHTING_TIMEOUT_FACTOR`` x ``sensor_timeout``; a refusal (any counter other
+           than :data:`NOT_REFUSALS`) since the previous report; the NIS self-check over- or
+           underconfident (estimator.consistency.NisMonitor: every sighting whose innovation
+           was computed); the heading not observable (consistency.HeadingObservability)
     OK     otherwise
 Rates are arrivals per second over the last :data:`RATE_WINDOW_S` seconds (node clock). A
 tick is missed when its gap to the previous tick exceeds :data:`MISSED_TICK_FACTOR` timer
@@ -45,6 +47,7 @@ import numpy as np
 import numpy.typing as npt
 
 from relloc_ros.core.config import EstimatorConfig, FrameIdPolicy
+from relloc_ros.estimator import consistency
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -140,6 +143,7 @@ class HealthMonitor:
         self.received: Counter[str] = Counter()
         self.missed_ticks = 0
         self.last_nis: float | None = None
+        self.nis = consistency.NisMonitor(config.nis_window, config.nis_alarm_windows)
         self._arrivals: dict[str, deque[int]] = {
             t: deque() for t in (*ODOMETRY_TOPICS, SIGHTINGS)}
         self._last_keys: dict[str, bytes] = {}
@@ -155,6 +159,12 @@ class HealthMonitor:
             arrivals.clear()
         self._last_keys.clear()
         self.last_nis = None
+        self.nis.reset()
+
+    def sighting_nis(self, nis: float) -> None:
+        """Count the NIS of a sighting whose innovation was computed (accepted or gated)."""
+        self.last_nis = finite_or_none(nis)
+        self.nis.add(nis)
 
     def screen(self, topic: str, key: bytes, stamp_ns: int, now_ns: int,
                frame_id: str | None = None) -> str | None:
@@ -237,13 +247,15 @@ class HealthMonitor:
         return (now_ns - (self._start_ns if last is None else last)) / _NS
 
     def report(self, now_ns: int, counters: Mapping[str, int],
-               covariance: FloatArray | None) -> HealthReport:
+               covariance: FloatArray | None,
+               heading: consistency.HeadingObservability | None = None) -> HealthReport:
         """Build the status at now_ns and start a new period (for 'refusals in the period').
 
         Args:
             now_ns: node clock.
             counters: the core estimator's counters (refusals and outcomes by reason).
             covariance: the filter's (4, 4) local-frame covariance, None before the start.
+            heading: the live estimator's heading observability, or None.
         """
         refusals = Counter({k: v for k, v in counters.items() if k not in NOT_REFUSALS})
         refusals.update(self.refusals)
@@ -266,6 +278,15 @@ class HealthMonitor:
             warnings.append(f'no sighting for {sighting_gap:.1f} s')
         if new_refusals > 0:
             warnings.append(f'{new_refusals} input(s) refused')
+        verdict = self.nis.verdict
+        if verdict in (consistency.Verdict.OVERCONFIDENT, consistency.Verdict.UNDERCONFIDENT):
+            side = 'above' if verdict is consistency.Verdict.OVERCONFIDENT else 'below'
+            warnings.append(f'{verdict.value}: the mean NIS of the last '
+                            f'{self.nis.alarm_windows} windows of {self.nis.window} sightings '
+                            f'{side} its 99% band')
+        if heading is not None and heading.observable is False:
+            warnings.append('heading not observable: the sightings do not inform it (a target '
+                            'that does not move, no reciprocal sightings)')
         level = Level.ERROR if errors else Level.WARN if warnings else Level.OK
         message = '; '.join(errors + warnings) or 'OK'
 
@@ -285,6 +306,9 @@ class HealthMonitor:
         trace = None if covariance is None else float(np.trace(covariance))
         values.append(('covariance trace', 'n/a' if trace is None else f'{trace:.6g}'))
         values.append(('last NIS', 'n/a' if self.last_nis is None else f'{self.last_nis:.4g}'))
+        values.extend(self.nis.values())
+        if heading is not None:
+            values.extend(heading.values())
         values.append(('missed ticks', str(self.missed_ticks)))
         return HealthReport(level, message, tuple(values))
 

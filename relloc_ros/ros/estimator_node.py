@@ -363,7 +363,7 @@ class LiveEstimator:
         """Process the inputs stamped up to until_ns, publish the estimate at now."""
         for out in self.estimator.advance(until_ns):
             if out.result is not None:
-                self.health.last_nis = health.finite_or_none(out.result.nis)
+                self.health.sighting_nis(out.result.nis)
             if out.status is SightingStatus.INITIALIZED:
                 self._node.get_logger().info('initialized from the first sighting')
                 self._apply_pose()
@@ -383,7 +383,7 @@ class LiveEstimator:
     def _on_diagnostics(self) -> None:
         now = self._now()
         cov = self.estimator.kalman.covariance if self.estimator.started else None
-        report = self.health.report(now, self.estimator.counters, cov)
+        report = self.health.report(now, self.estimator.counters, cov, self.estimator.heading)
         if report.level is not health.Level.OK:
             self._warn(f'diagnostics:{report.level.name}',
                        f'{report.level.name}: {report.message}')

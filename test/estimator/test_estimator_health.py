@@ -166,3 +166,30 @@ def test_pose_reset_refusals() -> None:
     assert pose_reset_refusal(x, asym) == 'set_pose_not_positive_definite'
     assert pose_reset_refusal(x, np.diag([0.1, -0.1, 0.1, 0.2])) == \
         'set_pose_not_positive_definite'
+
+
+def test_self_check_and_heading_observability_in_the_report() -> None:
+    from relloc_ros.estimator.consistency import HeadingObservability
+    m = monitor(nis_window=10, nis_alarm_windows=2)
+    now = T0 + 10 * S
+    feed_all(m, now)
+    cov = np.diag([0.1, 0.2, 0.3, 0.4])
+    level, _, kv = values(m, now, {}, cov)
+    assert level is Level.OK
+    assert kv['NIS self-check'] == 'too few sightings' and kv['NIS window mean'] == 'n/a'
+    rng = np.random.default_rng(0)
+    for nis in 6.0 * rng.chisquare(3, 20):  # two windows far above the band
+        m.sighting_nis(float(nis))
+    level, message, kv = values(m, now, {}, cov)
+    assert level is Level.WARN and message.startswith('overconfident: the mean NIS')
+    assert kv['NIS self-check'] == 'overconfident'
+    assert kv['last NIS'] != 'n/a'
+    m.restart(now)  # a reset forgets the innovations of the old filter
+    assert values(m, now, {}, cov)[2]['NIS self-check'] == 'too few sightings'
+
+    heading = HeadingObservability()
+    for k in range(8):  # the variance grows, no sighting takes any back
+        heading.add(now + k * S // 10, 0.1 * (k + 1), 0.1 * (k + 1))
+    report = m.report(now, {}, cov, heading)
+    assert report.level is Level.WARN and 'heading not observable' in report.message
+    assert dict(report.values)['heading observable'].startswith('no ')
