@@ -28,7 +28,9 @@ Levels (:class:`Level`, the DiagnosticStatus byte values), thresholds
            ``SIGHTING_TIMEOUT_FACTOR`` x ``sensor_timeout``; a refusal (any counter other
            than :data:`NOT_REFUSALS`) since the previous report; the NIS self-check over- or
            underconfident (estimator.consistency.NisMonitor: every sighting whose innovation
-           was computed); the heading not observable (consistency.HeadingObservability)
+           was computed). Whether the heading is observable is a value (``heading
+           observable``, consistency.HeadingObservability), not a level: a target standing
+           still is no fault
     OK     otherwise
 Rates are arrivals per second over the last :data:`RATE_WINDOW_S` seconds (node clock). A
 tick is missed when its gap to the previous tick exceeds :data:`MISSED_TICK_FACTOR` timer
@@ -284,9 +286,6 @@ class HealthMonitor:
             warnings.append(f'{verdict.value}: the mean NIS of the last '
                             f'{self.nis.alarm_windows} windows of {self.nis.window} sightings '
                             f'{side} its 99% band')
-        if heading is not None and heading.observable is False:
-            warnings.append('heading not observable: the sightings do not inform it (a target '
-                            'that does not move, no reciprocal sightings)')
         level = Level.ERROR if errors else Level.WARN if warnings else Level.OK
         message = '; '.join(errors + warnings) or 'OK'
 

@@ -191,5 +191,5 @@ def test_self_check_and_heading_observability_in_the_report() -> None:
     for k in range(8):  # the variance grows, no sighting takes any back
         heading.add(now + k * S // 10, 0.1 * (k + 1), 0.1 * (k + 1))
     report = m.report(now, {}, cov, heading)
-    assert report.level is Level.WARN and 'heading not observable' in report.message
+    assert report.level is Level.OK  # a value, not a fault: a target may stand still
     assert dict(report.values)['heading observable'].startswith('no ')

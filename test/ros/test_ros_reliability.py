@@ -95,7 +95,10 @@ def check_estimates(messages: list[Any]) -> None:
 
 
 def start_estimator(ros_process: Any, *params: str, model: str = 'position') -> Any:
-    args = ['-p', f'measurement_model:={model}']
+    # The inputs here are exact (no noise): their NIS is about 0, which the self-check rightly
+    # calls underconfident (a WARN); these tests are about other things, so its alarm is put
+    # out of reach.
+    args = ['-p', f'measurement_model:={model}', '-p', 'nis_alarm_windows:=1000']
     for p in params:
         args += ['-p', p]
     return ros_process('estimator_node', *args, name='estimator_node')

@@ -2,8 +2,8 @@
 
 One simulated run, a target that does not move (its heading cannot be observed), two
 estimators on it: one told the sensor noise as the simulator draws it, one told a noise four
-times smaller. The first stays consistent, the second reports WARN overconfident; both report
-the heading not observable.
+times smaller. The first stays consistent (OK), the second reports WARN overconfident; both
+say the heading is not observable.
 """
 from __future__ import annotations
 
@@ -48,6 +48,6 @@ def test_diagnostics_flag_overconfidence_and_an_unobservable_heading(ros_client,
     assert bad_kv['NIS self-check'] == 'overconfident', bad_kv
     assert float(bad_kv['NIS window mean']) > float(bad_kv['NIS band'].split('..')[1].split()[0])
     assert bad.level == DiagnosticStatus.WARN and 'overconfident' in bad.message, bad.message
-    for status, kv in ((good, good_kv), (bad, bad_kv)):
+    assert good.level == DiagnosticStatus.OK, good.message
+    for kv in (good_kv, bad_kv):
         assert kv['heading observable'].startswith('no '), kv['heading observable']
-        assert 'heading not observable' in status.message
