@@ -315,3 +315,45 @@ def test_team_is_consistent_with_sightings_between_teammates(kind):
     _, unseen = _team_nees(kind, 5, 2, teammates=False)
     # T2, never sighted by L, is held by T0's sightings: its variance stays bounded
     assert np.median(hidden) < 0.1 * np.median(unseen), (np.median(hidden), np.median(unseen))
+
+
+@pytest.mark.parametrize('kind', KINDS)
+def test_consistent_on_a_simulated_team_with_every_robot_s_odometry_noisy(kind):
+    """Robot 0 tracks three teammates from every sighting of a simulated team (sim.team).
+
+    Every robot's true twist strays from its odometry with the density the filter is told,
+    the local robot's too: only the joint covariance's cross terms make that consistent.
+    (At four times this density, 0.45 m/s of twist noise per 20 ms step, both filters' mean
+    NEES rose to about 14.5 over 30 runs: first order no longer holds as well there.)
+    """
+    from relloc_ros.sim.team import simulate_team, TeamSimConfig
+    q = np.array([1e-3, 1e-3, 1e-6, 1e-3])
+    noise = ProcessNoise(np.diag(q), np.zeros((4, 4)), ProcessNoiseMode.ODOMETRY)
+    density = np.tile(q, 4)
+    runs, nees = 20, []
+    for seed in range(runs):
+        sim = simulate_team(TeamSimConfig(duration_s=15.0, process_noise=tuple(q),
+                                          field_of_view=math.pi, miss_probability=0.3),
+                            np.random.default_rng(seed))
+        rng = np.random.default_rng(100 + seed)
+        dt = 1.0 / sim.config.odom_rate_hz
+        p = np.diag([0.1, 0.1, 0.01, 0.1] * 3)
+        truth = np.concatenate([sim.relative(0, t)[0] for t in (1, 2, 3)])
+        xs = _perturbed(kind, truth, rng.multivariate_normal(np.zeros(12), p))
+        by_row: dict[int, list[int]] = {}
+        for m, stamp in enumerate(sim.sighting_stamps_ns.tolist()):
+            by_row.setdefault(sim.index(stamp), []).append(m)
+        noise_rb = np.diag(sim.config.range_bearing_noise)
+        last = sim.stamps_ns.size - 1
+        for k in range(last + 1):
+            for m in by_row.get(k, []):
+                o, t = (int(sim.observer[m]) - 1, int(sim.target[m]) - 1)
+                xs, p, _ = joint.update(kind, xs, p, o, t, sim.z[m], noise_rb, 0.0)
+            if k < last:
+                xs, p = joint.predict(kind, xs, p, sim.odometry[0, k], sim.odometry[1:, k], dt,
+                                      noise, density)
+        truth = np.concatenate([sim.relative(0, t)[last] for t in (1, 2, 3)])
+        e = _errors(kind, truth, xs)
+        nees.append(float(e @ np.linalg.solve(p, e)))
+    lo, hi = stats.chi2.ppf([0.005, 0.995], 12 * runs) / runs
+    assert lo <= np.mean(nees) <= hi, (np.mean(nees), lo, hi)
