@@ -263,11 +263,10 @@ def cmd_eval(args: argparse.Namespace) -> int:
     several = len(args.bags) > 1
     failed = 0
     for k, bag in enumerate(args.bags):
+        export_dir = _export_dir(args.export, bag, several) if args.export else None
         try:
             result = evaluate(bag, configs, args.estimate_topic, keep_traces=bool(args.plot),
-                              window=window,
-                              export_dir=(_export_dir(args.export, bag, several)
-                                          if args.export else None))
+                              window=window, export_dir=export_dir)
         except RellocError as err:
             text = str(err)  # (a bag's errors name the bag already)
             print(f'relloc eval: error: {text if text.startswith(bag) else f"{bag}: {text}"}',
@@ -302,8 +301,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
                 if check:
                     print(_self_check_text(label, check), flush=True)
             if 'exported' in result:
-                print(f'exported {len(result["exported"])} files to '
-                      f'{_export_dir(args.export, bag, several)}', flush=True)
+                print(f'exported {len(result["exported"])} files to {export_dir}', flush=True)
         if args.plot and checks:
             # the self-check: beside the error plot, or in its place without ground truth
             from relloc_ros.eval import plots

@@ -338,7 +338,12 @@ def score(stamps_ns: IntArray, estimate: FloatArray, covariance: FloatArray,
         95% chi-square quantile), scored (estimates inside the window and the truth's time
         span); None for every figure when there is no ground truth or no row to score.
     """
-    rows = scored_rows(stamps_ns, estimate, covariance, truth_ns, truth, window, start_ns)
+    return score_rows(scored_rows(stamps_ns, estimate, covariance, truth_ns, truth, window,
+                                  start_ns))
+
+
+def score_rows(rows: ScoredRows) -> dict[str, Any]:
+    """Score rows selected by :func:`scored_rows` (the figures of :func:`score`)."""
     if rows.truth is None or rows.stamps_ns.size == 0:
         return {'position_rmse_m': None, 'heading_rmse_deg': None, 'nees_mean': None,
                 'nees_in_95': None, 'scored': 0}
@@ -400,11 +405,11 @@ def evaluate(path: str | os.PathLike[str], configs: dict[str, EstimatorConfig],
 
     def finish(label: str, stamps: IntArray, est: FloatArray, cov: FloatArray,
                truth_ns: IntArray, truth: FloatArray, start_ns: int) -> dict[str, Any]:
+        rows = scored_rows(stamps, est, cov, truth_ns, truth, window, start_ns)
         if export_dir is not None:
-            rows = scored_rows(stamps, est, cov, truth_ns, truth, window, start_ns)
             exported.extend(str(f) for f in export.export_run(
                 export_dir, label, rows.stamps_ns, rows.estimate, rows.covariance, rows.truth))
-        return score(stamps, est, cov, truth_ns, truth, window, start_ns)
+        return score_rows(rows)
 
     if estimate_topic is not None:
         truth_ns, truth = load_truth(path)

@@ -19,7 +19,6 @@ The covariance is the local-frame covariance of ``(x, y, z, theta)`` as publishe
 """
 from __future__ import annotations
 
-import math
 import os
 from pathlib import Path
 import re
@@ -27,6 +26,7 @@ import re
 import numpy as np
 import numpy.typing as npt
 from relloc_ros.core.errors import ConfigError
+from relloc_ros.dataio import conversions
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -48,11 +48,10 @@ def tum_text(stamps_ns: IntArray, poses: FloatArray) -> str:
     p = np.asarray(poses, dtype=np.float64).reshape(-1, 4)
     if stamps.shape != (p.shape[0],):
         raise ConfigError(f'tum_text: {stamps.size} stamps for {p.shape[0]} poses')
-    half = 0.5 * p[:, 3]
     lines = []
-    for t, (x, y, z), qz, qw in zip(stamps.tolist(), p[:, :3].tolist(),
-                                    np.sin(half).tolist(), np.cos(half).tolist()):
+    for t, (x, y, z, theta) in zip(stamps.tolist(), p.tolist()):
         sec, ns = divmod(t, 1_000_000_000)
+        _, _, qz, qw = conversions.yaw_to_quaternion(theta)
         lines.append(f'{sec}.{ns:09d} {x:.17g} {y:.17g} {z:.17g} 0 0 {qz:.17g} {qw:.17g}')
     return ''.join(line + '\n' for line in lines)
 
@@ -86,8 +85,7 @@ def read_tum_text(text: str, name: str = 'TUM text') -> tuple[IntArray, FloatArr
         except ValueError as err:
             raise ConfigError(f'{name}:{k}: {err}') from err
         stamps.append(stamp)
-        poses.append((x, y, z, math.atan2(2.0 * (qw * qz + qx * qy),
-                                          1.0 - 2.0 * (qy * qy + qz * qz))))
+        poses.append((x, y, z, conversions.quaternion_to_yaw(qx, qy, qz, qw)))
     return np.array(stamps, dtype=np.int64), np.array(poses, dtype=np.float64).reshape(-1, 4)
 
 

@@ -20,7 +20,8 @@ Both take topic types from the bag or from the ROS graph.
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
+import contextlib
 import dataclasses
 import gc
 import importlib
@@ -164,6 +165,42 @@ def record(out: str, topics: Sequence[str], duration: float | None = None,
         Parameter('use_sim_time', Parameter.Type.BOOL, use_sim_time)])
     executor = SingleThreadedExecutor()
     executor.add_node(node)
+    try:
+        with interrupt_flag() as stopped:
+            types = _discover(node, topics, discovery_timeout)
+            with BagWriter(out) as writer:
+                recorder = _Recorder(node, writer, types, use_sim_time)
+                # What lives from here on lives as long as the recording: out of the garbage
+                # collector's reach, so that no full collection over the imports stalls the
+                # callbacks (as in run.run_node).
+                gc.collect()
+                gc.freeze()
+                t0 = time.monotonic()
+                next_check = t0
+                bar = _Progress(progress and duration is not None, duration or 0.0)
+                while not stopped() and (duration is None or time.monotonic() - t0 < duration):
+                    if time.monotonic() >= next_check:
+                        recorder.check_publishers()
+                        next_check = time.monotonic() + RECHECK_PERIOD_S
+                    executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+                    bar.show(time.monotonic() - t0, 'record')
+                recorder.finish()
+            counts = ', '.join(f'{t} {n}' for t, n in sorted(recorder.counts.items()))
+            print(f'recorded {writer.count} messages into {out} ({counts})', file=sys.stderr)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+@contextlib.contextmanager
+def interrupt_flag() -> Iterator[Callable[[], bool]]:
+    """Turn SIGINT and SIGTERM into a flag while the block runs; give the function reading it.
+
+    The previous handlers are put back when the block ends, however it ends.
+    """
     stop = False
 
     def on_signal(signum: int, frame: object) -> None:
@@ -171,34 +208,28 @@ def record(out: str, topics: Sequence[str], duration: float | None = None,
         stop = True
     old = signal.signal(signal.SIGINT, on_signal), signal.signal(signal.SIGTERM, on_signal)
     try:
-        types = _discover(node, topics, discovery_timeout)
-        with BagWriter(out) as writer:
-            recorder = _Recorder(node, writer, types, use_sim_time)
-            # What lives from here on lives as long as the recording: out of the garbage
-            # collector's reach, so that no full collection over the imports stalls the
-            # callbacks (as in run.run_node).
-            gc.collect()
-            gc.freeze()
-            t0 = time.monotonic()
-            next_check = t0
-            bar = _Progress(progress and duration is not None, duration or 0.0)
-            while not stop and (duration is None or time.monotonic() - t0 < duration):
-                if time.monotonic() >= next_check:
-                    recorder.check_publishers()
-                    next_check = time.monotonic() + RECHECK_PERIOD_S
-                executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
-                bar.show(time.monotonic() - t0, 'record')
-            recorder.finish()
-        counts = ', '.join(f'{t} {n}' for t, n in sorted(recorder.counts.items()))
-        print(f'recorded {writer.count} messages into {out} ({counts})', file=sys.stderr)
+        yield lambda: stop
     finally:
         signal.signal(signal.SIGINT, old[0])
         signal.signal(signal.SIGTERM, old[1])
-        executor.shutdown()
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+
+
+def qos_profile(reliable: bool, transient_local: bool, depth: int) -> Any:
+    """Return the rclpy QoSProfile: keep last depth, reliable or best effort, durability."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if transient_local
+                    else DurabilityPolicy.VOLATILE))
+
+
+def publisher_offers(node: Any, topic: str) -> list[Offer]:
+    """Return what each publisher of a topic offers, from the node's view of the graph."""
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+    return [Offer(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE,
+                  i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL)
+            for i in node.get_publishers_info_by_topic(topic)]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -294,11 +325,8 @@ class _Recorder:
 
     def check_publishers(self) -> None:
         """Subscribe, or subscribe again, where the publishers on the graph ask for it."""
-        from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
         for topic in self._topics.values():
-            offers = [Offer(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE,
-                            i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL)
-                      for i in self._node.get_publishers_info_by_topic(topic.name)]
+            offers = publisher_offers(self._node, topic.name)
             if not offers:
                 if topic.matched < 0:
                     _say(f'{topic.name}: no publisher yet')
@@ -343,13 +371,7 @@ class _Recorder:
                      'taking over, written once')
 
     def _subscribe(self, topic: _Topic, qos: RecordQos) -> None:
-        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-        profile = QoSProfile(
-            history=HistoryPolicy.KEEP_LAST, depth=qos.depth,
-            reliability=(ReliabilityPolicy.RELIABLE if qos.reliable
-                         else ReliabilityPolicy.BEST_EFFORT),
-            durability=(DurabilityPolicy.TRANSIENT_LOCAL if qos.transient_local
-                        else DurabilityPolicy.VOLATILE))
+        profile = qos_profile(qos.reliable, qos.transient_local, qos.depth)
         holder: list[Any] = []
 
         def callback(data: bytes, info: dict[str, int]) -> None:

@@ -20,7 +20,6 @@ from collections.abc import Callable, Iterator
 import contextlib
 import json
 import os
-import signal
 import sys
 import time
 from typing import Any
@@ -28,6 +27,7 @@ from typing import Any
 from relloc_ros.core.errors import BagError
 from relloc_ros.dataio.topictext import (choose_qos, DEFAULT_SPIN_TIME_S, DEFAULT_TIMEOUT_S,
                                          EchoFormat, list_lines, RateWindow, TopicError)
+from relloc_ros.ros.bagtools import interrupt_flag, message_class, publisher_offers, qos_profile
 
 #: Exit code of ``list`` interrupted before it printed (``echo`` and ``hz`` exit 0).
 INTERRUPTED = 130
@@ -44,26 +44,17 @@ def _session() -> Iterator[tuple[Any, Callable[[], bool]]]:
     """
     import rclpy
     from rclpy.signals import SignalHandlerOptions
-    stop = False
-
-    def on_signal(signum: int, frame: object) -> None:
-        nonlocal stop
-        stop = True
-    old = signal.signal(signal.SIGINT, on_signal), signal.signal(signal.SIGTERM, on_signal)
-    try:
+    with interrupt_flag() as stopped:
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         try:
             node = rclpy.create_node(f'_relloc_topic_{os.getpid()}',
                                      start_parameter_services=False)
             try:
-                yield node, lambda: stop
+                yield node, stopped
             finally:
                 node.destroy_node()
         finally:
             rclpy.try_shutdown()
-    finally:
-        signal.signal(signal.SIGINT, old[0])
-        signal.signal(signal.SIGTERM, old[1])
 
 
 def _full_name(node: Any, topic: str) -> str:
@@ -111,7 +102,6 @@ def _wait_for_type(node: Any, name: str, timeout: float, stopped: Callable[[], b
 
 
 def _message_class(msgtype: str, topic: str) -> Any:
-    from relloc_ros.ros.bagtools import message_class
     try:
         return message_class(msgtype)
     except BagError as err:
@@ -161,7 +151,6 @@ def topic_echo(topic: str, fmt: EchoFormat, once: bool = False, timeout: float |
         TopicError: no such topic, an uninstalled type, a bad field, no message in time.
     """
     import rclpy
-    from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
     start = time.monotonic()
     with _session() as (node, stopped):
         name = _full_name(node, topic)
@@ -171,18 +160,11 @@ def topic_echo(topic: str, fmt: EchoFormat, once: bool = False, timeout: float |
             return 0
         cls = _message_class(msgtype, name)
         fmt.text(cls())  # a bad --field fails here, before any message
-        offers = [(info.qos_profile.reliability == ReliabilityPolicy.RELIABLE,
-                   info.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL)
-                  for info in node.get_publishers_info_by_topic(name)]
-        choice = choose_qos(offers, reliability, depth)
+        choice = choose_qos([(o.reliable, o.transient_local)
+                             for o in publisher_offers(node, name)], reliability, depth)
         for note in choice.notes:
             print(note, file=sys.stderr)
-        qos = QoSProfile(
-            history=HistoryPolicy.KEEP_LAST, depth=choice.depth,
-            reliability=(ReliabilityPolicy.RELIABLE if choice.reliable
-                         else ReliabilityPolicy.BEST_EFFORT),
-            durability=(DurabilityPolicy.TRANSIENT_LOCAL if choice.transient_local
-                        else DurabilityPolicy.VOLATILE))
+        qos = qos_profile(choice.reliable, choice.transient_local, choice.depth)
         received = 0
 
         def on_message(msg: Any) -> None:

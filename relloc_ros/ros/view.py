@@ -133,10 +133,7 @@ class Streams:
         except ConfigError:  # a non-finite estimate: nothing to draw
             self.skipped += 1
             return
-        stamp = _timestamp(t_ns)
-        self._log(self.estimate_channel, PoseInFrame(timestamp=stamp, frame_id=frame,
-                                                     pose=_pose(x)), t_ns)
-        self._log(self.tf_channel, self._transform(stamp, frame, view.ESTIMATE_FRAME, x), t_ns)
+        stamp = self._log_pose(self.estimate_channel, view.ESTIMATE_FRAME, t_ns, frame, x)
         z = float(x[2])
         entity = SceneEntity(timestamp=stamp, frame_id=frame, id='estimate',
                              lines=[_line(ellipse, z, ESTIMATE_COLOR),
@@ -153,11 +150,16 @@ class Streams:
         except ConfigError:
             self.skipped += 1
             return
-        stamp = _timestamp(t_ns)
-        self._log(self.truth_channel, PoseInFrame(timestamp=stamp, frame_id=frame,
-                                                  pose=_pose(x)), t_ns)
-        self._log(self.tf_channel, self._transform(stamp, frame, view.TRUTH_FRAME, x), t_ns)
+        self._log_pose(self.truth_channel, view.TRUTH_FRAME, t_ns, frame, x)
         self._errors(errors)
+
+    def _log_pose(self, channel: Any, child_frame: str, t_ns: int, frame: str,
+                  x: np.ndarray) -> Timestamp:
+        """Stream a pose on its channel and as the transform to child_frame; give its stamp."""
+        stamp = _timestamp(t_ns)
+        self._log(channel, PoseInFrame(timestamp=stamp, frame_id=frame, pose=_pose(x)), t_ns)
+        self._log(self.tf_channel, self._transform(stamp, frame, child_frame, x), t_ns)
+        return stamp
 
     def _errors(self, errors: list[view.StateError]) -> None:
         for e in errors:
