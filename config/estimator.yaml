@@ -150,3 +150,8 @@ estimator_node:
     # Self-check: WARN overconfident (underconfident) when this many consecutive windows of
     # nis_window sightings lie above (below) the band. Allowed: 1 to 1000. Default: 3.
     nis_alarm_windows: 3
+    # Team mode: a teammate without a sighting that fixes it (its own, its reciprocal, or a
+    # teammate's of it) for this many seconds is lost: reported (WARN) with its grown
+    # covariance, and restarted from the next sighting of it; 0 never loses one. Allowed: >= 0.
+    # Default: 30.0.
+    target_lost_timeout: 30.0

@@ -133,6 +133,7 @@ class EstimatorConfig:
     schedule_threshold: float = 0.05
     nis_window: int = 20
     nis_alarm_windows: int = 3
+    target_lost_timeout: float = 30.0
 
     def __post_init__(self) -> None:
         """Coerce and validate every field; raise ConfigError naming the first bad one."""
@@ -158,6 +159,9 @@ class EstimatorConfig:
             coerce(self, name, _number(name, getattr(self, name), positive=True))
         coerce(self, 'history_length', _number('history_length', self.history_length,
                                                non_negative=True))
+        coerce(self, 'target_lost_timeout', _number('target_lost_timeout',
+                                                    self.target_lost_timeout,
+                                                    non_negative=True))
         coerce(self, 'max_time_jump', _number('max_time_jump', self.max_time_jump,
                                               positive=True))
         coerce(self, 'odometry_delay', _number('odometry_delay', self.odometry_delay))
@@ -421,6 +425,11 @@ FIELD_DOCS: dict[str, FieldDoc] = {
     'nis_alarm_windows': FieldDoc(
         'Self-check: WARN overconfident (underconfident) when this many consecutive windows '
         'of nis_window sightings lie above (below) the band.', (1, 1000), '1 to 1000'),
+    'target_lost_timeout': FieldDoc(
+        'Team mode: a teammate without a sighting that fixes it (its own, its reciprocal, or '
+        "a teammate's of it) for this many seconds is lost: reported (WARN) with its grown "
+        'covariance, and restarted from the next sighting of it; 0 never loses one.',
+        (0.0, 1e6), '>= 0'),
 }
 
 # (name, length, non-negative, strictly positive)

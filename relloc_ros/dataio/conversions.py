@@ -342,6 +342,23 @@ def diagnostic_array(t_ns: int, name: str, hardware_id: str, level: int, message
     return msg.DiagnosticArray(header=_header(rclpy_types(), t_ns, ''), status=[status])
 
 
+def diagnostic_statuses(t_ns: int, statuses: Any) -> Any:
+    """Build a diagnostic_msgs/DiagnosticArray of several statuses.
+
+    Args:
+        t_ns: header stamp (ns).
+        statuses: (name, hardware_id, level, message, values) of each, as
+            :func:`diagnostic_array` takes one.
+    """
+    import importlib
+    msg = importlib.import_module('diagnostic_msgs.msg')
+    return msg.DiagnosticArray(header=_header(rclpy_types(), t_ns, ''), status=[
+        msg.DiagnosticStatus(level=bytes([int(level)]), name=name, message=message,
+                             hardware_id=hardware_id,
+                             values=[msg.KeyValue(key=k, value=v) for k, v in values])
+        for name, hardware_id, level, message, values in statuses])
+
+
 def diagnostic_values(status: Any) -> dict[str, str]:
     """Read a DiagnosticStatus's key/value pairs as a dict."""
     return {kv.key: kv.value for kv in status.values}

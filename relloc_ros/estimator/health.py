@@ -320,3 +320,137 @@ class HealthMonitor:
 def finite_or_none(value: float | None) -> float | None:
     """Return value when it is a finite number, else None."""
     return value if value is not None and math.isfinite(value) else None
+
+
+@dataclasses.dataclass(frozen=True)
+class TeammateView:
+    """What the team estimator knows of one teammate at a report (team_status's input).
+
+    Attributes:
+        name: the teammate.
+        started: whether its block has started.
+        lost: whether it has had no fix for target_lost_timeout.
+        last_fix_ns: the stamp of its last fix, None before its start.
+        covariance: its (4, 4) local-frame covariance, None before its start.
+        outcomes: its sightings' outcomes by name (estimator.team.OUTCOME_NAMES).
+    """
+
+    name: str
+    started: bool
+    lost: bool
+    last_fix_ns: int | None
+    covariance: FloatArray | None
+    outcomes: Mapping[str, int]
+
+
+class TeamHealth:
+    """Team mode's screening and per-teammate status (the pair's HealthMonitor, by robot).
+
+    Screening is the pair's (:meth:`HealthMonitor.screen`: duplicates per topic, stamps in the
+    future; the team's sightings are in the observer's frame, so no frame check); arrivals are
+    kept per robot's odometry and per teammate's sightings (those of it and by it).
+
+    Args:
+        config: sensor_timeout, future_tolerance, target_lost_timeout.
+        robots: every robot's name.
+        start_ns: node clock at the start.
+    """
+
+    def __init__(self, config: EstimatorConfig, robots: tuple[str, ...], start_ns: int) -> None:
+        """Start with nothing received."""
+        self._config = config
+        self._timeout_ns = int(config.sensor_timeout * _NS)
+        self._future_ns = int(config.future_tolerance * _NS)
+        self.refusals: Counter[str] = Counter()
+        self.received: Counter[str] = Counter()
+        self._last_keys: dict[str, bytes] = {}
+        self._arrivals: dict[str, deque[int]] = {r: deque() for r in robots}
+        self._last: dict[str, int | None] = dict.fromkeys(robots)
+        self._start_ns = start_ns
+
+    def restart(self, now_ns: int) -> None:
+        """Forget the arrival times (after a reset or a clock jump); counters stay."""
+        self._start_ns = now_ns
+        for arrivals in self._arrivals.values():
+            arrivals.clear()
+        self._last = dict.fromkeys(self._last)
+        self._last_keys.clear()
+
+    def screen(self, topic: str, key: bytes, stamp_ns: int, now_ns: int) -> str | None:
+        """Record an arrival on topic and screen it: 'duplicate', 'stamp_in_future' or None."""
+        self.received[topic] += 1
+        previous = self._last_keys.get(topic)
+        self._last_keys[topic] = key
+        if previous == key:
+            self.refusals['duplicate'] += 1
+            return 'duplicate'
+        if now_ns > 0 and stamp_ns > now_ns + self._future_ns:
+            self.refusals['stamp_in_future'] += 1
+            return 'stamp_in_future'
+        return None
+
+    def odometry_arrived(self, robot: str, now_ns: int) -> None:
+        """Record that one of a robot's odometry samples was taken."""
+        arrivals = self._arrivals[robot]
+        arrivals.append(now_ns)
+        self._last[robot] = now_ns
+        horizon = now_ns - int(RATE_WINDOW_S * _NS)
+        while arrivals and arrivals[0] < horizon:
+            arrivals.popleft()
+
+    def odometry_rate(self, robot: str, now_ns: int) -> float:
+        """Return a robot's odometry arrivals per second over the last RATE_WINDOW_S."""
+        horizon = now_ns - int(RATE_WINDOW_S * _NS)
+        count = sum(1 for t in self._arrivals[robot] if t >= horizon)
+        return count / min(RATE_WINDOW_S, max((now_ns - self._start_ns) / _NS, 1e-9))
+
+    def odometry_silence_s(self, robot: str, now_ns: int) -> float:
+        """Return seconds since a robot's last odometry (since the start when none came)."""
+        last = self._last[robot]
+        return (now_ns - (self._start_ns if last is None else last)) / _NS
+
+    def teammate_report(self, now_ns: int, filter_ns: int | None,
+                        mate: TeammateView) -> HealthReport:
+        """Build one teammate's status.
+
+        ERROR: its covariance not finite or not positive definite. WARN: not seen yet; lost
+        (no fix for target_lost_timeout: the covariance reported is the grown one); its
+        odometry silent for sensor_timeout (then it follows the dropout model). OK otherwise.
+
+        Args:
+            now_ns: node clock.
+            filter_ns: the filter's time (the stamp fixes are measured against), or None.
+            mate: what the estimator knows of the teammate.
+        """
+        errors: list[str] = []
+        warnings: list[str] = []
+        since = None if mate.last_fix_ns is None or filter_ns is None \
+            else (filter_ns - mate.last_fix_ns) / _NS
+        if not mate.started:
+            warnings.append('not seen yet')
+        elif mate.lost:
+            warnings.append(f'lost: no sighting fixed it for {since:.1f} s; restarted when seen '
+                            'again')
+        if mate.covariance is not None and not is_spd(mate.covariance):
+            errors.append('covariance not finite or not positive definite')
+        silent = self.odometry_silence_s(mate.name, now_ns)
+        if silent > self._config.sensor_timeout:
+            warnings.append(f'no odometry for {silent:.1f} s (dropout)')
+        level = Level.ERROR if errors else Level.WARN if warnings else Level.OK
+        state = 'lost' if mate.lost else 'tracked' if mate.started else 'not seen yet'
+        values: list[tuple[str, str]] = [('teammate', mate.name), ('state', state)]
+        values.append(('time since last fix (s)', 'never' if since is None else f'{since:.3f}'))
+        if mate.covariance is not None and np.all(np.isfinite(mate.covariance)):
+            c = mate.covariance
+            values.append(('covariance trace', f'{float(np.trace(c)):.6g}'))
+            position = math.sqrt(max(float(np.trace(c[:3, :3])), 0.0))
+            heading = math.degrees(math.sqrt(max(float(c[3, 3]), 0.0)))
+            values.append(('position sigma (m)', f'{position:.4f}'))
+            values.append(('heading sigma (deg)', f'{heading:.3f}'))
+        else:
+            values.append(('covariance trace', 'n/a'))
+        values.append(('odometry rate (Hz)', f'{self.odometry_rate(mate.name, now_ns):.2f}'))
+        for word in ('accepted', 'gated', 'started', 'restarted', 'heading set',
+                     'observer not tracked', 'stale', 'invalid'):
+            values.append((f'sightings {word}', str(mate.outcomes.get(word, 0))))
+        return HealthReport(level, '; '.join(errors + warnings) or 'OK', tuple(values))

@@ -178,31 +178,33 @@ _NO_VARIANCE = np.zeros(4)
 _HEADING_VARIANCE = engine.P + 15
 
 
-class RelativeEstimator:
-    """One filter fed by time-stamped odometry of both robots and sightings (module docs)."""
+class TimeLine:
+    """The time line's queue and history, over an engine's state rows (module docstring).
+
+    A subclass owns the state rows (``_fs``, ``_is``: the engine's float and integer rows,
+    copied whole as checkpoints) and says how one input changes them (:meth:`_odometry_step`,
+    :meth:`_sighting_step`); this class buffers the inputs, takes them in stamp order, applies
+    a late one at its stamp from the history, and counts what became of them.
+    """
+
+    #: The counters each engine outcome adds to.
+    OUTCOME_COUNTERS: dict[int, tuple[str, ...]] = engine.OUTCOME_COUNTERS
 
     def __init__(self, config: EstimatorConfig) -> None:
-        """Create the estimator; it waits for data (see the module docstring)."""
+        """Read the settings the inputs' checks and calibration take from config."""
         self._config = config
-        self._bank = engine.Bank.of([config])
-        self._fp, self._ip = self._bank.fp[0], self._bank.ip[0]
         self._calibrated = any(config.range_correction) or any(config.range_noise_model)
-        self._noise = {MeasurementModel.POSITION: config.position_noise_matrix(),
-                       MeasurementModel.RANGE_BEARING: config.range_bearing_noise_matrix(),
-                       MeasurementModel.RECIPROCAL: config.range_bearing_noise_matrix()}
         self._scale = tuple(config.odometry_scale)
         self._odometry_delay_ns = int(round(config.odometry_delay * 1e9))
         # whether engine.calibrated_odometry changes anything (at the defaults it is skipped)
         self._calibrate_odometry = self._scale != (1.0, 1.0) or self._odometry_delay_ns != 0
         self.counters: Counter[str] = Counter()
-        self.heading = consistency.HeadingObservability()
-        self.reset()
+        self._fs: FloatArray = np.zeros(0)
+        self._is: npt.NDArray[np.int64] = np.zeros(0, dtype=np.int64)
+        self._clear_queue()
 
-    def reset(self) -> None:
-        """Forget everything: filter, held twists, buffered events, the time (not counters)."""
-        self._bank.reset(0)
-        self.heading.reset()
-        self._fs, self._is = self._bank.fs[0], self._bank.is_[0]
+    def _clear_queue(self) -> None:
+        """Forget the buffered inputs and the history."""
         self._events: list[tuple[int, int, int, object]] = []
         self._seq = 0
         self._history: list[_Checkpoint] = []
@@ -216,124 +218,22 @@ class RelativeEstimator:
         return self._config
 
     @property
-    def kalman(self) -> FilterView:
-        """Give the filter's estimate, covariances and last gain (read-only)."""
-        return FilterView(self._bank)
-
-    @property
-    def started(self) -> bool:
-        """Whether the filter has been initialized (an estimate exists)."""
-        return self._bank.started(0)
-
-    @property
-    def scheduled(self) -> bool:
-        """Whether the filter (iekf_scheduled) runs on its table's gains now."""
-        return self._bank.scheduled(0)
-
-    def observer_status(self) -> tuple[tuple[str, str], ...]:
-        """Say, for iekf_scheduled, what the observer runs on and why (diagnostics key-values).
-
-        ``observer``: the table (gain looked up, covariance the tabulated steady state, none
-        propagated) or the full IEKF, with the reason the table does not apply; ``sighting
-        period``: the running mean the table is read at.
-        """
-        period = self.sighting_period
-        shown = 'unknown' if period is None else f'{period:.4f} s'
-        if not self.started:
-            return (('observer', 'not started'), ('sighting period', shown))
-        if self.scheduled:
-            return (('observer', 'scheduled gains: tabulated gain and covariance, none '
-                                 'propagated'), ('sighting period', shown))
-        fs = self._fs
-        vx, vy, w = (float(fs[engine.U + c]) for c in (4, 5, 7))
-        t = self.time_ns
-        onsets = [o for o in self.dropout_onsets_ns() if o is not None]
-        if t is not None and any(o < t for o in onsets):
-            why = 'odometry dropout'
-        elif period is None:
-            why = 'sighting period not known yet'
-        elif kalman.uses_odometry_noise(self._config.process_noise_mode,
-                                        fs[engine.DENSITY:engine.DENSITY + 8]):
-            why = 'process noise from the odometry (process_noise_mode auto)'
-        else:
-            table = scheduled.table_for(self._config)
-            range_m = float(np.linalg.norm(fs[engine.X:engine.X + 3]))
-            if table.lookup(vx, vy, w, period, range_m) is None:
-                why = (f'target twist ({vx:.2f} m/s, {vy:.2f} m/s, {w:.2f} rad/s), sighting '
-                       f'period {period:.3f} s or range {range_m:.1f} m outside the table')
-            else:
-                why = "gain converging to the table's (schedule_threshold)"
-        return (('observer', f'full IEKF: {why}'), ('sighting period', shown))
-
-    @property
-    def sighting_period(self) -> float | None:
-        """Return the running mean period of the local sightings (s), None before two."""
-        return self._bank.sighting_period(0)
-
-    @property
     def time_ns(self) -> int | None:
-        """Stamp of the current estimate, None before the start."""
-        return self._bank.time_ns(0)
+        """Stamp of the current state, None before the start."""
+        raise NotImplementedError
 
     @property
     def pending(self) -> int:
         """Return the number of buffered events not yet processed."""
         return len(self._events)
 
-    def estimate(self) -> Estimate | None:
-        """Return the estimate at the filter's time, None before the start."""
-        t = self.time_ns
-        if not self.started or t is None:
-            return None
-        return self.estimate_at(t)
-
-    def estimate_at(self, t_ns: int) -> Estimate | None:
-        """Return the estimate predicted to t_ns with the held twists; the filter stays put.
-
-        A t_ns before the filter's time returns the estimate at the filter's time.
-        """
-        x, p = np.empty(4), np.empty((4, 4))
-        stamp = engine.estimate_at(self._fp, self._ip, self._fs, self._is, int(t_ns), x, p)
-        if stamp == engine.NONE:
-            return None
-        return Estimate(int(stamp), x, p)
-
-    def dropout_onsets_ns(self) -> tuple[int | None, int | None]:
-        """Return when each robot's twist is (or will be) unknown (estimator.dropout), in ns.
-
-        None for a robot before the start when it has sent no odometry.
-        """
-        out = [engine.dropout_onset(self._fp, self._ip, self._is, r) for r in (0, 1)]
-        return (None if out[0] == engine.NONE else int(out[0]),
-                None if out[1] == engine.NONE else int(out[1]))
-
-    def set_state(self, x: FloatArray, covariance_local: FloatArray) -> None:
-        """Restart the filter at x (4,) with a local-frame covariance, at the filter's time.
-
-        The history is cleared, so a late input cannot rewind to before this reset.
-        """
-        engine.set_estimate(int(self._ip[engine.I_KIND]), self._fs,
-                            np.asarray(x, dtype=np.float64),
-                            np.asarray(covariance_local, dtype=np.float64))
-        self._history.clear()
-        self._inversions = 0
-        self._is[engine.GATED_RUN] = 0
-        self._is[engine.SCHEDULED] = 0
-        self.heading.restart(float(self._fs[_HEADING_VARIANCE]))
-        self.counters['set_state'] += 1
-
-    def add_odometry(self, robot: Robot, stamp_ns: int, twist: FloatArray,
-                     variance: FloatArray | None = None) -> str | None:
-        """Buffer one odometry sample, unless estimator.validation refuses it.
-
-        Args:
-            robot: whose twist it is.
-            stamp_ns: stamp (ns) from which the twist holds.
-            twist: (4,) [vx, vy, vz, wz] in the robot's body frame (m/s, rad/s).
-            variance: (4,) variances of the twist, or None (the config's fallback is used).
+    def _checked_odometry(self, stamp_ns: int, twist: FloatArray,
+                          variance: FloatArray | None) -> tuple[int, FloatArray,
+                                                                FloatArray | None] | str:
+        """Check and calibrate one odometry sample: (stamp it holds from, twist, variance).
 
         Returns:
-            None when buffered, else the reason it was refused (also counted).
+            The calibrated sample, or the reason estimator.validation refused it (counted).
         """
         tw = np.array(twist, dtype=np.float64)  # copies: the buffered input is ours
         var = None if variance is None else np.array(variance, dtype=np.float64)
@@ -353,17 +253,11 @@ class RelativeEstimator:
             stamp = engine.calibrated_odometry(stamp, tw, _NO_VARIANCE.copy() if var is None
                                                else var, self._scale[0], self._scale[1],
                                                self._odometry_delay_ns)
-        self._push(stamp, _ODOM, (robot, tw, var, stamp))
-        return None
+        return stamp, tw, var
 
-    def add_sighting(self, stamp_ns: int, z: FloatArray,
-                     model: MeasurementModel | None = None) -> str | None:
-        """Buffer one sighting (position (m), or range, azimuth, elevation (m, rad)).
-
-        Returns:
-            None when buffered, else the reason estimator.validation refused it (also counted).
-        """
-        model = model or self._config.measurement_model
+    def _checked_sighting(self, stamp_ns: int, z: FloatArray, model: MeasurementModel,
+                          noise: FloatArray) -> tuple[FloatArray, FloatArray] | str:
+        """Check and calibrate one sighting: (values, covariance), or the refusal (counted)."""
         values = np.asarray(z, dtype=np.float64)
         if values.size != 3:
             self.counters['sighting_non_finite'] += 1
@@ -374,22 +268,27 @@ class RelativeEstimator:
             reason = validation.SIGHTING_REASONS[code]
             self.counters[reason] += 1
             return reason
-        noise = self._noise[model]
         if self._calibrated and model is not MeasurementModel.POSITION:
             zs, ns = self._config.range_bearing_sightings(values[None, :])
             values, noise = zs[0], ns[0]
-        self._push(stamp_ns, _SIGHTING, (model, values, noise))
-        return None
+        return values, noise
 
-    def advance(self, t_ns: int) -> list[SightingOutcome]:
+    def _odometry_step(self, stamp: int, payload: object) -> int:
+        """Run one buffered odometry input through the engine; return its outcome."""
+        raise NotImplementedError
+
+    def _sighting_step(self, stamp: int, payload: object) -> object:
+        """Run one buffered sighting through the engine; return what advance reports."""
+        raise NotImplementedError
+
+    def _advance(self, t_ns: int) -> list[object]:
         """Process every buffered event stamped at or before t_ns, in stamp order.
 
         Returns:
-            The outcome of each sighting processed, in stamp order.
+            What :meth:`_sighting_step` returned for each sighting processed, in stamp order.
         """
-        outcomes: list[SightingOutcome] = []
+        outcomes: list[object] = []
         events = self._events
-        fp, ip, fs, is_ = self._fp, self._ip, self._fs, self._is
         while events and events[0][0] <= t_ns:
             stamp, seq, kind, payload = heapq.heappop(events)
             now = self.time_ns
@@ -413,46 +312,19 @@ class RelativeEstimator:
             self._replay_seqs.discard(seq)
             # A late sighting is refused (stale) without changing any state: nothing to keep.
             if self._history_ns and not late:
-                self._remember(_Checkpoint(stamp, seq, kind, payload, fs.copy(), is_.copy()))
+                self._remember(_Checkpoint(stamp, seq, kind, payload, self._fs.copy(),
+                                           self._is.copy()))
             if kind == _ODOM:
-                robot, twist, variance, holds_from = cast(_OdomPayload, payload)
-                outcome = engine.odometry(fp, ip, fs, is_, stamp, holds_from, int(robot), twist,
-                                          _NO_VARIANCE if variance is None else variance,
-                                          variance is not None)
+                outcome = self._odometry_step(stamp, payload)
                 if outcome != engine.OK:
                     self._count(outcome)
             else:
-                model, z, noise = cast(_SightingPayload, payload)
-                result = self._sighting(stamp, model, z, noise)
+                result = self._sighting_step(stamp, payload)
                 if not self._replaying:
                     outcomes.append(result)
         self._replaying = False
         self._prune_history()
         return outcomes
-
-    def _sighting(self, stamp: int, model: MeasurementModel, z: FloatArray,
-                  noise: FloatArray) -> SightingOutcome:
-        """Run one sighting through the engine; count it and describe its outcome."""
-        k = np.zeros((4, 3))  # a new array each time: it is handed out in the result
-        nu, s = np.empty(3), np.empty((3, 3))
-        before = float(self._fs[_HEADING_VARIANCE])
-        on_table = bool(self._is[engine.SCHEDULED])
-        code, nis = engine.sighting(self._fp, self._ip, self._fs, self._is, stamp,
-                                    engine.MODEL_CODES[model],
-                                    model is not MeasurementModel.RECIPROCAL, z, noise, nu, s, k)
-        self._count(code)
-        if not self._replaying and not on_table and not self._is[engine.SCHEDULED]:
-            # (the table's observer propagates no covariance: nothing to judge there)
-            after = float(self._fs[_HEADING_VARIANCE])
-            if code in (engine.INITIALIZED, engine.REINITIALIZED):
-                self.heading.restart(after)
-            elif code in (engine.ACCEPTED, engine.GATED):
-                self.heading.add(stamp, before, after)
-        result = None
-        if code in (engine.ACCEPTED, engine.GATED, engine.REINITIALIZED):
-            # (kernels.update writes K only when it accepts: zeros otherwise)
-            result = UpdateResult(code == engine.ACCEPTED, nu, s, float(nis), k)
-        return SightingOutcome(stamp, _STATUS[code], result, model)
 
     # --- history: late inputs are applied at their stamp and the later ones replayed ---
 
@@ -521,7 +393,7 @@ class RelativeEstimator:
 
     def _count(self, outcome: int) -> None:
         if not self._replaying:
-            for reason in engine.OUTCOME_COUNTERS[outcome]:
+            for reason in self.OUTCOME_COUNTERS[outcome]:
                 self.counters[reason] += 1
 
     def _push(self, stamp_ns: int, kind: int, payload: object) -> None:
@@ -530,3 +402,205 @@ class RelativeEstimator:
         if len(self._events) > self._config.queue_limit:
             heapq.heappop(self._events)
             self.counters['queue_overflow'] += 1
+
+
+class RelativeEstimator(TimeLine):
+    """One filter fed by time-stamped odometry of both robots and sightings (module docs)."""
+
+    def __init__(self, config: EstimatorConfig) -> None:
+        """Create the estimator; it waits for data (see the module docstring)."""
+        super().__init__(config)
+        self._bank = engine.Bank.of([config])
+        self._fp, self._ip = self._bank.fp[0], self._bank.ip[0]
+        self._noise = {MeasurementModel.POSITION: config.position_noise_matrix(),
+                       MeasurementModel.RANGE_BEARING: config.range_bearing_noise_matrix(),
+                       MeasurementModel.RECIPROCAL: config.range_bearing_noise_matrix()}
+        self.heading = consistency.HeadingObservability()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything: filter, held twists, buffered events, the time (not counters)."""
+        self._bank.reset(0)
+        self.heading.reset()
+        self._fs, self._is = self._bank.fs[0], self._bank.is_[0]
+        self._clear_queue()
+
+    @property
+    def kalman(self) -> FilterView:
+        """Give the filter's estimate, covariances and last gain (read-only)."""
+        return FilterView(self._bank)
+
+    @property
+    def started(self) -> bool:
+        """Whether the filter has been initialized (an estimate exists)."""
+        return self._bank.started(0)
+
+    @property
+    def scheduled(self) -> bool:
+        """Whether the filter (iekf_scheduled) runs on its table's gains now."""
+        return self._bank.scheduled(0)
+
+    def observer_status(self) -> tuple[tuple[str, str], ...]:
+        """Say, for iekf_scheduled, what the observer runs on and why (diagnostics key-values).
+
+        ``observer``: the table (gain looked up, covariance the tabulated steady state, none
+        propagated) or the full IEKF, with the reason the table does not apply; ``sighting
+        period``: the running mean the table is read at.
+        """
+        period = self.sighting_period
+        shown = 'unknown' if period is None else f'{period:.4f} s'
+        if not self.started:
+            return (('observer', 'not started'), ('sighting period', shown))
+        if self.scheduled:
+            return (('observer', 'scheduled gains: tabulated gain and covariance, none '
+                                 'propagated'), ('sighting period', shown))
+        fs = self._fs
+        vx, vy, w = (float(fs[engine.U + c]) for c in (4, 5, 7))
+        t = self.time_ns
+        onsets = [o for o in self.dropout_onsets_ns() if o is not None]
+        if t is not None and any(o < t for o in onsets):
+            why = 'odometry dropout'
+        elif period is None:
+            why = 'sighting period not known yet'
+        elif kalman.uses_odometry_noise(self._config.process_noise_mode,
+                                        fs[engine.DENSITY:engine.DENSITY + 8]):
+            why = 'process noise from the odometry (process_noise_mode auto)'
+        else:
+            table = scheduled.table_for(self._config)
+            range_m = float(np.linalg.norm(fs[engine.X:engine.X + 3]))
+            if table.lookup(vx, vy, w, period, range_m) is None:
+                why = (f'target twist ({vx:.2f} m/s, {vy:.2f} m/s, {w:.2f} rad/s), sighting '
+                       f'period {period:.3f} s or range {range_m:.1f} m outside the table')
+            else:
+                why = "gain converging to the table's (schedule_threshold)"
+        return (('observer', f'full IEKF: {why}'), ('sighting period', shown))
+
+    @property
+    def sighting_period(self) -> float | None:
+        """Return the running mean period of the local sightings (s), None before two."""
+        return self._bank.sighting_period(0)
+
+    @property
+    def time_ns(self) -> int | None:
+        """Stamp of the current estimate, None before the start."""
+        return self._bank.time_ns(0)
+
+    def estimate(self) -> Estimate | None:
+        """Return the estimate at the filter's time, None before the start."""
+        t = self.time_ns
+        if not self.started or t is None:
+            return None
+        return self.estimate_at(t)
+
+    def estimate_at(self, t_ns: int) -> Estimate | None:
+        """Return the estimate predicted to t_ns with the held twists; the filter stays put.
+
+        A t_ns before the filter's time returns the estimate at the filter's time.
+        """
+        x, p = np.empty(4), np.empty((4, 4))
+        stamp = engine.estimate_at(self._fp, self._ip, self._fs, self._is, int(t_ns), x, p)
+        if stamp == engine.NONE:
+            return None
+        return Estimate(int(stamp), x, p)
+
+    def dropout_onsets_ns(self) -> tuple[int | None, int | None]:
+        """Return when each robot's twist is (or will be) unknown (estimator.dropout), in ns.
+
+        None for a robot before the start when it has sent no odometry.
+        """
+        out = [engine.dropout_onset(self._fp, self._ip, self._is, r) for r in (0, 1)]
+        return (None if out[0] == engine.NONE else int(out[0]),
+                None if out[1] == engine.NONE else int(out[1]))
+
+    def set_state(self, x: FloatArray, covariance_local: FloatArray) -> None:
+        """Restart the filter at x (4,) with a local-frame covariance, at the filter's time.
+
+        The history is cleared, so a late input cannot rewind to before this reset.
+        """
+        engine.set_estimate(int(self._ip[engine.I_KIND]), self._fs,
+                            np.asarray(x, dtype=np.float64),
+                            np.asarray(covariance_local, dtype=np.float64))
+        self._history.clear()
+        self._inversions = 0
+        self._is[engine.GATED_RUN] = 0
+        self._is[engine.SCHEDULED] = 0
+        self.heading.restart(float(self._fs[_HEADING_VARIANCE]))
+        self.counters['set_state'] += 1
+
+    def add_odometry(self, robot: Robot, stamp_ns: int, twist: FloatArray,
+                     variance: FloatArray | None = None) -> str | None:
+        """Buffer one odometry sample, unless estimator.validation refuses it.
+
+        Args:
+            robot: whose twist it is.
+            stamp_ns: stamp (ns) from which the twist holds.
+            twist: (4,) [vx, vy, vz, wz] in the robot's body frame (m/s, rad/s).
+            variance: (4,) variances of the twist, or None (the config's fallback is used).
+
+        Returns:
+            None when buffered, else the reason it was refused (also counted).
+        """
+        checked = self._checked_odometry(stamp_ns, twist, variance)
+        if isinstance(checked, str):
+            return checked
+        stamp, tw, var = checked
+        self._push(stamp, _ODOM, (robot, tw, var, stamp))
+        return None
+
+    def add_sighting(self, stamp_ns: int, z: FloatArray,
+                     model: MeasurementModel | None = None) -> str | None:
+        """Buffer one sighting (position (m), or range, azimuth, elevation (m, rad)).
+
+        Returns:
+            None when buffered, else the reason estimator.validation refused it (also counted).
+        """
+        model = model or self._config.measurement_model
+        checked = self._checked_sighting(stamp_ns, z, model, self._noise[model])
+        if isinstance(checked, str):
+            return checked
+        values, noise = checked
+        self._push(stamp_ns, _SIGHTING, (model, values, noise))
+        return None
+
+    def advance(self, t_ns: int) -> list[SightingOutcome]:
+        """Process every buffered event stamped at or before t_ns, in stamp order.
+
+        Returns:
+            The outcome of each sighting processed, in stamp order.
+        """
+        return cast(list[SightingOutcome], self._advance(t_ns))
+
+    def _odometry_step(self, stamp: int, payload: object) -> int:
+        robot, twist, variance, holds_from = cast(_OdomPayload, payload)
+        return int(engine.odometry(self._fp, self._ip, self._fs, self._is, stamp, holds_from,
+                                   int(robot), twist,
+                                   _NO_VARIANCE if variance is None else variance,
+                                   variance is not None))
+
+    def _sighting_step(self, stamp: int, payload: object) -> object:
+        model, z, noise = cast(_SightingPayload, payload)
+        return self._sighting(stamp, model, z, noise)
+
+    def _sighting(self, stamp: int, model: MeasurementModel, z: FloatArray,
+                  noise: FloatArray) -> SightingOutcome:
+        """Run one sighting through the engine; count it and describe its outcome."""
+        k = np.zeros((4, 3))  # a new array each time: it is handed out in the result
+        nu, s = np.empty(3), np.empty((3, 3))
+        before = float(self._fs[_HEADING_VARIANCE])
+        on_table = bool(self._is[engine.SCHEDULED])
+        code, nis = engine.sighting(self._fp, self._ip, self._fs, self._is, stamp,
+                                    engine.MODEL_CODES[model],
+                                    model is not MeasurementModel.RECIPROCAL, z, noise, nu, s, k)
+        self._count(code)
+        if not self._replaying and not on_table and not self._is[engine.SCHEDULED]:
+            # (the table's observer propagates no covariance: nothing to judge there)
+            after = float(self._fs[_HEADING_VARIANCE])
+            if code in (engine.INITIALIZED, engine.REINITIALIZED):
+                self.heading.restart(after)
+            elif code in (engine.ACCEPTED, engine.GATED):
+                self.heading.add(stamp, before, after)
+        result = None
+        if code in (engine.ACCEPTED, engine.GATED, engine.REINITIALIZED):
+            # (kernels.update writes K only when it accepts: zeros otherwise)
+            result = UpdateResult(code == engine.ACCEPTED, nu, s, float(nis), k)
+        return SightingOutcome(stamp, _STATUS[code], result, model)

@@ -84,7 +84,7 @@ def _input_noise(g: FloatArray, density: FloatArray, dt: float, out: FloatArray)
 
 
 @jit
-def _error_input_jacobian(kind: int, x: FloatArray) -> FloatArray:
+def error_input_jacobian(kind: int, x: FloatArray) -> FloatArray:
     """G in the filter's error coordinates: J_f_u (EKF) or T^T J_f_u (IEKF), (4, 8).
 
     J_f_u = [[-I3, -S(e3) p, R, 0], [0, -1, 0, 1]]; T^T J_f_u = [[-R^T, -R^T S(e3) p, I3, 0],
@@ -160,6 +160,23 @@ def propagate_state(x: FloatArray, u: FloatArray, dt: float) -> None:
 
 
 @jit
+def transition(kind: int, dix: float, diy: float, rdx: float, rdy: float, psil: float,
+               psii: float, phi: FloatArray) -> None:
+    """Write the error transition of a step into phi (4, 4), an identity on entry.
+
+    IEKF ``Phi = [[R(-psi_i), R(-psi_i) S(e3) d_i], [0, 1]]``; EKF
+    ``F = [[R(-psi_l), R(-psi_l) S(e3) R d_i], [0, 1]]``, d_i = (dix, diy, .) the target's arc
+    in its frame, R d_i = (rdx, rdy, .) in the local frame, psi_l and psi_i the two turns.
+    """
+    if kind == IEKF_KIND:
+        cr, sr, ax, ay = math.cos(psii), -math.sin(psii), -diy, dix  # S(e3) d_i
+    else:
+        cr, sr, ax, ay = math.cos(psil), -math.sin(psil), -rdy, rdx  # S(e3) R d_i
+    phi[0, 0], phi[0, 1], phi[1, 0], phi[1, 1] = cr, -sr, sr, cr
+    phi[0, 3], phi[1, 3] = cr * ax - sr * ay, sr * ax + cr * ay
+
+
+@jit
 def predict(kind: int, x: FloatArray, p: FloatArray, u: FloatArray, dt: float, q: FloatArray,
             q_floor: FloatArray, mode: int, density: FloatArray, has_density: bool,
             dropout: FloatArray, has_dropout: bool) -> None:
@@ -184,20 +201,14 @@ def predict(kind: int, x: FloatArray, p: FloatArray, u: FloatArray, dt: float, q
     dlx, dly, dlz, psil = arc(u, 0, dt)
     dix, diy, diz, psii = arc(u, 4, dt)
     use_odo = has_density and odometry_noise_applies(mode, density)
-    # (1) the transition: IEKF Phi = [[R(-psi_i), R(-psi_i) S(e3) d_i], [0, 1]];
-    #     EKF F = [[R(-psi_l), R(-psi_l) S(e3) R d_i], [0, 1]]
+    # (1) the transition
     rdx, rdy = c * dix - s * diy, s * dix + c * diy  # R d_i
     phi = np.eye(4)
-    if kind == IEKF_KIND:
-        cr, sr, ax, ay = math.cos(psii), -math.sin(psii), -diy, dix  # S(e3) d_i
-    else:
-        cr, sr, ax, ay = math.cos(psil), -math.sin(psil), -rdy, rdx  # S(e3) R d_i
-    phi[0, 0], phi[0, 1], phi[1, 0], phi[1, 1] = cr, -sr, sr, cr
-    phi[0, 3], phi[1, 3] = cr * ax - sr * ay, sr * ax + cr * ay
+    transition(kind, dix, diy, rdx, rdy, psil, psii, phi)
     # (3) process noise, linearized at the estimate before the step
     qd = np.zeros((4, 4))
     if use_odo or has_dropout:
-        g = _error_input_jacobian(kind, x)
+        g = error_input_jacobian(kind, x)
         if use_odo:
             _input_noise(g, density, dt, qd)
         if has_dropout:
@@ -226,13 +237,14 @@ def predict(kind: int, x: FloatArray, p: FloatArray, u: FloatArray, dt: float, q
 
 
 @jit
-def _range_bearing(px: float, py: float, pz: float) -> tuple[float, float, float]:
+def range_bearing(px: float, py: float, pz: float) -> tuple[float, float, float]:
+    """Return models.range_bearing of the position (px, py, pz): range, azimuth, elevation."""
     rho = math.hypot(px, py)
     return math.sqrt(rho * rho + pz * pz), math.atan2(py, px), math.atan2(pz, rho)
 
 
 @jit
-def _j_rb_p(px: float, py: float, pz: float, out: FloatArray) -> bool:
+def j_rb_p(px: float, py: float, pz: float, out: FloatArray) -> bool:
     """models.J_rb_p into out (3, 3); False where the azimuth is undefined."""
     rho2 = px * px + py * py
     rho = math.sqrt(rho2)
@@ -297,7 +309,7 @@ def linearize(kind: int, x: FloatArray, model: int, direct: bool, z: FloatArray,
     if model == RECIPROCAL:
         # q = R^T (-p); dq/dp = -R^T, dq/dtheta = -S(e3) q
         qx, qy, qz = -(c * x[0] + s * x[1]), -(-s * x[0] + c * x[1]), -x[2]
-        if not _j_rb_p(qx, qy, qz, jac):
+        if not j_rb_p(qx, qy, qz, jac):
             return False
         hq = np.zeros((3, 4))
         if kind == IEKF_KIND:
@@ -311,12 +323,12 @@ def linearize(kind: int, x: FloatArray, model: int, direct: bool, z: FloatArray,
                 for k in range(3):
                     acc += jac[a, k] * hq[k, b]
                 h[a, b] = acc
-        r_, az, el = _range_bearing(qx, qy, qz)
+        r_, az, el = range_bearing(qx, qy, qz)
         nu[0], nu[1], nu[2] = z[0] - r_, wrap(z[1] - az), wrap(z[2] - el)
         n[:, :] = noise
         return True
     if model == RANGE_BEARING and (direct or kind == EKF_KIND):
-        if not _j_rb_p(x[0], x[1], x[2], jac):
+        if not j_rb_p(x[0], x[1], x[2], jac):
             return False
         for a in range(3):
             if kind == IEKF_KIND:  # J R
@@ -325,7 +337,7 @@ def linearize(kind: int, x: FloatArray, model: int, direct: bool, z: FloatArray,
             else:
                 h[a, 0], h[a, 1] = jac[a, 0], jac[a, 1]
             h[a, 2] = jac[a, 2]
-        r_, az, el = _range_bearing(x[0], x[1], x[2])
+        r_, az, el = range_bearing(x[0], x[1], x[2])
         nu[0], nu[1], nu[2] = z[0] - r_, wrap(z[1] - az), wrap(z[2] - el)
         n[:, :] = noise
         return True
@@ -351,7 +363,7 @@ def linearize(kind: int, x: FloatArray, model: int, direct: bool, z: FloatArray,
 
 
 @jit
-def _cholesky_solve(s: FloatArray, rhs: FloatArray) -> bool:
+def cholesky_solve(s: FloatArray, rhs: FloatArray) -> bool:
     """Overwrite rhs (3, m) with S^-1 rhs, S (3, 3) symmetric positive definite.
 
     Returns False when S is not positive definite (or not finite).
@@ -437,7 +449,7 @@ def update(kind: int, x: FloatArray, p: FloatArray, model: int, direct: bool, z:
         rhs[a, 0] = nu[a]
         for b in range(4):
             rhs[a, 1 + b] = ph_t[b, a]
-    if not _cholesky_solve(s, rhs):
+    if not cholesky_solve(s, rhs):
         return SINGULAR, math.nan
     sol = rhs
     nis = nu[0] * sol[0, 0] + nu[1] * sol[1, 0] + nu[2] * sol[2, 0]

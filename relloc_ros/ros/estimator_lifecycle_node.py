@@ -27,9 +27,10 @@ import sys
 from typing import Any
 
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from relloc_ros.ros.estimator_node import LiveEstimator
+from relloc_ros.ros.estimator_node import LiveEstimator, make_live
 from relloc_ros.ros.params import ParameterError
 from relloc_ros.ros.run import run_node
+from relloc_ros.ros.team_estimator import TeamLive
 
 
 class EstimatorLifecycleNode(LifecycleNode):
@@ -38,14 +39,14 @@ class EstimatorLifecycleNode(LifecycleNode):
     def __init__(self, **kwargs: Any) -> None:
         """Create the node, unconfigured: no parameters, topics or timers yet."""
         super().__init__('estimator_node', **kwargs)
-        self.live: LiveEstimator | None = None
+        self.live: LiveEstimator | TeamLive | None = None
         self.get_logger().info('unconfigured: configure, then activate (~/change_state)')
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Validate the parameters and create the subscriptions, ~/reset and publishers."""
         try:
-            self.live = LiveEstimator(self, self.create_lifecycle_publisher,
-                                      self.destroy_lifecycle_publisher)
+            self.live = make_live(self, self.create_lifecycle_publisher,
+                                  self.destroy_lifecycle_publisher)
         except ParameterError as err:
             self.get_logger().error(f'configure failed: {err}')
             return TransitionCallbackReturn.FAILURE

@@ -52,7 +52,7 @@ the lifecycle node (relloc_ros.ros.estimator_lifecycle_node) runs the same one b
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 import sys
 import time
 
@@ -60,7 +60,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 import numpy as np
-from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
@@ -73,8 +72,11 @@ from relloc_ros.core.errors import ConfigError
 from relloc_ros.dataio import conversions
 from relloc_ros.estimator import engine, health
 from relloc_ros.estimator.timeline import RelativeEstimator, Robot, SightingStatus
-from relloc_ros.ros.params import estimator_config, ParameterError, with_qos_overrides
+from relloc_ros.ros.inputs import take_queued
+from relloc_ros.ros.params import (estimator_config, ParameterError, team_parameters,
+                                   with_qos_overrides)
 from relloc_ros.ros.run import run_node
+from relloc_ros.ros.team_estimator import TeamLive
 from std_srvs.srv import Trigger
 
 #: Seconds between repeats of the same warning.
@@ -414,6 +416,20 @@ class LiveEstimator:
             self._node.get_logger().warning(text)
 
 
+def make_live(node: Node, create_publisher: Callable[..., Publisher],
+              destroy_publisher: Callable[[Publisher], object]) -> LiveEstimator | TeamLive:
+    """Return the node's work: team mode (relloc_ros.ros.team_estimator) when ``team`` is set.
+
+    Raises:
+        ParameterError: a parameter is invalid (the message names it).
+    """
+    robot_name, team, prefix = team_parameters(node)
+    if not team:
+        return LiveEstimator(node, create_publisher, destroy_publisher)
+    return TeamLive(node, estimator_config(node), robot_name, team, prefix, create_publisher,
+                    destroy_publisher, INPUT_QOS, QUEUED_PER_CALLBACK)
+
+
 class EstimatorNode(Node):
     """Thin shell around :class:`LiveEstimator`, running from its start to its end."""
 
@@ -424,29 +440,10 @@ class EstimatorNode(Node):
             ParameterError: a parameter is invalid (the message names it).
         """
         super().__init__('estimator_node', **kwargs)
-        self.live = LiveEstimator(self, self.create_publisher, self.destroy_publisher)
+        self.live: LiveEstimator | TeamLive = make_live(self, self.create_publisher,
+                                                        self.destroy_publisher)
         self.live.start()
         self.get_logger().info(self.live.describe())
-
-
-def take_queued(sub: Subscription, limit: int) -> Iterator[bytes]:
-    """Take up to ``limit`` more messages waiting in a raw subscription's queue, oldest first.
-
-    The executor takes one message per subscription per pass and each pass rebuilds its wait
-    set (about as costly as reading a message), so at kHz rates the node spent most of its time
-    there; an input callback drains its queue instead, as the executor itself takes a message
-    (Executor._take_subscription: ``handle.take_message``). Stops at an empty queue or a
-    destroyed subscription.
-    """
-    for _ in range(limit):
-        try:
-            with sub.handle:
-                taken = sub.handle.take_message(sub.msg_type, sub.raw)
-        except InvalidHandle:
-            return
-        if taken is None:
-            return
-        yield taken[0]
 
 
 def _vector3(data: bytes, msg_type: type) -> tuple[int, np.ndarray, str]:

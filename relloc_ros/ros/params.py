@@ -37,6 +37,7 @@ _TYPE_NAMES = {
     ParameterType.PARAMETER_BOOL: 'bool',
     ParameterType.PARAMETER_INTEGER: 'integer',
     ParameterType.PARAMETER_INTEGER_ARRAY: 'integer array',
+    ParameterType.PARAMETER_STRING_ARRAY: 'string array',
 }
 
 
@@ -196,6 +197,55 @@ def estimator_config(node: Node) -> EstimatorConfig:
         return EstimatorConfig.from_mapping(values)
     except ConfigError as err:
         raise ParameterError(f'parameter {err}') from err
+
+
+#: Team mode's parameters of the estimator (declared by :func:`team_parameters`).
+TEAM_DOCS: dict[str, FieldDoc] = {
+    'robot_name': FieldDoc("Team mode: this robot's name, one of team."),
+    'team': FieldDoc(
+        "Team mode: every robot's name (this robot's included); empty runs the single-target "
+        'estimator.', constraints='names of letters, digits and underscores'),
+    'team_prefix': FieldDoc(
+        "Team mode: namespace of the team's topics (/<prefix>/R/odom, "
+        '/<prefix>/R/sightings/S); empty: /R/odom, /R/sightings/S.',
+        constraints='empty, or name tokens separated by /'),
+}
+
+
+def team_parameters(node: Node) -> tuple[str, tuple[str, ...], str]:
+    """Declare the team-mode parameters; return (robot_name, team, team_prefix).
+
+    ``team`` is empty unless given (then the node runs the single-target estimator).
+
+    Raises:
+        ParameterError: a parameter of the wrong type, or a prefix that is not a name.
+    """
+    name = declare(node, 'robot_name', '', TEAM_DOCS['robot_name'])
+    prefix = str(declare(node, 'team_prefix', '', TEAM_DOCS['team_prefix'])).strip('/')
+    doc = TEAM_DOCS['team']
+    try:
+        if node.has_parameter('team'):
+            param = node.get_parameter('team')
+        else:
+            param = node.declare_parameter(
+                'team', Parameter.Type.STRING_ARRAY,
+                descriptor('team', doc, ParameterType.PARAMETER_STRING_ARRAY))
+    except (InvalidParameterTypeException, InvalidParameterValueException,
+            ParameterException) as err:
+        raise ParameterError(f"parameter 'team': expected a string array of robot names; "
+                             f'{doc.constraints}') from err
+    team = tuple(str(v) for v in (param.value or ()))
+    for token in prefix.split('/') if prefix else ():
+        if not token or not (token[0].isalpha() or token[0] == '_') or \
+                not all(c.isalnum() or c == '_' for c in token):
+            raise ParameterError(f"parameter 'team_prefix': '{prefix}' is not a namespace "
+                                 f"({TEAM_DOCS['team_prefix'].constraints})")
+    return str(name), team, prefix
+
+
+def team_topic(prefix: str, *parts: str) -> str:
+    """Return the absolute name of a team topic: /<prefix>/<parts...> (no prefix: /<parts>)."""
+    return '/' + '/'.join(([prefix] if prefix else []) + list(parts))
 
 
 #: The simulator node's parameters: name -> (default, meaning).
