@@ -135,8 +135,12 @@ class BagWriter:
         else:
             self.abort()
 
-    def write_raw(self, topic: str, msgtype: str, t_ns: int, data: bytes | memoryview) -> None:
-        """Write one serialized (CDR) message with log time t_ns."""
+    def add_topic(self, topic: str, msgtype: str) -> Any:
+        """Add a topic (once; a topic without messages is still listed); return its connection.
+
+        Raises:
+            BagError: the writer refuses it (e.g. an unknown message type).
+        """
         conn = self._conns.get(topic)
         if conn is None:
             try:
@@ -144,6 +148,13 @@ class BagWriter:
             except Exception as err:
                 raise BagError(f'cannot add {topic} ({msgtype}): {err}') from err
             self._conns[topic] = conn
+        return conn
+
+    def write_raw(self, topic: str, msgtype: str, t_ns: int, data: bytes | memoryview) -> None:
+        """Write one serialized (CDR) message with log time t_ns."""
+        conn = self._conns.get(topic)
+        if conn is None:
+            conn = self.add_topic(topic, msgtype)
         self._writer.write(conn, int(t_ns), data)
         self.count += 1
 

@@ -18,11 +18,12 @@ consumers that invert it) with zero cross terms.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 import dataclasses
 import functools
 import math
 import struct
-from typing import Any
+from typing import Any, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -31,6 +32,8 @@ from relloc_ros.dataio.cdr import CdrError  # noqa: F401 (raised by the *_cdr re
 from relloc_ros.estimator.timeline import Estimate
 
 FloatArray = npt.NDArray[np.float64]
+#: Numbers as an array or a list (the bulk writers take rows as lists: faster to pack).
+Floats = Union[FloatArray, Sequence[float]]
 
 #: Variance written for roll and pitch, which the 2.5D model holds at zero.
 UNESTIMATED_VARIANCE = 1e-9
@@ -38,6 +41,7 @@ UNESTIMATED_VARIANCE = 1e-9
 _POSE_INDEX = np.array([0, 1, 2, 5])
 #: Rows/columns of the 6x6 twist covariance that hold vx, vy, vz, wz.
 _TWIST_INDEX = np.array([0, 1, 2, 5])
+_TWIST_ROWS = (0, 1, 2, 5)
 _NS = 1_000_000_000
 _U32 = struct.Struct('<I')
 
@@ -284,10 +288,7 @@ def odometry(t_ns: int, twist: FloatArray, variance: FloatArray, frame_id: str,
     Where the twist has a variance, angular x and y (not modelled) get UNESTIMATED_VARIANCE.
     """
     t = types or rclpy_types()
-    cov = np.zeros((6, 6))
-    if np.any(np.asarray(variance) > 0.0):
-        cov[3, 3] = cov[4, 4] = UNESTIMATED_VARIANCE
-        cov[_TWIST_INDEX, _TWIST_INDEX] = variance
+    cov = _twist_covariance(variance)
     identity = t.Pose(position=t.Point(x=0.0, y=0.0, z=0.0),
                       orientation=t.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))
     motion = t.Twist(linear=t.Vector3(x=float(twist[0]), y=float(twist[1]), z=float(twist[2])),
@@ -295,7 +296,102 @@ def odometry(t_ns: int, twist: FloatArray, variance: FloatArray, frame_id: str,
     return t.Odometry(
         header=_header(t, t_ns, frame_id), child_frame_id=child_frame_id,
         pose=t.PoseWithCovariance(pose=identity, covariance=np.zeros(36)),
-        twist=t.TwistWithCovariance(twist=motion, covariance=cov.reshape(36)))
+        twist=t.TwistWithCovariance(twist=motion, covariance=np.array(cov)))
+
+
+def _twist_covariance(variance: Floats) -> list[float]:
+    """Return an Odometry's twist covariance, row-major (36,), from [vx, vy, vz, wz] variances.
+
+    All zeros when no variance is positive (unknown); else the variances on the diagonal and
+    UNESTIMATED_VARIANCE for angular x and y. (Plain floats: the bulk writer packs them.)
+    """
+    var = [float(v) for v in variance]
+    cov = [0.0] * 36
+    if any(v > 0.0 for v in var):
+        cov[3 * 7] = cov[4 * 7] = UNESTIMATED_VARIANCE
+        for k, v in zip(_TWIST_ROWS, var):
+            cov[7 * k] = v
+    return cov
+
+
+# --- the same writers serialized (little-endian CDR), for bags written in bulk ---
+# Building a rosbags message and serializing it took about 105 us per Odometry and 36 us per
+# PoseStamped; packing the bytes takes a few. test/dataio/test_dataio_cdr.py holds the bytes
+# equal to rosbags' serialization of the writers above.
+
+_STAMP = struct.Struct('<iI')
+_IDENTITY_POSE = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+_ODOMETRY_BODY = struct.Struct('<85d')  # pose 7, its covariance 36, twist 6, its covariance 36
+_POSE_BODY = struct.Struct('<7d')
+_VECTOR3_BODY = struct.Struct('<3d')
+
+
+def _string_cdr(head: bytes, text: str) -> bytes:
+    """Append a CDR string (aligned to 4, uint32 length with the NUL, bytes) to head."""
+    name = text.encode('utf-8') + b'\x00'
+    head += b'\x00' * (cdr.align(len(head), 4) - len(head))
+    return head + _U32.pack(len(name)) + name
+
+
+def _stamped_head(t_ns: int, frame_id: str, *strings: str) -> bytes:
+    """Return the encapsulation, header and further strings, padded to the doubles' alignment."""
+    if t_ns < 0:
+        raise ValueError(f'a stamp must be >= 0 ns, got {t_ns}')
+    sec, nanosec = divmod(int(t_ns), _NS)
+    head = _string_cdr(_CDR_LE + _STAMP.pack(sec, nanosec), frame_id)
+    for text in strings:
+        head = _string_cdr(head, text)
+    return head + b'\x00' * (cdr.align(len(head), 8) - len(head))
+
+
+def odometry_cdr(t_ns: int, twist: Floats, variance: Floats, frame_id: str,
+                 child_frame_id: str) -> bytes:
+    """:func:`odometry` serialized (little-endian CDR), byte for byte as rosbags writes it.
+
+    Args:
+        t_ns: header stamp (ns, >= 0).
+        twist: (4,) body twist [vx, vy, vz, wz] (m/s, rad/s) in child_frame_id.
+        variance: (4,) its variances (all zeros: unknown).
+        frame_id: the header's frame.
+        child_frame_id: the frame of the twist.
+
+    Returns:
+        The serialized nav_msgs/msg/Odometry.
+    """
+    tw = [float(v) for v in twist]
+    return _stamped_head(t_ns, frame_id, child_frame_id) + _ODOMETRY_BODY.pack(
+        *_IDENTITY_POSE, *([0.0] * 36), tw[0], tw[1], tw[2], 0.0, 0.0, tw[3],
+        *_twist_covariance(variance))
+
+
+def pose_stamped_cdr(t_ns: int, x: Floats, frame_id: str) -> bytes:
+    """:func:`pose_stamped` serialized (little-endian CDR): the pose x = [x, y, z, theta].
+
+    Args:
+        t_ns: header stamp (ns, >= 0).
+        x: (4,) position (m) and yaw (rad) in frame_id.
+        frame_id: the header's frame.
+
+    Returns:
+        The serialized geometry_msgs/msg/PoseStamped.
+    """
+    return _stamped_head(t_ns, frame_id) + _POSE_BODY.pack(
+        float(x[0]), float(x[1]), float(x[2]), *yaw_to_quaternion(float(x[3])))
+
+
+def range_bearing_cdr(t_ns: int, z: Floats, frame_id: str) -> bytes:
+    """:func:`range_bearing_msg` serialized (little-endian CDR).
+
+    Args:
+        t_ns: header stamp (ns, >= 0).
+        z: (3,) range (m), azimuth, elevation (rad) in frame_id.
+        frame_id: the header's frame.
+
+    Returns:
+        The serialized geometry_msgs/msg/Vector3Stamped.
+    """
+    return _stamped_head(t_ns, frame_id) + _VECTOR3_BODY.pack(
+        float(z[0]), float(z[1]), float(z[2]))
 
 
 def range_bearing_msg(t_ns: int, z: FloatArray, frame_id: str,

@@ -83,3 +83,29 @@ def test_columns_equal_the_per_message_readers() -> None:
     with pytest.raises(cdr.ColumnError) as err:
         cdr.columns(bad, cdr.odometry_layout)
     assert err.value.index == 5
+
+
+@pytest.mark.parametrize('frame, child', [
+    ('', ''), ('a', 'b'), ('robot1/odom', 'robot1/base_link'),
+    ('abc', 'robot_with_a_long_frame_name/base_link')])
+def test_writers_pack_the_bytes_rosbags_serializes(frame: str, child: str) -> None:
+    from relloc_ros.dataio.bags import typestore
+    store = typestore()
+    types = conversions.typestore_types(store)
+    t = 1_234_567_890_123
+    twist = np.array([0.1, -0.2, 0.3, 0.4])
+    for var in (np.zeros(4), np.array([0.01, 0.0, 0.03, 0.04]), np.array([0.0, -1.0, 0, 0])):
+        msg = conversions.odometry(t, twist, var, frame, child, types)
+        want = bytes(store.serialize_cdr(msg, 'nav_msgs/msg/Odometry'))
+        assert conversions.odometry_cdr(t, twist, var, frame, child) == want
+        assert conversions.odometry_cdr(t, twist.tolist(), var.tolist(), frame, child) == want
+    x = np.array([1.5, -2.0, 0.25, 2.5])
+    msg = conversions.pose_stamped(t, x, frame, types)
+    assert conversions.pose_stamped_cdr(t, x, frame) == bytes(
+        store.serialize_cdr(msg, 'geometry_msgs/msg/PoseStamped'))
+    z = np.array([3.0, -0.5, float('nan')])
+    msg = conversions.range_bearing_msg(t, z, frame, types)
+    assert conversions.range_bearing_cdr(t, z, frame) == bytes(
+        store.serialize_cdr(msg, 'geometry_msgs/msg/Vector3Stamped'))
+    with pytest.raises(ValueError, match='>= 0'):
+        conversions.range_bearing_cdr(-1, z, frame)
