@@ -26,7 +26,7 @@ from pathlib import Path
 import sys
 
 from relloc_ros.core.config import EstimatorConfig
-from relloc_ros.core.errors import RellocError
+from relloc_ros.core.errors import ConfigError, RellocError
 from relloc_ros.sim import SCENARIO_NAMES, SimConfig, VelocitySchedule
 
 #: Filter configurations ``relloc mc --filter`` knows, by label.
@@ -169,20 +169,68 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_record_sim(args: argparse.Namespace) -> int:
-    """Run ``relloc record-sim``."""
+    """Run ``relloc record-sim``: a pair bag, or with ``--team N`` a team bag."""
     import numpy as np
+    if args.team is not None:
+        return _record_team_sim(args)
+    refused = [f'--{name.replace("_", "-")}' for name in _TEAM_ONLY
+               if getattr(args, name) is not None]
+    if refused:
+        raise ConfigError(f'{", ".join(refused)}: only with --team')
 
     from relloc_ros.dataio.bags import write_sim_bag
     from relloc_ros.sim import simulate
-    schedule = VelocitySchedule.by_name(args.scenario, args.duration)
-    cfg = SimConfig(duration_s=args.duration, odom_rate_hz=args.odom_rate,
-                    sighting_rate_hz=args.sighting_rate, start_ns=int(round(args.start * 1e9)),
-                    local_odom_noise=args.local_odom_noise,
-                    target_odom_noise=args.target_odom_noise)
+    scenario = args.scenario or 'permanent'
+    schedule = VelocitySchedule.by_name(scenario, args.duration)
+    cfg = SimConfig(duration_s=args.duration, odom_rate_hz=args.odom_rate or 100.0,
+                    sighting_rate_hz=args.sighting_rate or 20.0,
+                    start_ns=int(round(args.start * 1e9)),
+                    local_odom_noise=args.local_odom_noise or (0.0,) * 4,
+                    target_odom_noise=args.target_odom_noise or (0.0,) * 4)
     sim = simulate(schedule, cfg, np.random.default_rng(args.seed))
     n = write_sim_bag(args.out, sim)
-    print(f'wrote {args.out}: {n} messages, {args.scenario}, {args.duration:g} s, '
+    print(f'wrote {args.out}: {n} messages, {scenario}, {args.duration:g} s, '
           f'seed {args.seed}')
+    return 0
+
+
+#: record-sim options of team bags only (their defaults are None).
+_TEAM_ONLY = ('truth_rate', 'field_of_view', 'max_range', 'miss_probability')
+#: record-sim options of pair bags only.
+_PAIR_ONLY = ('scenario', 'local_odom_noise', 'target_odom_noise')
+
+
+def _record_team_sim(args: argparse.Namespace) -> int:
+    """Write a simulated team's bag (``relloc record-sim --team N``)."""
+    import numpy as np
+
+    from relloc_ros.dataio.teambag import sim_recording, write_team_bag
+    from relloc_ros.sim.team import simulate_team, TeamSimConfig
+    refused = [f'--{name.replace("_", "-")}' for name in _PAIR_ONLY
+               if getattr(args, name) is not None]
+    if refused:
+        raise ConfigError(f'{", ".join(refused)}: not with --team (pair bags only)')
+    defaults = TeamSimConfig()
+    odom_rate = args.odom_rate or defaults.odom_rate_hz
+    options = {'robots': args.team, 'duration_s': args.duration, 'odom_rate_hz': odom_rate,
+               'sighting_rate_hz': args.sighting_rate or defaults.sighting_rate_hz,
+               'start_ns': int(round(args.start * 1e9))}
+    if args.field_of_view is not None:
+        options['field_of_view'] = math.radians(args.field_of_view)
+    for name in ('max_range', 'miss_probability'):
+        if getattr(args, name) is not None:
+            options[name] = getattr(args, name)
+    cfg = TeamSimConfig(**options)
+    truth_rate = args.truth_rate or min(odom_rate, 50.0)
+    every = odom_rate / truth_rate
+    if abs(every - round(every)) > 1e-9 or round(every) < 1:
+        raise ConfigError(f'--truth-rate ({truth_rate:g} Hz) must divide the odometry rate '
+                          f'({odom_rate:g} Hz)')
+    sim = simulate_team(cfg, np.random.default_rng(args.seed))
+    n = write_team_bag(args.out, sim_recording(sim, int(round(every))))
+    print(f'wrote {args.out}: {n} messages, team of {args.team}, {args.duration:g} s, '
+          f'seed {args.seed} ({sim.z.shape[0]} sightings; odometry {odom_rate:g} Hz, truth '
+          f'{truth_rate:g} Hz)')
     return 0
 
 
@@ -635,6 +683,20 @@ def _non_negative_float(text: str) -> float:
     return value
 
 
+def _team_size(text: str) -> int:
+    value = int(text)
+    if not 2 <= value <= 64:
+        raise argparse.ArgumentTypeError(f'a team of 2 to 64 robots, got {value}')
+    return value
+
+
+def _probability(text: str) -> float:
+    value = float(text)
+    if not 0.0 <= value < 1.0:
+        raise argparse.ArgumentTypeError(f'must be in [0, 1), got {text}')
+    return value
+
+
 def _positive_float(text: str) -> float:
     value = float(text)
     if not math.isfinite(value) or value <= 0.0:
@@ -674,19 +736,36 @@ def build_parser() -> argparse.ArgumentParser:
                     help='iekf-scheduled: this table (default: one built for the study)')
     mc.set_defaults(func=cmd_mc)
 
-    rs = sub.add_parser('record-sim', help='write a bag from the simulator (no DDS)')
+    rs = sub.add_parser(
+        'record-sim', help='write a bag from the simulator (no DDS)',
+        description='Write a pair bag (the contract topics) or, with --team N, a team bag '
+        '(/robotR/odom, /robotR/sightings/robotS, /ground_truth/robotL/robotT) straight from '
+        'the simulator, deterministic for a seed.')
     rs.add_argument('out', help='bag directory to create')
-    rs.add_argument('--scenario', choices=SCENARIO_NAMES, default='permanent')
+    rs.add_argument('--team', type=_team_size, metavar='N',
+                    help='a team bag of N robots robot1..robotN (sim/team.py)')
+    rs.add_argument('--scenario', choices=SCENARIO_NAMES,
+                    help='pair bags: the trajectory (default permanent)')
     rs.add_argument('--duration', type=_positive_float, default=30.0, help='seconds')
-    rs.add_argument('--odom-rate', type=_positive_float, default=100.0, help='Hz')
-    rs.add_argument('--sighting-rate', type=_positive_float, default=20.0, help='Hz')
+    rs.add_argument('--odom-rate', type=_positive_float,
+                    help='Hz (default 100; with --team 50, also the integration grid)')
+    rs.add_argument('--sighting-rate', type=_positive_float,
+                    help='Hz (default 20; with --team 5, a divisor of the odometry rate)')
     rs.add_argument('--seed', type=int, default=0)
     rs.add_argument('--start', type=float, default=1000.0,
                     help='stamp of the first message (s since the epoch of the bag clock)')
-    rs.add_argument('--local-odom-noise', type=float, nargs=4, default=(0.0,) * 4,
-                    metavar='VAR', help='per-sample twist variances vx vy vz wz')
-    rs.add_argument('--target-odom-noise', type=float, nargs=4, default=(0.0,) * 4,
-                    metavar='VAR')
+    rs.add_argument('--local-odom-noise', type=float, nargs=4, metavar='VAR',
+                    help='pair bags: per-sample twist variances vx vy vz wz (default 0)')
+    rs.add_argument('--target-odom-noise', type=float, nargs=4, metavar='VAR')
+    rs.add_argument('--truth-rate', type=_positive_float,
+                    help='--team: ground truth rate, Hz, a divisor of the odometry rate '
+                    '(default: the odometry rate, at most 50)')
+    rs.add_argument('--field-of-view', type=_positive_float, metavar='DEG',
+                    help='--team: full horizontal angle of each robot\'s sensor (default 120)')
+    rs.add_argument('--max-range', type=_positive_float, metavar='M',
+                    help='--team: farthest sighting (default 6 m)')
+    rs.add_argument('--miss-probability', type=_probability, metavar='P',
+                    help='--team: chance a visible robot is not sighted (default 0.2)')
     rs.set_defaults(func=cmd_record_sim)
 
     ev = sub.add_parser(

@@ -304,6 +304,58 @@ def test_record_sim_writes_a_bag_eval_reads(tmp_path, capsys):
     assert 90 <= result['iekf']['updates'] <= 100
 
 
+def test_record_sim_team_writes_every_robot_sighting_and_truth(tmp_path, capsys):
+    import numpy as np
+    from relloc_ros.dataio.teambag import read_team_bag
+    from relloc_ros.sim.team import simulate_team, TeamSimConfig
+    out = tmp_path / 'team'
+    assert cli.main(['record-sim', str(out), '--team', '3', '--duration', '4', '--odom-rate',
+                     '20', '--truth-rate', '10', '--seed', '5', '--field-of-view', '360',
+                     '--max-range', '100', '--miss-probability', '0']) == 0
+    printed = capsys.readouterr().out
+    rec = read_team_bag(out)
+    assert rec.names == ('robot1', 'robot2', 'robot3')
+    sim = simulate_team(TeamSimConfig(robots=3, duration_s=4.0, odom_rate_hz=20.0,
+                                      field_of_view=2 * np.pi, max_range=100.0,
+                                      miss_probability=0.0, start_ns=1000 * 10**9),
+                        np.random.default_rng(5))
+    for k, name in enumerate(rec.names):
+        np.testing.assert_array_equal(rec.odometry[name].stamps_ns,
+                                      1000 * 10**9 + 50_000_000 * np.arange(81))
+        np.testing.assert_array_equal(rec.odometry[name].twist, sim.odometry[k])
+        assert not rec.odometry[name].variance.any()
+    assert len(rec.sightings) == len(rec.truth) == 6
+    for (a, b), seen in rec.sightings.items():
+        # everyone sees everyone at every sighting stamp (5 Hz from 0.2 s to 4 s)
+        np.testing.assert_array_equal(seen.stamps_ns, 1000 * 10**9 + 200_000_000 *
+                                      np.arange(1, 21))
+        o, t = rec.names.index(a), rec.names.index(b)
+        np.testing.assert_array_equal(seen.z, sim.z[(sim.observer == o) & (sim.target == t)])
+        truth = rec.truth[(a, b)]
+        np.testing.assert_array_equal(truth.stamps_ns, sim.stamps_ns[::2])
+        np.testing.assert_array_equal(truth.pose[:, :3], sim.relative(o, t)[::2, :3])
+        np.testing.assert_allclose(truth.pose[:, 3], sim.relative(o, t)[::2, 3], atol=1e-15)
+    assert f'wrote {out}: {rec.message_count} messages, team of 3' in printed
+    assert '120 sightings' in printed and 'truth 10 Hz' in printed
+
+
+@pytest.mark.parametrize('args, message', [
+    (['--team', '3', '--scenario', 'permanent'], '--scenario: not with --team'),
+    (['--team', '3', '--local-odom-noise', '1', '1', '1', '1'], '--local-odom-noise: not with'),
+    (['--max-range', '3'], '--max-range: only with --team'),
+    (['--team', '1'], 'a team of 2 to 64 robots'),
+    (['--team', '3', '--truth-rate', '30'], 'must divide the odometry rate'),
+    (['--team', '3', '--sighting-rate', '7'], 'must divide'),
+    (['--team', '3', '--miss-probability', '1'], 'must be in [0, 1)'),
+])
+def test_record_sim_team_refuses_options_that_do_not_apply(tmp_path, args, message):
+    proc = relloc('record-sim', tmp_path / 'bag', '--duration', '1', *args)
+    assert proc.returncode == 2
+    assert 'Traceback' not in proc.stderr
+    assert message in proc.stderr, proc.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_eval_takes_several_bags_in_one_process(default_result, tmp_path):
     """One JSON object per bag and line; a bag that cannot be read is reported, the rest run."""
     non_permanent = ROOT / 'bags' / 'non_permanent'

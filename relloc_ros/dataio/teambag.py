@@ -34,13 +34,16 @@ import dataclasses
 import heapq
 import os
 import re
-from typing import Any
+from typing import Any, TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 from relloc_ros.core.errors import BagError, ConfigError
 from relloc_ros.dataio import cdr, conversions, mcap
 from relloc_ros.dataio.bags import BagReader, BagWriter
+
+if TYPE_CHECKING:
+    from relloc_ros.sim.team import TeamSimResult
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -553,3 +556,50 @@ def is_team_bag(path: str | os.PathLike[str], prefix: str = '') -> bool:
     except (BagError, ConfigError):
         return False
     return bool(found.sightings or found.truth)
+
+
+# --- a simulated team ---
+
+def sim_names(robots: int) -> tuple[str, ...]:
+    """Return the names of a simulated team of N robots: robot1 .. robotN."""
+    return tuple(f'robot{k + 1}' for k in range(robots))
+
+
+def sim_recording(sim: TeamSimResult, truth_every: int = 1) -> TeamRecording:
+    """Turn a simulated team (sim.team.simulate_team) into a recording.
+
+    Robot k of the simulation is ``robot{k + 1}``. Odometry: every robot's reported twist at
+    every grid stamp, variances zeros (the simulator reports the commanded twist; its noise is
+    on the true twist). Sightings: every one, per (observer, target), every ordered pair listed
+    (empty where never seen). Truth: every ordered pair at every ``truth_every``-th grid stamp
+    from the first.
+
+    Args:
+        sim: the simulated team.
+        truth_every: keep every so many grid stamps for the truth, >= 1.
+
+    Returns:
+        The recording.
+
+    Raises:
+        ConfigError: truth_every below 1.
+    """
+    if isinstance(truth_every, bool) or not isinstance(truth_every, int) or truth_every < 1:
+        raise ConfigError(f'truth_every: an integer >= 1, got {truth_every!r}')
+    n = sim.odometry.shape[0]
+    names = sim_names(n)
+    zeros = np.zeros((sim.stamps_ns.size, 4))
+    odometry = {names[r]: OdomSeries(sim.stamps_ns, sim.odometry[r], zeros) for r in range(n)}
+    sightings = {}
+    truth = {}
+    rows = np.arange(0, sim.stamps_ns.size, truth_every)
+    for o in range(n):
+        for t in range(n):
+            if o == t:
+                continue
+            seen = (sim.observer == o) & (sim.target == t)
+            sightings[(names[o], names[t])] = SightingSeries(sim.sighting_stamps_ns[seen],
+                                                             sim.z[seen])
+            truth[(names[o], names[t])] = TruthSeries(sim.stamps_ns[rows],
+                                                      sim.relative(o, t)[rows])
+    return TeamRecording(names, odometry, sightings, truth)

@@ -294,3 +294,22 @@ def test_the_series_check_their_arrays():
     assert series.stamps_ns.dtype == np.int64 and not series.z.flags.writeable
     assert series == SightingSeries(np.array([3, 4]), series.z)
     assert series != SightingSeries(np.array([3, 5]), series.z)
+
+
+def test_a_simulated_team_becomes_a_recording():
+    from relloc_ros.dataio.teambag import sim_recording
+    from relloc_ros.sim.team import simulate_team, TeamSimConfig
+    sim = simulate_team(TeamSimConfig(robots=3, duration_s=2.0), np.random.default_rng(4))
+    rec = sim_recording(sim, truth_every=5)
+    assert rec.names == ('robot1', 'robot2', 'robot3')
+    assert sum(len(s) for s in rec.sightings.values()) == sim.z.shape[0]
+    assert len(rec.truth) == 6
+    for (a, b), truth in rec.truth.items():
+        np.testing.assert_array_equal(truth.stamps_ns, sim.stamps_ns[::5])
+        back = rec.truth[(b, a)].pose
+        # the pose of b in a's frame and of a in b's frame are inverses: yaws opposite
+        np.testing.assert_allclose(np.cos(truth.pose[:, 3] + back[:, 3]), 1.0, atol=1e-12)
+        dist = np.hypot(truth.pose[:, 0], truth.pose[:, 1])
+        np.testing.assert_allclose(dist, np.hypot(back[:, 0], back[:, 1]), atol=1e-12)
+    with pytest.raises(ConfigError, match='truth_every'):
+        sim_recording(sim, 0)
