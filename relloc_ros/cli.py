@@ -24,6 +24,7 @@ import math
 import os
 from pathlib import Path
 import sys
+from typing import Any
 
 from relloc_ros.core.config import EstimatorConfig
 from relloc_ros.core.errors import ConfigError, RellocError
@@ -212,9 +213,10 @@ def _record_team_sim(args: argparse.Namespace) -> int:
         raise ConfigError(f'{", ".join(refused)}: not with --team (pair bags only)')
     defaults = TeamSimConfig()
     odom_rate = args.odom_rate or defaults.odom_rate_hz
-    options = {'robots': args.team, 'duration_s': args.duration, 'odom_rate_hz': odom_rate,
-               'sighting_rate_hz': args.sighting_rate or defaults.sighting_rate_hz,
-               'start_ns': int(round(args.start * 1e9))}
+    options: dict[str, Any] = {
+        'robots': args.team, 'duration_s': args.duration, 'odom_rate_hz': odom_rate,
+        'sighting_rate_hz': args.sighting_rate or defaults.sighting_rate_hz,
+        'start_ns': int(round(args.start * 1e9))}
     if args.field_of_view is not None:
         options['field_of_view'] = math.radians(args.field_of_view)
     for name in ('max_range', 'miss_probability'):
@@ -761,7 +763,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help='--team: ground truth rate, Hz, a divisor of the odometry rate '
                     '(default: the odometry rate, at most 50)')
     rs.add_argument('--field-of-view', type=_positive_float, metavar='DEG',
-                    help='--team: full horizontal angle of each robot\'s sensor (default 120)')
+                    help='--team: full horizontal angle of each sensor (default 120)')
     rs.add_argument('--max-range', type=_positive_float, metavar='M',
                     help='--team: farthest sighting (default 6 m)')
     rs.add_argument('--miss-probability', type=_probability, metavar='P',
