@@ -17,7 +17,7 @@ from relloc_ros.eval.bag_eval import load_bag
 BAGS = Path(__file__).resolve().parents[2] / 'bags'
 
 
-@pytest.mark.parametrize('bag', ['permanent', 'non_permanent'])
+@pytest.mark.parametrize('bag', ['permanent', 'non_permanent', 'team'])
 def test_scan_yields_what_rosbags_yields_in_the_same_order(bag: str) -> None:
     with BagReader(BAGS / bag) as reader:
         topics = list(reader.info().topics)

@@ -313,3 +313,21 @@ def test_a_simulated_team_becomes_a_recording():
         np.testing.assert_allclose(dist, np.hypot(back[:, 0], back[:, 1]), atol=1e-12)
     with pytest.raises(ConfigError, match='truth_every'):
         sim_recording(sim, 0)
+
+
+def test_a_sqlite3_copy_reads_the_same_through_rosbags(recording, tmp_path):
+    # not plain MCAP: the messages come from rosbags instead of the package's own scan
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from relloc_ros.dataio.bags import BagReader
+    write_team_bag(tmp_path / 'mcap', recording)
+    with BagReader(tmp_path / 'mcap') as reader:
+        conns = [(c.topic, c.msgtype) for c in reader._reader.connections]
+        rows = list(reader.raw())
+        writer = Writer(tmp_path / 'sq', version=9, storage_plugin=StoragePlugin.SQLITE3)
+        writer.open()
+        out = {t: writer.add_connection(t, m, typestore=reader.store) for t, m in conns}
+        for topic, _, t, data in rows:
+            writer.write(out[topic], t, data)
+        writer.close()
+    assert read_team_bag(tmp_path / 'sq') == read_team_bag(tmp_path / 'mcap')
+    _assert_same(read_team_bag(tmp_path / 'sq'), recording)

@@ -95,7 +95,7 @@ def _contents(path: Path) -> tuple[dict[str, tuple[str, int]], list[tuple[str, i
 
 def test_readme_has_a_command_for_every_shipped_bag():
     shipped = sorted(p.name for p in BAGS.iterdir() if p.is_dir())
-    assert shipped == ['non_permanent', 'permanent']
+    assert shipped == ['non_permanent', 'permanent', 'team']
     assert sorted(COMMANDS) == shipped
 
 
@@ -117,6 +117,10 @@ def test_regenerated_bag_equals_the_shipped_one(name, tmp_path, capsys):
             f'message {k} on {new[0]} at {new[1]} ns: bytes differ'
 
 
+#: Per shipped bag, as bags/README.md says: (messages, seconds from the first to the last).
+DESCRIBED = {'permanent': (6003, 30), 'non_permanent': (6003, 30), 'team': (8333, 40)}
+
+
 @pytest.mark.parametrize('name', sorted(COMMANDS))
 def test_shipped_bag_is_small_and_as_described(name):
     files = [p for p in (BAGS / name).rglob('*') if p.is_file()]
@@ -125,7 +129,24 @@ def test_shipped_bag_is_small_and_as_described(name):
     assert size < MAX_BAG_BYTES, f'{name}: {size} bytes'
     with BagReader(BAGS / name) as reader:
         info = reader.info()
-    assert info.message_count == 6003  # as bags/README.md says
+    messages, seconds = DESCRIBED[name]
+    assert info.message_count == messages
+    assert f'{seconds} s, {messages} messages' in (BAGS / 'README.md').read_text()
     assert info.start_ns == 1000 * 10**9
     # rosbags' end time is one past the last log time.
-    assert info.end_ns - 1 - info.start_ns == 30 * 10**9
+    assert info.end_ns - 1 - info.start_ns == seconds * 10**9
+
+
+def test_the_team_bag_is_a_team_of_four():
+    from relloc_ros.dataio.teambag import is_team_bag, read_team_bag
+    assert is_team_bag(BAGS / 'team')
+    assert not is_team_bag(BAGS / 'permanent')
+    rec = read_team_bag(BAGS / 'team')
+    names = ('robot1', 'robot2', 'robot3', 'robot4')
+    assert rec.names == names
+    pairs = [(a, b) for a in names for b in names if a != b]
+    assert list(rec.sightings) == list(rec.truth) == pairs
+    assert sum(len(s) for s in rec.sightings.values()) == 317
+    assert min(len(s) for s in rec.sightings.values()) >= 6
+    assert {len(s) for s in rec.odometry.values()} == {801}  # 20 Hz for 40 s
+    assert {len(s) for s in rec.truth.values()} == {401}  # 10 Hz
