@@ -7,7 +7,7 @@ Subcommands
     eval        run the filters offline over a bag (the node's code path) and score them.
     play        publish a bag's messages with their timing, and /clock.
     record      record live topics into a bag.
-    mrclam      convert one ordered robot pair of a UTIAS MRCLAM dataset into a bag.
+    mrclam      convert one ordered robot pair (or --team: all five) of UTIAS MRCLAM into a bag.
     mrclam-report  every ordered pair of an MRCLAM dataset through the filters, tables, plots.
     bench       performance benchmarks against baselines measured in the same run.
     gains       the scheduled observer's table of steady-state gains (JSON and a C header).
@@ -417,14 +417,38 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 
 def cmd_mrclam(args: argparse.Namespace) -> int:
-    """Run ``relloc mrclam``."""
+    """Run ``relloc mrclam``: one ordered pair, or with ``--team`` the whole team."""
     from relloc_ros.studies.mrclam import load_dataset, pair, write_pair_bag
+    if args.team:
+        if args.observer is not None or args.target is not None:
+            raise ConfigError('--observer and --target: not with --team (it takes every robot)')
+        return _mrclam_team(args)
+    if args.observer is None or args.target is None:
+        raise ConfigError('--observer and --target are required (or --team)')
     data = pair(load_dataset(args.dataset), args.observer, args.target)
     n = write_pair_bag(args.out, data)
     truth = 'with' if data.truth_ns.size else 'without'
     print(f'wrote {args.out}: robot {args.observer} observing robot {args.target}, {n} messages '
           f'({data.sighting_ns.size} sightings, {data.reciprocal_ns.size} reciprocal, '
           f'{truth} ground truth; {data.misreads} misread barcodes ignored)')
+    return 0
+
+
+def _mrclam_team(args: argparse.Namespace) -> int:
+    """Write an MRCLAM dataset's whole team as a team bag (``relloc mrclam --team``)."""
+    from relloc_ros.dataio.teambag import write_team_bag
+    from relloc_ros.studies.mrclam import load_dataset, robot_name, team
+    data = team(load_dataset(args.dataset))
+    n = write_team_bag(args.out, data.recording)
+    rec = data.recording
+    truth = sum(len(s) for s in rec.truth.values())
+    print(f'wrote {args.out}: team of {len(rec.names)} ({", ".join(rec.names)}), {n} messages '
+          f'({sum(len(s) for s in rec.sightings.values())} sightings, '
+          + (f'{truth} ground truth poses' if truth else 'without ground truth') + ')')
+    for number, c in data.counts.items():
+        print(f'  {robot_name(number)}: {c.sightings} sightings of robots; dropped '
+              f'{c.landmarks} of landmarks, {c.unknown} misread barcodes'
+              + (f', {c.own} of its own barcode' if c.own else ''))
     return 0
 
 
@@ -831,11 +855,14 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument('--quiet', action='store_true')
     rec.set_defaults(func=cmd_record)
 
-    mr = sub.add_parser('mrclam', help='convert an MRCLAM robot pair into a bag')
+    mr = sub.add_parser('mrclam', help='convert an MRCLAM robot pair (or the team) into a bag')
     mr.add_argument('dataset', help='an MRCLAM_DatasetN directory')
     mr.add_argument('out', help='bag directory to create')
-    mr.add_argument('--observer', type=int, required=True, help='local robot (1-5)')
-    mr.add_argument('--target', type=int, required=True, help='target robot (1-5)')
+    mr.add_argument('--observer', type=int, help='local robot (1-5)')
+    mr.add_argument('--target', type=int, help='target robot (1-5)')
+    mr.add_argument('--team', action='store_true',
+                    help='every robot, robot1..robot5, in the team topics (/robotR/odom, '
+                    '/robotR/sightings/robotS, /ground_truth/robotL/robotT)')
     mr.set_defaults(func=cmd_mrclam)
 
     mrr = sub.add_parser('mrclam-report', help='all 20 ordered pairs through the filters')

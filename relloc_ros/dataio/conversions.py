@@ -320,8 +320,11 @@ def _twist_covariance(variance: Floats) -> list[float]:
 # equal to rosbags' serialization of the writers above.
 
 _STAMP = struct.Struct('<iI')
-_IDENTITY_POSE = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
-_ODOMETRY_BODY = struct.Struct('<85d')  # pose 7, its covariance 36, twist 6, its covariance 36
+#: An Odometry's identity pose with its zero covariance; its twist; its twist's covariance.
+_ODOMETRY_POSE = struct.pack('<43d', 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, *([0.0] * 36))
+_TWIST = struct.Struct('<6d')
+_COVARIANCE = struct.Struct('<36d')
+_ZERO_COVARIANCE = _COVARIANCE.pack(*([0.0] * 36))
 _POSE_BODY = struct.Struct('<7d')
 _VECTOR3_BODY = struct.Struct('<3d')
 
@@ -333,15 +336,21 @@ def _string_cdr(head: bytes, text: str) -> bytes:
     return head + _U32.pack(len(name)) + name
 
 
+@functools.lru_cache(maxsize=256)
+def _head_after_stamp(frame_id: str, strings: tuple[str, ...]) -> bytes:
+    """Return the header's frame_id and further strings, padded to the doubles' alignment."""
+    head = _string_cdr(_CDR_LE + _STAMP.pack(0, 0), frame_id)
+    for text in strings:
+        head = _string_cdr(head, text)
+    return head[12:] + b'\x00' * (cdr.align(len(head), 8) - len(head))
+
+
 def _stamped_head(t_ns: int, frame_id: str, *strings: str) -> bytes:
     """Return the encapsulation, header and further strings, padded to the doubles' alignment."""
     if t_ns < 0:
         raise ValueError(f'a stamp must be >= 0 ns, got {t_ns}')
     sec, nanosec = divmod(int(t_ns), _NS)
-    head = _string_cdr(_CDR_LE + _STAMP.pack(sec, nanosec), frame_id)
-    for text in strings:
-        head = _string_cdr(head, text)
-    return head + b'\x00' * (cdr.align(len(head), 8) - len(head))
+    return _CDR_LE + _STAMP.pack(sec, nanosec) + _head_after_stamp(frame_id, strings)
 
 
 def odometry_cdr(t_ns: int, twist: Floats, variance: Floats, frame_id: str,
@@ -359,9 +368,11 @@ def odometry_cdr(t_ns: int, twist: Floats, variance: Floats, frame_id: str,
         The serialized nav_msgs/msg/Odometry.
     """
     tw = [float(v) for v in twist]
-    return _stamped_head(t_ns, frame_id, child_frame_id) + _ODOMETRY_BODY.pack(
-        *_IDENTITY_POSE, *([0.0] * 36), tw[0], tw[1], tw[2], 0.0, 0.0, tw[3],
-        *_twist_covariance(variance))
+    var = [float(v) for v in variance]
+    cov = (_COVARIANCE.pack(*_twist_covariance(var)) if any(v > 0.0 for v in var)
+           else _ZERO_COVARIANCE)
+    return (_stamped_head(t_ns, frame_id, child_frame_id) + _ODOMETRY_POSE
+            + _TWIST.pack(tw[0], tw[1], tw[2], 0.0, 0.0, tw[3]) + cov)
 
 
 def pose_stamped_cdr(t_ns: int, x: Floats, frame_id: str) -> bytes:

@@ -413,8 +413,9 @@ def write_team_bag(path: str | os.PathLike[str], recording: TeamRecording,
 
     def stream(index: int) -> Iterator[tuple[int, int, int]]:
         stamps = series[index][2]
+        values = stamps.tolist()
         for row in np.argsort(stamps, kind='stable').tolist():
-            yield int(stamps[row]), index, row
+            yield values[row], index, row
 
     with BagWriter(path) as writer:
         for topic, msgtype, _, _ in series:

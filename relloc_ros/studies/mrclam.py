@@ -18,6 +18,12 @@ For an ordered pair (observer L, target I):
 Measurement rows whose barcode is in no Barcodes.dat (misreads) match no robot and are
 counted; repeated odometry stamps are kept (each sample holds from its stamp, so a repeat
 replaces its predecessor, as a live driver publishing twice would).
+
+The whole team (:func:`team`), robots 1-5 named robot1 .. robot5, in the team contract
+(dataio/teambag.py): every robot's odometry, every robot's sightings of every other robot's
+barcode, the ground truth of every ordered pair, each as the pair above has it (so the team's
+(L, I) sightings and truth are the pair's); rows whose barcode is a landmark's (a subject of
+Barcodes.dat that is not a robot) or in no Barcodes.dat are dropped and counted per robot.
 """
 from __future__ import annotations
 
@@ -32,6 +38,7 @@ import numpy as np
 import numpy.typing as npt
 from relloc_ros.core.errors import BagError, ConfigError
 from relloc_ros.core.geometry import wrap_angles
+from relloc_ros.dataio import teambag
 from relloc_ros.eval import metrics
 
 FloatArray = npt.NDArray[np.float64]
@@ -267,3 +274,76 @@ def time_span_s(data: PairData) -> float:
     start = max(int(data.local_ns[0]), int(data.target_ns[0]))
     end = min(int(data.local_ns[-1]), int(data.target_ns[-1]))
     return max(0.0, (end - start) * 1e-9) if math.isfinite(start) else 0.0
+
+
+def robot_name(n: int) -> str:
+    """Return the team name of MRCLAM robot n: robot1 .. robot5."""
+    return f'robot{n}'
+
+
+@dataclasses.dataclass(frozen=True)
+class TeamCounts:
+    """One robot's measurement rows: the sightings kept and the rows dropped, by reason.
+
+    Attributes:
+        sightings: rows of another robot's barcode (kept).
+        landmarks: rows of a landmark's barcode (a subject of Barcodes.dat not a robot).
+        unknown: rows of a barcode in no Barcodes.dat (misreads).
+        own: rows of the robot's own barcode (none in the published datasets).
+    """
+
+    sightings: int
+    landmarks: int
+    unknown: int
+    own: int
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class TeamData:
+    """The whole team of a dataset in the team contract, and what was dropped per robot."""
+
+    recording: teambag.TeamRecording
+    counts: dict[int, TeamCounts]
+
+
+def team(dataset: Dataset) -> TeamData:
+    """Convert every robot of a dataset into a team recording (see the module docstring).
+
+    Every robot's odometry (v, 0, 0, w) without variances; per ordered pair (L, I) with L != I
+    L's sightings of I's barcode (range, bearing wrapped, elevation 0) and the truth of I in
+    L's frame as :func:`relative_truth` gives it (every pair listed, empty where never seen or
+    without Vicon tracks).
+
+    Args:
+        dataset: a parsed dataset.
+
+    Returns:
+        The recording and the per-robot counts of kept and dropped measurement rows.
+    """
+    numbers = sorted(dataset.robots)
+    names = tuple(robot_name(n) for n in numbers)
+    robot_barcodes = {dataset.barcodes[n]: n for n in numbers if n in dataset.barcodes}
+    known = np.array(sorted(set(dataset.barcodes.values())), dtype=np.int64)
+    odometry = {}
+    sightings = {}
+    truth = {}
+    counts = {}
+    for n in numbers:
+        robot = dataset.robots[n]
+        odometry[robot_name(n)] = teambag.OdomSeries(robot.odom_ns, _twists(robot.odom),
+                                                     np.zeros((robot.odom_ns.size, 4)))
+        barcode = robot.meas_barcode
+        is_known = np.isin(barcode, known)
+        is_robot = np.isin(barcode, np.array(sorted(robot_barcodes), dtype=np.int64))
+        own = int(np.sum(barcode == dataset.barcodes.get(n, -1)))
+        counts[n] = TeamCounts(int(np.sum(is_robot)) - own, int(np.sum(is_known & ~is_robot)),
+                               int(np.sum(~is_known)), own)
+        for m in numbers:
+            if m == n:
+                continue
+            key = (robot_name(n), robot_name(m))
+            stamps, z = (_sightings_of(robot, dataset.barcodes[m]) if m in dataset.barcodes
+                         else (np.zeros(0, dtype=np.int64), np.zeros((0, 3))))
+            sightings[key] = teambag.SightingSeries(stamps, z)
+            truth[key] = teambag.TruthSeries(*relative_truth(robot, dataset.robots[m]))
+    return TeamData(teambag.TeamRecording(names, odometry, sightings, truth), counts)

@@ -444,6 +444,106 @@ def test_mrclam_not_a_dataset(carved, tmp_path):
                  'Robot3_Odometry.dat')
 
 
+# --- 1b. the whole team on the carved fixture (relloc mrclam --team) ---
+
+def _pair_bag(path: Path) -> dict[str, tuple[list[int], np.ndarray]]:
+    """Read a pair bag's topics as (stamps, values): twists, sightings, truth poses."""
+    out: dict[str, tuple[list[int], list]] = {}
+    with BagReader(path) as reader:
+        for topic, _, msg in reader.messages():
+            if topic.endswith('odom'):
+                stamp, value, _ = conversions.odometry_twist(msg)
+            elif topic == TRUTH_TOPIC:
+                stamp, value = conversions.pose_from_msg(msg)
+            else:
+                stamp, value, _ = conversions.range_bearing(msg)
+            out.setdefault(topic, ([], []))
+            out[topic][0].append(stamp)
+            out[topic][1].append(value)
+    return {t: (s, np.array(v)) for t, (s, v) in out.items()}
+
+
+def test_cli_mrclam_team_is_every_pair_as_the_pair_converter_has_it(carved, tmp_path):
+    from relloc_ros.dataio.teambag import read_team_bag
+    out = tmp_path / 'team'
+    code, stdout, stderr = _main('mrclam', carved, out, '--team')
+    assert code == 0, stderr
+    rec = read_team_bag(out)
+    names = tuple(f'robot{n}' for n in ROBOTS)
+    assert rec.names == names
+    pairs = [(a, b) for a in names for b in names if a != b]
+    assert list(rec.sightings) == list(rec.truth) == pairs
+    # what each robot's measurement rows are, from the text files: robots, landmarks, misreads
+    barcodes = _barcodes(carved)
+    robot_codes = {barcodes[n] for n in ROBOTS}
+    kept = 0
+    for n in ROBOTS:
+        rows = [int(f[1]) for f in _robot_file(carved, n, 'Measurement')]
+        robots = sum(b in robot_codes for b in rows)
+        landmarks = sum(b in set(barcodes.values()) - robot_codes for b in rows)
+        unknown = sum(b not in barcodes.values() for b in rows)
+        assert robots + landmarks + unknown == len(rows)
+        assert (f'  robot{n}: {robots} sightings of robots; dropped {landmarks} of landmarks, '
+                f'{unknown} misread barcodes\n') in stdout, stdout
+        assert sum(len(rec.sightings[(f'robot{n}', b)]) for b in names
+                   if b != f'robot{n}') == robots
+        kept += robots
+        if n == OBSERVER:
+            assert unknown >= 1 and landmarks > 0  # the injected misread; the landmarks seen
+        odo = rec.odometry[f'robot{n}']
+        assert odo.stamps_ns.tolist() == [_ns(f[0]) for f in _robot_file(carved, n, 'Odometry')]
+        assert not odo.variance.any()
+    assert f'{rec.message_count} messages ({kept} sightings' in stdout
+    # the pairs (OBSERVER, TARGET) and (1, 2): the team bag holds what the pair bags hold
+    seen = 0
+    for observer, target in ((OBSERVER, TARGET), (1, 2)):
+        bag = tmp_path / f'pair_{observer}_{target}'
+        assert _main('mrclam', carved, bag, '--observer', observer, '--target', target)[0] == 0
+        got = _pair_bag(bag)
+        lo, ta = f'robot{observer}', f'robot{target}'
+        for topic, series in (('/range_bearing', rec.sightings[(lo, ta)]),
+                              ('/target/range_bearing', rec.sightings[(ta, lo)])):
+            # (a pair bag has no topic of sightings never made)
+            stamps, z = got.get(topic, ([], np.zeros((0, 3))))
+            assert series.stamps_ns.tolist() == stamps
+            np.testing.assert_array_equal(series.z, z)
+            seen += len(stamps)
+        stamps, poses = got[TRUTH_TOPIC]
+        truth = rec.truth[(lo, ta)]
+        assert truth.stamps_ns.tolist() == stamps and len(stamps) > 100
+        np.testing.assert_array_equal(truth.pose, poses)
+        for topic, name in (('/local/odom', lo), ('/target/odom', ta)):
+            assert rec.odometry[name].stamps_ns.tolist() == got[topic][0]
+            np.testing.assert_array_equal(rec.odometry[name].twist, got[topic][1])
+    assert seen > 100
+    # the robot whose files end early: its truth with everyone ends with its track
+    cut = load_dataset(carved).robots[CUT_ROBOT].truth_ns[-1]
+    for (a, b), series in rec.truth.items():
+        assert len(series) > 0
+        if f'robot{CUT_ROBOT}' in (a, b):
+            assert series.stamps_ns[-1] <= cut
+
+
+def test_cli_mrclam_team_without_ground_truth(no_truth, tmp_path):
+    from relloc_ros.dataio.teambag import read_team_bag
+    out = tmp_path / 'team'
+    code, stdout, stderr = _main('mrclam', no_truth, out, '--team')
+    assert code == 0, stderr
+    assert 'without ground truth' in stdout, stdout
+    rec = read_team_bag(out)
+    assert len(rec.truth) == 20 and all(len(s) == 0 for s in rec.truth.values())
+    assert sum(len(s) for s in rec.sightings.values()) > 0
+
+
+@pytest.mark.parametrize('args, words', [
+    (['--team', '--observer', '1'], ('--observer and --target: not with --team',)),
+    ([], ('--observer and --target are required',)),
+])
+def test_mrclam_team_or_pair_options(carved, tmp_path, args, words):
+    out = tmp_path / 'bag'
+    _check_error(['mrclam', carved, out, *args], out, 'mrclam', *words)
+
+
 # --- 2. one pair of Dataset 6 end to end ---
 
 @needs_d6
