@@ -69,8 +69,15 @@ def test_shipped_bag_carries_its_message_definitions(bag):
             topic, pos = _string(body, 4)
             channels[topic] = (schema_id, _string(body, pos)[0])
     assert profile == 'ros2'
-    assert {'/local/odom', '/target/odom', '/range_bearing', '/relative_position',
-            '/ground_truth/relative_pose'} <= set(channels)
+    if bag.parent.name == 'team':  # the team contract's topics, four robots
+        names = [f'robot{k}' for k in range(1, 5)]
+        pairs = [(a, b) for a in names for b in names if a != b]
+        expected = ({f'/{a}/odom' for a in names} | {f'/{a}/sightings/{b}' for a, b in pairs}
+                    | {f'/ground_truth/{a}/{b}' for a, b in pairs})
+    else:
+        expected = {'/local/odom', '/target/odom', '/range_bearing', '/relative_position',
+                    '/ground_truth/relative_pose'}
+    assert expected <= set(channels)
     for topic, (schema_id, encoding) in channels.items():
         assert encoding == 'cdr', topic
         name, schema_encoding, text = schemas[schema_id]
