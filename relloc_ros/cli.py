@@ -7,7 +7,7 @@ Subcommands
     eval        run the filters offline over a bag (the node's code path) and score them.
     play        publish a bag's messages with their timing, and /clock.
     record      record live topics into a bag.
-    mrclam      convert one ordered robot pair of a UTIAS MRCLAM dataset into a bag.
+    mrclam      convert one ordered robot pair (or --team: all five) of UTIAS MRCLAM into a bag.
     mrclam-report  every ordered pair of an MRCLAM dataset through the filters, tables, plots.
     bench       performance benchmarks against baselines measured in the same run.
     gains       the scheduled observer's table of steady-state gains (JSON and a C header).
@@ -24,9 +24,10 @@ import math
 import os
 from pathlib import Path
 import sys
+from typing import Any
 
 from relloc_ros.core.config import EstimatorConfig
-from relloc_ros.core.errors import RellocError
+from relloc_ros.core.errors import ConfigError, RellocError
 from relloc_ros.sim import SCENARIO_NAMES, SimConfig, VelocitySchedule
 
 #: Filter configurations ``relloc mc --filter`` knows, by label.
@@ -169,20 +170,69 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_record_sim(args: argparse.Namespace) -> int:
-    """Run ``relloc record-sim``."""
+    """Run ``relloc record-sim``: a pair bag, or with ``--team N`` a team bag."""
     import numpy as np
+    if args.team is not None:
+        return _record_team_sim(args)
+    refused = [f'--{name.replace("_", "-")}' for name in _TEAM_ONLY
+               if getattr(args, name) is not None]
+    if refused:
+        raise ConfigError(f'{", ".join(refused)}: only with --team')
 
     from relloc_ros.dataio.bags import write_sim_bag
     from relloc_ros.sim import simulate
-    schedule = VelocitySchedule.by_name(args.scenario, args.duration)
-    cfg = SimConfig(duration_s=args.duration, odom_rate_hz=args.odom_rate,
-                    sighting_rate_hz=args.sighting_rate, start_ns=int(round(args.start * 1e9)),
-                    local_odom_noise=args.local_odom_noise,
-                    target_odom_noise=args.target_odom_noise)
+    scenario = args.scenario or 'permanent'
+    schedule = VelocitySchedule.by_name(scenario, args.duration)
+    cfg = SimConfig(duration_s=args.duration, odom_rate_hz=args.odom_rate or 100.0,
+                    sighting_rate_hz=args.sighting_rate or 20.0,
+                    start_ns=int(round(args.start * 1e9)),
+                    local_odom_noise=args.local_odom_noise or (0.0,) * 4,
+                    target_odom_noise=args.target_odom_noise or (0.0,) * 4)
     sim = simulate(schedule, cfg, np.random.default_rng(args.seed))
     n = write_sim_bag(args.out, sim)
-    print(f'wrote {args.out}: {n} messages, {args.scenario}, {args.duration:g} s, '
+    print(f'wrote {args.out}: {n} messages, {scenario}, {args.duration:g} s, '
           f'seed {args.seed}')
+    return 0
+
+
+#: record-sim options of team bags only (their defaults are None).
+_TEAM_ONLY = ('truth_rate', 'field_of_view', 'max_range', 'miss_probability')
+#: record-sim options of pair bags only.
+_PAIR_ONLY = ('scenario', 'local_odom_noise', 'target_odom_noise')
+
+
+def _record_team_sim(args: argparse.Namespace) -> int:
+    """Write a simulated team's bag (``relloc record-sim --team N``)."""
+    import numpy as np
+
+    from relloc_ros.dataio.teambag import sim_recording, write_team_bag
+    from relloc_ros.sim.team import simulate_team, TeamSimConfig
+    refused = [f'--{name.replace("_", "-")}' for name in _PAIR_ONLY
+               if getattr(args, name) is not None]
+    if refused:
+        raise ConfigError(f'{", ".join(refused)}: not with --team (pair bags only)')
+    defaults = TeamSimConfig()
+    odom_rate = args.odom_rate or defaults.odom_rate_hz
+    options: dict[str, Any] = {
+        'robots': args.team, 'duration_s': args.duration, 'odom_rate_hz': odom_rate,
+        'sighting_rate_hz': args.sighting_rate or defaults.sighting_rate_hz,
+        'start_ns': int(round(args.start * 1e9))}
+    if args.field_of_view is not None:
+        options['field_of_view'] = math.radians(args.field_of_view)
+    for name in ('max_range', 'miss_probability'):
+        if getattr(args, name) is not None:
+            options[name] = getattr(args, name)
+    cfg = TeamSimConfig(**options)
+    truth_rate = args.truth_rate or min(odom_rate, 50.0)
+    every = odom_rate / truth_rate
+    if abs(every - round(every)) > 1e-9 or round(every) < 1:
+        raise ConfigError(f'--truth-rate ({truth_rate:g} Hz) must divide the odometry rate '
+                          f'({odom_rate:g} Hz)')
+    sim = simulate_team(cfg, np.random.default_rng(args.seed))
+    n = write_team_bag(args.out, sim_recording(sim, int(round(every))))
+    print(f'wrote {args.out}: {n} messages, team of {args.team}, {args.duration:g} s, '
+          f'seed {args.seed} ({sim.z.shape[0]} sightings; odometry {odom_rate:g} Hz, truth '
+          f'{truth_rate:g} Hz)')
     return 0
 
 
@@ -367,14 +417,38 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 
 def cmd_mrclam(args: argparse.Namespace) -> int:
-    """Run ``relloc mrclam``."""
+    """Run ``relloc mrclam``: one ordered pair, or with ``--team`` the whole team."""
     from relloc_ros.studies.mrclam import load_dataset, pair, write_pair_bag
+    if args.team:
+        if args.observer is not None or args.target is not None:
+            raise ConfigError('--observer and --target: not with --team (it takes every robot)')
+        return _mrclam_team(args)
+    if args.observer is None or args.target is None:
+        raise ConfigError('--observer and --target are required (or --team)')
     data = pair(load_dataset(args.dataset), args.observer, args.target)
     n = write_pair_bag(args.out, data)
     truth = 'with' if data.truth_ns.size else 'without'
     print(f'wrote {args.out}: robot {args.observer} observing robot {args.target}, {n} messages '
           f'({data.sighting_ns.size} sightings, {data.reciprocal_ns.size} reciprocal, '
           f'{truth} ground truth; {data.misreads} misread barcodes ignored)')
+    return 0
+
+
+def _mrclam_team(args: argparse.Namespace) -> int:
+    """Write an MRCLAM dataset's whole team as a team bag (``relloc mrclam --team``)."""
+    from relloc_ros.dataio.teambag import write_team_bag
+    from relloc_ros.studies.mrclam import load_dataset, robot_name, team
+    data = team(load_dataset(args.dataset))
+    n = write_team_bag(args.out, data.recording)
+    rec = data.recording
+    truth = sum(len(s) for s in rec.truth.values())
+    print(f'wrote {args.out}: team of {len(rec.names)} ({", ".join(rec.names)}), {n} messages '
+          f'({sum(len(s) for s in rec.sightings.values())} sightings, '
+          + (f'{truth} ground truth poses' if truth else 'without ground truth') + ')')
+    for number, c in data.counts.items():
+        print(f'  {robot_name(number)}: {c.sightings} sightings of robots; dropped '
+              f'{c.landmarks} of landmarks, {c.unknown} misread barcodes'
+              + (f', {c.own} of its own barcode' if c.own else ''))
     return 0
 
 
@@ -635,6 +709,20 @@ def _non_negative_float(text: str) -> float:
     return value
 
 
+def _team_size(text: str) -> int:
+    value = int(text)
+    if not 2 <= value <= 64:
+        raise argparse.ArgumentTypeError(f'a team of 2 to 64 robots, got {value}')
+    return value
+
+
+def _probability(text: str) -> float:
+    value = float(text)
+    if not 0.0 <= value < 1.0:
+        raise argparse.ArgumentTypeError(f'must be in [0, 1), got {text}')
+    return value
+
+
 def _positive_float(text: str) -> float:
     value = float(text)
     if not math.isfinite(value) or value <= 0.0:
@@ -674,19 +762,36 @@ def build_parser() -> argparse.ArgumentParser:
                     help='iekf-scheduled: this table (default: one built for the study)')
     mc.set_defaults(func=cmd_mc)
 
-    rs = sub.add_parser('record-sim', help='write a bag from the simulator (no DDS)')
+    rs = sub.add_parser(
+        'record-sim', help='write a bag from the simulator (no DDS)',
+        description='Write a pair bag (the contract topics) or, with --team N, a team bag '
+        '(/robotR/odom, /robotR/sightings/robotS, /ground_truth/robotL/robotT) straight from '
+        'the simulator, deterministic for a seed.')
     rs.add_argument('out', help='bag directory to create')
-    rs.add_argument('--scenario', choices=SCENARIO_NAMES, default='permanent')
+    rs.add_argument('--team', type=_team_size, metavar='N',
+                    help='a team bag of N robots robot1..robotN (sim/team.py)')
+    rs.add_argument('--scenario', choices=SCENARIO_NAMES,
+                    help='pair bags: the trajectory (default permanent)')
     rs.add_argument('--duration', type=_positive_float, default=30.0, help='seconds')
-    rs.add_argument('--odom-rate', type=_positive_float, default=100.0, help='Hz')
-    rs.add_argument('--sighting-rate', type=_positive_float, default=20.0, help='Hz')
+    rs.add_argument('--odom-rate', type=_positive_float,
+                    help='Hz (default 100; with --team 50, also the integration grid)')
+    rs.add_argument('--sighting-rate', type=_positive_float,
+                    help='Hz (default 20; with --team 5, a divisor of the odometry rate)')
     rs.add_argument('--seed', type=int, default=0)
     rs.add_argument('--start', type=float, default=1000.0,
                     help='stamp of the first message (s since the epoch of the bag clock)')
-    rs.add_argument('--local-odom-noise', type=float, nargs=4, default=(0.0,) * 4,
-                    metavar='VAR', help='per-sample twist variances vx vy vz wz')
-    rs.add_argument('--target-odom-noise', type=float, nargs=4, default=(0.0,) * 4,
-                    metavar='VAR')
+    rs.add_argument('--local-odom-noise', type=float, nargs=4, metavar='VAR',
+                    help='pair bags: per-sample twist variances vx vy vz wz (default 0)')
+    rs.add_argument('--target-odom-noise', type=float, nargs=4, metavar='VAR')
+    rs.add_argument('--truth-rate', type=_positive_float,
+                    help='--team: ground truth rate, Hz, a divisor of the odometry rate '
+                    '(default: the odometry rate, at most 50)')
+    rs.add_argument('--field-of-view', type=_positive_float, metavar='DEG',
+                    help='--team: full horizontal angle of each sensor (default 120)')
+    rs.add_argument('--max-range', type=_positive_float, metavar='M',
+                    help='--team: farthest sighting (default 6 m)')
+    rs.add_argument('--miss-probability', type=_probability, metavar='P',
+                    help='--team: chance a visible robot is not sighted (default 0.2)')
     rs.set_defaults(func=cmd_record_sim)
 
     ev = sub.add_parser(
@@ -750,11 +855,14 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument('--quiet', action='store_true')
     rec.set_defaults(func=cmd_record)
 
-    mr = sub.add_parser('mrclam', help='convert an MRCLAM robot pair into a bag')
+    mr = sub.add_parser('mrclam', help='convert an MRCLAM robot pair (or the team) into a bag')
     mr.add_argument('dataset', help='an MRCLAM_DatasetN directory')
     mr.add_argument('out', help='bag directory to create')
-    mr.add_argument('--observer', type=int, required=True, help='local robot (1-5)')
-    mr.add_argument('--target', type=int, required=True, help='target robot (1-5)')
+    mr.add_argument('--observer', type=int, help='local robot (1-5)')
+    mr.add_argument('--target', type=int, help='target robot (1-5)')
+    mr.add_argument('--team', action='store_true',
+                    help='every robot, robot1..robot5, in the team topics (/robotR/odom, '
+                    '/robotR/sightings/robotS, /ground_truth/robotL/robotT)')
     mr.set_defaults(func=cmd_mrclam)
 
     mrr = sub.add_parser('mrclam-report', help='all 20 ordered pairs through the filters')
