@@ -50,7 +50,8 @@ sim_node:
     # After duration: 'stop' exits the node, 'hold' stays up publishing nothing.
     # Allowed: 'stop' or 'hold'. Default: stop.
     on_end: stop
-    # Start the run only once local/odom has this many matched subscriptions.
+    # Start the run only once local/odom (team mode: every odometry and sighting topic) has this
+    # many matched subscriptions.
     # Allowed: 0 to 1000. Default: 0.
     wait_for_subscribers: 0
     # With a value > 0 the node is the clock: it publishes /clock itself, one odometry period of
@@ -70,3 +71,24 @@ sim_node:
     # frame_id of both odometry messages.
     # Default: odom.
     odom_frame: odom
+    # 'pair': a local and a target robot on the topics above; 'team': team_size robots, each on
+    # its own circle, with every odometry, every sighting and the truth of every ordered pair on
+    # the team topics (scenario, schedule, initial_state, position_noise, the odometry noises and
+    # the frames are unused there). config/sim_team.yaml selects it.
+    # Allowed: 'pair' or 'team'. Default: pair.
+    mode: pair
+    # Team mode: number of robots, named robot1 .. robotN.
+    # Allowed: 2 to 64. Default: 4.
+    team_size: 4
+    # Team mode: namespace of the team topics: '' gives /robot1/odom, 'sim' /sim/robot1/odom.
+    # Allowed: '' or names of letters, digits, underscores separated by '/'. Default: ''.
+    team_prefix: ''
+    # Team mode: full horizontal angle of each robot's sensor, centred on its heading (rad).
+    # Allowed: > 0, at most 2 pi. Default: 2.0943951023931953 (2 pi / 3).
+    field_of_view: 2.0943951023931953
+    # Team mode: farthest sighting (m).
+    # Allowed: > 0. Default: 6.0.
+    max_range: 6.0
+    # Team mode: chance that a robot in view and in range is not sighted.
+    # Allowed: >= 0 and < 1. Default: 0.2.
+    miss_probability: 0.2

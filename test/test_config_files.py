@@ -1,7 +1,8 @@
-"""config/estimator.yaml and config/sim.yaml: complete, commented, and accepted by the nodes.
+"""config/estimator.yaml, config/sim.yaml, config/sim_team.yaml: commented, accepted by the nodes.
 
-The files are ROS 2 params files holding every parameter at its default. They are checked
-against the parameter definitions (FIELD_DOCS and EstimatorConfig for the estimator,
+The first two are ROS 2 params files holding every parameter at its default; sim_team.yaml holds
+the simulator's team-mode parameters (TEAM_MODE_PARAMETERS), at their defaults but for mode. They
+are checked against the parameter definitions (FIELD_DOCS and EstimatorConfig for the estimator,
 SIM_PARAMETERS for the simulator), then handed to the real nodes with ``--params-file``.
 """
 
@@ -15,14 +16,16 @@ from node_runs import run_until_line_then_interrupt
 import pytest
 from rcl_interfaces.msg import ParameterType
 from relloc_ros.core.config import EstimatorConfig, FIELD_DOCS
-from relloc_ros.ros.params import ros_default, SIM_PARAMETERS
+from relloc_ros.ros.params import ros_default, SIM_PARAMETERS, TEAM_MODE_PARAMETERS
+from relloc_ros.ros.sim_node import TEAM_FIELDS
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 ESTIMATOR_YAML = ROOT / 'config' / 'estimator.yaml'
 SIM_YAML = ROOT / 'config' / 'sim.yaml'
+SIM_TEAM_YAML = ROOT / 'config' / 'sim_team.yaml'
 #: ROS_DOMAIN_IDs of the node processes started here (one per test).
-ESTIMATOR_DOMAIN, SIM_DOMAIN = 181, 182
+ESTIMATOR_DOMAIN, SIM_DOMAIN, SIM_TEAM_DOMAIN = 181, 182, 184
 
 
 def estimator_defaults():
@@ -36,10 +39,16 @@ def sim_defaults():
     return {name: default for name, (default, _) in SIM_PARAMETERS.items()}
 
 
+def sim_team_defaults():
+    """Name -> default of every simulator parameter team mode reads, mode 'team'."""
+    return {**{name: SIM_PARAMETERS[name][0] for name in TEAM_MODE_PARAMETERS}, 'mode': 'team'}
+
+
 # (file, node name, parameter name -> config default)
 FILES = [
     pytest.param(ESTIMATOR_YAML, 'estimator_node', estimator_defaults(), id='estimator'),
     pytest.param(SIM_YAML, 'sim_node', sim_defaults(), id='sim'),
+    pytest.param(SIM_TEAM_YAML, 'sim_node', sim_team_defaults(), id='sim_team'),
 ]
 
 
@@ -56,6 +65,13 @@ def params_of(path, node):
 def test_estimator_parameter_sets_agree():
     # The two definitions the estimator file is checked against name the same parameters.
     assert set(FIELD_DOCS) == set(EstimatorConfig.field_names())
+
+
+def test_team_mode_parameters_are_simulator_parameters():
+    # every parameter team mode reads is declared, the team config's among them
+    assert set(TEAM_MODE_PARAMETERS) <= set(SIM_PARAMETERS)
+    assert set(TEAM_FIELDS) <= set(TEAM_MODE_PARAMETERS)
+    assert len(set(TEAM_MODE_PARAMETERS)) == len(TEAM_MODE_PARAMETERS)
 
 
 @pytest.mark.parametrize(('path', 'node', 'defaults'), FILES)
@@ -124,6 +140,13 @@ def test_values_are_the_defaults_with_the_declared_types(path, node, defaults):
         assert value == expected, f'{path.name}: {name} is {value!r}, default {expected!r}'
 
 
+def test_sim_team_file_gives_team_mode_the_defaults_but_for_mode():
+    params = params_of(SIM_TEAM_YAML, 'sim_node')
+    differs = {name for name, value in params.items()
+               if value != ros_default(SIM_PARAMETERS[name][0])[0]}
+    assert differs == {'mode'}
+
+
 # --- the nodes accept the files ---
 
 def node_command(executable):
@@ -161,4 +184,16 @@ def test_sim_node_runs_with_the_params_file_and_stops_by_itself():
     output = done.stdout + done.stderr
     assert done.returncode == 0, output
     assert 'simulating permanent for 0.5 s (seed 0)' in output
+    assert 'run finished' in output
+
+
+@pytest.mark.ros
+def test_sim_node_runs_in_team_mode_with_the_team_file_and_stops_by_itself():
+    command = node_command('sim_node') + ['--ros-args', '--params-file', str(SIM_TEAM_YAML),
+                                          '-p', 'duration:=0.5', '-p', 'team_size:=3']
+    done = subprocess.run(command, env=node_env(SIM_TEAM_DOMAIN), stdin=subprocess.DEVNULL,
+                          capture_output=True, text=True, timeout=30)
+    output = done.stdout + done.stderr
+    assert done.returncode == 0, output
+    assert 'simulating a team of 3 for 0.5 s (seed 0)' in output
     assert 'run finished' in output

@@ -17,6 +17,7 @@ from __future__ import annotations
 from collections.abc import Callable
 import dataclasses
 from enum import Enum
+import math
 from typing import Any, TypeVar
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -231,7 +232,8 @@ SIM_PARAMETERS: dict[str, tuple[Any, FieldDoc]] = {
         "After duration: 'stop' exits the node, 'hold' stays up publishing nothing.",
         constraints="'stop' or 'hold'")),
     'wait_for_subscribers': (0, FieldDoc(
-        'Start the run only once local/odom has this many matched subscriptions.', (0, 1000))),
+        'Start the run only once local/odom (team mode: every odometry and sighting topic) has '
+        'this many matched subscriptions.', (0, 1000))),
     'clock_speed': (0.0, FieldDoc(
         'With a value > 0 the node is the clock: it publishes /clock itself, one odometry period '
         'of simulated time per step, at this many simulated seconds per wall second (the '
@@ -242,7 +244,33 @@ SIM_PARAMETERS: dict[str, tuple[Any, FieldDoc]] = {
     'local_frame': ('base_link', FieldDoc('Body frame of the local robot (sightings, truth).')),
     'target_frame': ('target_base_link', FieldDoc('Body frame of the target robot.')),
     'odom_frame': ('odom', FieldDoc('frame_id of both odometry messages.')),
+    'mode': ('pair', FieldDoc(
+        "'pair': a local and a target robot on the topics above; 'team': team_size robots, "
+        'each on its own circle, with every odometry, every sighting and the truth of every '
+        'ordered pair on the team topics (scenario, schedule, initial_state, position_noise, '
+        'the odometry noises and the frames are unused there).',
+        constraints="'pair' or 'team'")),
+    'team_size': (4, FieldDoc(
+        'Team mode: number of robots, named robot1 .. robotN.', (2, 64))),
+    'team_prefix': ('', FieldDoc(
+        "Team mode: namespace of the team topics: '' gives /robot1/odom, 'sim' "
+        '/sim/robot1/odom.',
+        constraints="'' or names of letters, digits, underscores separated by '/'")),
+    'field_of_view': (2.0 * math.pi / 3.0, FieldDoc(
+        "Team mode: full horizontal angle of each robot's sensor, centred on its heading (rad).",
+        (0.0, 2.0 * math.pi), '> 0, at most 2 pi')),
+    'max_range': (6.0, FieldDoc('Team mode: farthest sighting (m).', (0.0, 1e6), '> 0')),
+    'miss_probability': (0.2, FieldDoc(
+        'Team mode: chance that a robot in view and in range is not sighted.', (0.0, 1.0),
+        '>= 0 and < 1')),
 }
+
+
+#: The simulator's parameters that team mode reads (the others are pair mode's alone).
+TEAM_MODE_PARAMETERS = ('mode', 'team_size', 'team_prefix', 'duration', 'odom_rate',
+                        'sighting_rate', 'field_of_view', 'max_range', 'miss_probability',
+                        'range_bearing_noise', 'process_noise', 'seed', 'on_end',
+                        'wait_for_subscribers', 'clock_speed', 'clock_start')
 
 
 def sim_parameters(node: Node) -> dict[str, Any]:

@@ -21,9 +21,22 @@ then /clock at the step's time, so a subscriber's tick at that time can have the
 A step that falls behind is not made up (rcl skips the missed timer periods): the run slows
 down rather than leap in time, and the achieved speed is logged at the end. With on_end 'hold'
 the clock keeps running after the last message.
+
+With ``mode: team`` it simulates a team instead (relloc_ros.sim.team: ``team_size`` robots
+``robot1`` .. ``robotN``, each on its own circle) and publishes, paced the same way (reliable,
+depth 100, QoS overrides as above), the team topics of relloc_ros.sim.team_plan (absolute, under
+``/team_prefix`` when it is set)::
+
+    /R/odom               nav_msgs/Odometry, every robot R (twist variance: process noise / dt)
+    /R/sightings/S        geometry_msgs/Vector3Stamped, R's sightings of S, every pair R != S
+    /ground_truth/L/T     geometry_msgs/PoseStamped, T in L's frame, every pair L != T
+    /clock                as above
+
+``wait_for_subscribers`` then counts on every odometry and sighting topic.
 """
 from __future__ import annotations
 
+import re
 import sys
 import time
 from typing import Any
@@ -38,6 +51,9 @@ from relloc_ros.dataio import conversions
 from relloc_ros.ros.params import ParameterError, sim_parameters, with_qos_overrides
 from relloc_ros.ros.run import run_node
 from relloc_ros.sim import SimConfig, SimResult, simulate, VelocitySchedule
+from relloc_ros.sim.team import simulate_team, TeamSimConfig, TeamSimResult
+from relloc_ros.sim.team_plan import (base_frame, normalized_prefix, odometry_variance,
+                                      robot_names, team_message_plan, TeamKind, TeamTopic)
 from rosgraph_msgs.msg import Clock
 
 
@@ -63,7 +79,35 @@ def sim_config_from(params: dict[str, Any]) -> SimConfig:
                      initial_state=params['initial_state'])
 
 
+#: Team mode: the TeamSimConfig field each parameter sets.
+TEAM_FIELDS = {'team_size': 'robots', 'duration': 'duration_s', 'odom_rate': 'odom_rate_hz',
+               'sighting_rate': 'sighting_rate_hz', 'field_of_view': 'field_of_view',
+               'max_range': 'max_range', 'miss_probability': 'miss_probability',
+               'range_bearing_noise': 'range_bearing_noise', 'process_noise': 'process_noise'}
+
+
+def team_config_from(params: dict[str, Any]) -> TeamSimConfig:
+    """Build the team simulator's config from the parameters (``TEAM_FIELDS``).
+
+    Raises:
+        ConfigError: a bad value or combination; the message names the parameters.
+    """
+    values = {field: tuple(params[name]) if isinstance(params[name], list) else params[name]
+              for name, field in TEAM_FIELDS.items()}
+    try:
+        normalized_prefix(params['team_prefix'])
+        return TeamSimConfig(**values)
+    except ConfigError as err:
+        message = str(err)
+        for name, field in (*TEAM_FIELDS.items(), ('team_prefix', 'team_prefix')):
+            message = re.sub(rf'\b{field}\b', f"'{name}'", message)
+        raise ConfigError(message) from err
+
+
 _LOCAL, _TARGET, _RB, _POS, _TRUTH = range(5)
+#: Message type of each kind of team topic.
+_TEAM_TYPES = {TeamKind.ODOM: Odometry, TeamKind.SIGHTING: Vector3Stamped,
+               TeamKind.TRUTH: PoseStamped}
 
 
 def message_plan(sim: SimResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -79,7 +123,7 @@ def message_plan(sim: SimResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 class SimNode(Node):
-    """Publishes a simulated run as it happens on the node clock."""
+    """Publishes a simulated run, of a pair or of a team, as it happens on the node clock."""
 
     def __init__(self, **kwargs: Any) -> None:
         """Declare parameters, simulate the run, create publishers and the timer.
@@ -89,12 +133,18 @@ class SimNode(Node):
         """
         super().__init__('sim_node', **kwargs)
         p = sim_parameters(self)
-        if p['on_end'] not in ('stop', 'hold'):
-            raise ParameterError(f"parameter 'on_end': {p['on_end']!r} is not one of 'stop', "
-                                 "'hold'")
+        for name, allowed in (('on_end', ('stop', 'hold')), ('mode', ('pair', 'team'))):
+            if p[name] not in allowed:
+                raise ParameterError(f"parameter '{name}': {p[name]!r} is not one of "
+                                     + ', '.join(repr(a) for a in allowed))
+        self.sim: SimResult | None = None
+        self.team: TeamSimResult | None = None
+        rng = np.random.default_rng(p['seed'])
         try:
-            self.sim = simulate(schedule_from(p), sim_config_from(p),
-                                np.random.default_rng(p['seed']))
+            if p['mode'] == 'team':
+                self.team = simulate_team(team_config_from(p), rng)
+            else:
+                self.sim = simulate(schedule_from(p), sim_config_from(p), rng)
         except ConfigError as err:
             raise ParameterError(f'parameter {err}') from err
         clock_speed = float(p['clock_speed'])
@@ -102,7 +152,6 @@ class SimNode(Node):
             raise ParameterError("parameter 'clock_speed': > 0 makes this node the clock; "
                                  'use_sim_time must then be false')
         self._p = p
-        self._stamps, self._kinds, self._rows = message_plan(self.sim)
         self._next = 0
         self._t0: int | None = None
         self.finished = False
@@ -114,19 +163,39 @@ class SimNode(Node):
             self._clock_ns = int(round(p['clock_start'] * 1e9))
             self._step_ns = int(round(1e9 / p['odom_rate']))
             self._wall0 = 0.0
-        self._pubs = {kind: with_qos_overrides(self, self.create_publisher, msg_type, topic, qos)
-                      for kind, msg_type, topic in (
-                          (_LOCAL, Odometry, 'local/odom'),
-                          (_TARGET, Odometry, 'target/odom'),
-                          (_RB, Vector3Stamped, 'range_bearing'),
-                          (_POS, PointStamped, 'relative_position'),
-                          (_TRUTH, PoseStamped, 'ground_truth/relative_pose'))}
+        # Each message k goes to self._pubs[self._targets[k]], built from row self._rows[k].
+        if self.team is not None:
+            plan = team_message_plan(self.team, p['team_prefix'])
+            self._stamps, self._targets, self._rows = plan.stamps_ns, plan.topic, plan.row
+            self._topics: tuple[TeamTopic, ...] = plan.topics
+            self._pubs = [with_qos_overrides(self, self.create_publisher, _TEAM_TYPES[t.kind],
+                                             t.name, qos) for t in plan.topics]
+            # the inputs of a team's estimators: every odometry and sighting topic
+            self._gate = [pub for pub, t in zip(self._pubs, plan.topics)
+                          if t.kind != TeamKind.TRUTH]
+            self._relative = {(t.robot, t.other): self.team.relative(t.robot, t.other)
+                              for t in plan.topics if t.kind == TeamKind.TRUTH}
+            self._odom_variance = odometry_variance(self.team.config)
+            self._child_frames = [base_frame(r) for r in robot_names(p['team_size'])]
+            prefix = normalized_prefix(p['team_prefix'])
+            what = f"a team of {p['team_size']}" + (f' under /{prefix}' if prefix else '')
+        else:
+            assert self.sim is not None
+            self._stamps, self._targets, self._rows = message_plan(self.sim)
+            self._pubs = [with_qos_overrides(self, self.create_publisher, msg_type, topic, qos)
+                          for msg_type, topic in (
+                              (Odometry, 'local/odom'), (Odometry, 'target/odom'),
+                              (Vector3Stamped, 'range_bearing'),
+                              (PointStamped, 'relative_position'),
+                              (PoseStamped, 'ground_truth/relative_pose'))]
+            self._gate = [self._pubs[_LOCAL]]
+            what = p['scenario']
         if self._clock_pub is None:
             self._timer = self.create_timer(1.0 / p['odom_rate'], self._on_tick)
         else:
             self._timer = self.create_timer(1.0 / (p['odom_rate'] * clock_speed),
                                             self._on_clock_step)
-        self.get_logger().info(f"simulating {p['scenario']} for {p['duration']:g} s "
+        self.get_logger().info(f"simulating {what} for {p['duration']:g} s "
                                f"(seed {p['seed']}), {self._stamps.size} messages"
                                + (f', publishing /clock at {clock_speed:g}x from '
                                   f"{p['clock_start']:g} s" if self._clock_pub else ''))
@@ -136,18 +205,33 @@ class SimNode(Node):
         """Whether the node exits when the run is over (on_end: stop)."""
         return bool(self._p['on_end'] == 'stop')
 
-    def _message(self, kind: int, row: int, t_ns: int) -> Any:
+    def _message(self, target: int, row: int, t_ns: int) -> Any:
+        if self.team is not None:
+            return self._team_message(self._topics[target], row, t_ns)
         p, sim = self._p, self.sim
-        if kind in (_LOCAL, _TARGET):
-            odom = sim.local_odom if kind == _LOCAL else sim.target_odom
-            child = p['local_frame'] if kind == _LOCAL else p['target_frame']
+        assert sim is not None
+        if target in (_LOCAL, _TARGET):
+            odom = sim.local_odom if target == _LOCAL else sim.target_odom
+            child = p['local_frame'] if target == _LOCAL else p['target_frame']
             return conversions.odometry(t_ns, odom.twist[row], odom.variance, p['odom_frame'],
                                         child)
-        if kind == _RB:
+        if target == _RB:
             return conversions.range_bearing_msg(t_ns, sim.range_bearing[row], p['local_frame'])
-        if kind == _POS:
+        if target == _POS:
             return conversions.relative_position_msg(t_ns, sim.position[row], p['local_frame'])
         return conversions.pose_stamped(t_ns, sim.truth[row], p['local_frame'])
+
+    def _team_message(self, topic: TeamTopic, row: int, t_ns: int) -> Any:
+        team = self.team
+        assert team is not None
+        if topic.kind == TeamKind.ODOM:
+            return conversions.odometry(t_ns, team.odometry[topic.robot, row],
+                                        self._odom_variance, topic.frame_id,
+                                        self._child_frames[topic.robot])
+        if topic.kind == TeamKind.SIGHTING:
+            return conversions.range_bearing_msg(t_ns, team.z[row], topic.frame_id)
+        return conversions.pose_stamped(t_ns, self._relative[(topic.robot, topic.other)][row],
+                                        topic.frame_id)
 
     def _on_tick(self) -> None:
         now = self.get_clock().now().nanoseconds
@@ -174,8 +258,8 @@ class SimNode(Node):
         self._clock_pub.publish(conversions.clock_msg(self._clock_ns))
 
     def _subscribed(self) -> bool:
-        return bool(self._pubs[_LOCAL].get_subscription_count()
-                    >= self._p['wait_for_subscribers'])
+        wanted = self._p['wait_for_subscribers']
+        return all(pub.get_subscription_count() >= wanted for pub in self._gate)
 
     def _publish_due(self, elapsed: int) -> None:
         """Publish every message stamped up to ``elapsed`` ns into the run."""
@@ -183,9 +267,9 @@ class SimNode(Node):
         n = self._stamps.size
         while self._next < n and self._stamps[self._next] <= elapsed:
             k = self._next
-            kind = int(self._kinds[k])
-            self._pubs[kind].publish(self._message(kind, int(self._rows[k]),
-                                                   self._t0 + int(self._stamps[k])))
+            target = int(self._targets[k])
+            self._pubs[target].publish(self._message(target, int(self._rows[k]),
+                                                     self._t0 + int(self._stamps[k])))
             self._next += 1
         if self._next >= n and not self.finished:
             self.finished = True

@@ -34,7 +34,7 @@ MAX_DOMAIN_ID = 232
 #: running at once are unlikely to collide.
 _DOMAINS = itertools.count(100 + (os.getpid() % 50) * 2)
 #: Ids never handed out here: the range kept for ad-hoc experiments, where the tests that start
-#: nodes without these fixtures also have fixed ids (test_config_files.py 181 and 182,
+#: nodes without these fixtures also have fixed ids (test_config_files.py 181, 182 and 184,
 #: test_colcon_build.py 183), which a test sharing them would hear.
 UNRESERVED_DOMAIN_IDS = range(171, 191)
 #: QoS of the client's subscriptions: reliable, deep enough to keep a whole run.

@@ -50,6 +50,20 @@ BAD_SIM = [
     (['seed:=1.0'], ["sim_node: parameter 'seed'", 'expected a integer']),
     (['clock_speed:=5.0', 'use_sim_time:=true'],
      ["sim_node: parameter 'clock_speed'", 'use_sim_time must then be false']),
+    # team mode (the first override names the case)
+    (['mode:=swarm'], ["sim_node: parameter 'mode'", "'pair', 'team'"]),
+    (['team_size:=1', 'mode:=team'], ["sim_node: parameter 'team_size'", 'Min: 2, Max: 64']),
+    (['team_size:=3.0', 'mode:=team'], ["sim_node: parameter 'team_size'",
+                                        'expected a integer']),
+    (['miss_probability:=1.0', 'mode:=team'], ["sim_node: parameter 'miss_probability'",
+                                               'in [0, 1)']),
+    (['sighting_rate:=7.0', 'mode:=team'],
+     ["sim_node: parameter 'sighting_rate' (7) must divide 'odom_rate' (100)"]),
+    (['field_of_view:=7.0', 'mode:=team'], ["sim_node: parameter 'field_of_view'",
+                                            'at most 2 pi']),
+    (['max_range:=0.0', 'mode:=team'], ["sim_node: parameter 'max_range'", 'positive']),
+    (["team_prefix:='a b'", 'mode:=team'], ["sim_node: parameter 'team_prefix'",
+                                            'not a topic namespace']),
 ]
 
 
