@@ -12,8 +12,9 @@ from typing import Any
 
 import numpy as np
 from relloc_ros.ros.params import SIM_PARAMETERS
-from relloc_ros.ros.sim_node import schedule_from, sim_config_from
+from relloc_ros.ros.sim_node import schedule_from, sim_config_from, team_config_from
 from relloc_ros.sim import SimResult, simulate
+from relloc_ros.sim.team import simulate_team, TeamSimResult
 
 
 def sim_parameters(**overrides: Any) -> dict[str, Any]:
@@ -40,6 +41,11 @@ def replica(params: dict[str, Any]) -> SimResult:
     """Simulate the run sim_node simulates with these parameters."""
     return simulate(schedule_from(params), sim_config_from(params),
                     np.random.default_rng(params['seed']))
+
+
+def team_replica(params: dict[str, Any]) -> TeamSimResult:
+    """Simulate the team sim_node simulates with these parameters (mode 'team')."""
+    return simulate_team(team_config_from(params), np.random.default_rng(params['seed']))
 
 
 def ros_ns(sim: SimResult, stamps_ns: Any, start_ns: int) -> np.ndarray:
