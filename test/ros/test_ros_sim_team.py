@@ -4,7 +4,8 @@ Three robots: every team topic is on the graph with its type; each robot's odome
 sample by sample at the configured rate (every stamp of the run, one period apart); every
 sighting the simulator made arrives on its pair's topic, its range within a few sigma of the
 true range at its stamp, from the ground truth the node publishes for the same pair, and none
-beyond max_range or outside the field of view.
+beyond max_range or outside the field of view. With team_prefix every topic is under it, and
+no other.
 """
 from __future__ import annotations
 
@@ -114,3 +115,39 @@ def test_team_topics_rates_and_sightings_against_the_truth(ros_client, ros_proce
         if t.kind == TeamKind.TRUTH:
             stamps = [_stamp(m) for m in received[k]]
             assert set(stamps) <= grid and len(set(stamps)) == len(stamps), t.name
+
+
+@pytest.mark.ros
+def test_a_prefix_puts_every_team_topic_under_it(ros_client, ros_process):
+    params = sim_replica.sim_parameters(mode='team', team_size=2, team_prefix='fleet/a',
+                                        duration=1.0, on_end='hold', wait_for_subscribers=1)
+    topics = team_topics(2, 'fleet/a')
+    # the run starts once every odometry and sighting topic has a subscriber: these
+    inputs = {t.name: ros_client.collect(TYPES[t.kind][0], t.name) for t in topics
+              if t.kind != TeamKind.TRUTH}
+    sim = ros_process('sim_node', *sim_replica.ros_args(params))
+    expected = {t.name: [TYPES[t.kind][1]] for t in topics}
+    assert sorted(expected) == [
+        '/fleet/a/ground_truth/robot1/robot2', '/fleet/a/ground_truth/robot2/robot1',
+        '/fleet/a/robot1/odom', '/fleet/a/robot1/sightings/robot2', '/fleet/a/robot2/odom',
+        '/fleet/a/robot2/sightings/robot1']
+    expected.update({'/rosout': ['rcl_interfaces/msg/Log'],
+                     '/parameter_events': ['rcl_interfaces/msg/ParameterEvent']})
+    seen: dict[str, list[str]] = {}
+
+    def published():
+        nonlocal seen
+        try:
+            seen = dict(ros_client.node.get_publisher_names_and_types_by_node('sim_node', '/'))
+        except NodeNameNonExistentError:  # until discovery catches up
+            return False
+        return seen == expected
+    try:
+        ros_client.spin_until(published, RUN_TIMEOUT_S, 'the prefixed topics of sim_node')
+    except AssertionError:
+        pass  # the assert below shows the difference
+    assert seen == expected, sim.report()
+    odom = inputs['/fleet/a/robot2/odom']
+    ros_client.spin_until(lambda: len(odom) >= 101, RUN_TIMEOUT_S, 'the run of robot2/odom')
+    assert {(m.header.frame_id, m.child_frame_id) for m in odom} == \
+        {('robot2/odom', 'robot2/base_link')}
