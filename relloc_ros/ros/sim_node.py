@@ -163,10 +163,10 @@ class SimNode(Node):
             self._clock_ns = int(round(p['clock_start'] * 1e9))
             self._step_ns = int(round(1e9 / p['odom_rate']))
             self._wall0 = 0.0
-        # Each message k goes to self._pubs[self._targets[k]], built from row self._rows[k].
+        # Each message k goes to self._pubs[self._slots[k]], built from row self._rows[k].
         if self.team is not None:
             plan = team_message_plan(self.team, p['team_prefix'])
-            self._stamps, self._targets, self._rows = plan.stamps_ns, plan.topic, plan.row
+            self._stamps, self._slots, self._rows = plan.stamps_ns, plan.topic, plan.row
             self._topics: tuple[TeamTopic, ...] = plan.topics
             self._pubs = [with_qos_overrides(self, self.create_publisher, _TEAM_TYPES[t.kind],
                                              t.name, qos) for t in plan.topics]
@@ -181,7 +181,7 @@ class SimNode(Node):
             what = f"a team of {p['team_size']}" + (f' under /{prefix}' if prefix else '')
         else:
             assert self.sim is not None
-            self._stamps, self._targets, self._rows = message_plan(self.sim)
+            self._stamps, self._slots, self._rows = message_plan(self.sim)
             self._pubs = [with_qos_overrides(self, self.create_publisher, msg_type, topic, qos)
                           for msg_type, topic in (
                               (Odometry, 'local/odom'), (Odometry, 'target/odom'),
@@ -205,19 +205,20 @@ class SimNode(Node):
         """Whether the node exits when the run is over (on_end: stop)."""
         return bool(self._p['on_end'] == 'stop')
 
-    def _message(self, target: int, row: int, t_ns: int) -> Any:
+    def _message(self, slot: int, row: int, t_ns: int) -> Any:
+        """Build message ``row`` of the publisher in ``slot`` (pair mode: the kind)."""
         if self.team is not None:
-            return self._team_message(self._topics[target], row, t_ns)
+            return self._team_message(self._topics[slot], row, t_ns)
         p, sim = self._p, self.sim
         assert sim is not None
-        if target in (_LOCAL, _TARGET):
-            odom = sim.local_odom if target == _LOCAL else sim.target_odom
-            child = p['local_frame'] if target == _LOCAL else p['target_frame']
+        if slot in (_LOCAL, _TARGET):
+            odom = sim.local_odom if slot == _LOCAL else sim.target_odom
+            child = p['local_frame'] if slot == _LOCAL else p['target_frame']
             return conversions.odometry(t_ns, odom.twist[row], odom.variance, p['odom_frame'],
                                         child)
-        if target == _RB:
+        if slot == _RB:
             return conversions.range_bearing_msg(t_ns, sim.range_bearing[row], p['local_frame'])
-        if target == _POS:
+        if slot == _POS:
             return conversions.relative_position_msg(t_ns, sim.position[row], p['local_frame'])
         return conversions.pose_stamped(t_ns, sim.truth[row], p['local_frame'])
 
@@ -267,9 +268,9 @@ class SimNode(Node):
         n = self._stamps.size
         while self._next < n and self._stamps[self._next] <= elapsed:
             k = self._next
-            target = int(self._targets[k])
-            self._pubs[target].publish(self._message(target, int(self._rows[k]),
-                                                     self._t0 + int(self._stamps[k])))
+            slot = int(self._slots[k])
+            self._pubs[slot].publish(self._message(slot, int(self._rows[k]),
+                                                   self._t0 + int(self._stamps[k])))
             self._next += 1
         if self._next >= n and not self.finished:
             self.finished = True
