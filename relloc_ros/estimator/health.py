@@ -451,6 +451,6 @@ class TeamHealth:
             values.append(('covariance trace', 'n/a'))
         values.append(('odometry rate (Hz)', f'{self.odometry_rate(mate.name, now_ns):.2f}'))
         for word in ('accepted', 'gated', 'started', 'restarted', 'heading set',
-                     'observer not tracked', 'stale', 'invalid'):
+                     'heading forgotten', 'observer not tracked', 'stale', 'invalid'):
             values.append((f'sightings {word}', str(mate.outcomes.get(word, 0))))
         return HealthReport(level, '; '.join(errors + warnings) or 'OK', tuple(values))

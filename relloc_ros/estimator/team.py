@@ -236,7 +236,8 @@ class TeamEstimator(TimeLine):
         if not self._replaying:
             # a start or restart concerns the robot seen, a heading the observer, the rest both
             names = {target} if code in STARTS else {observer} \
-                if code == team_engine.HEADING_SET else {observer, target}
+                if code in (team_engine.HEADING_SET, team_engine.HEADING_FORGOTTEN) \
+                else {observer, target}
             for name in names - {self.local}:
                 self.per_target[name][OUTCOME_NAMES[code]] += 1
         return TeamOutcome(stamp, observer, target, int(code), float(nis))
@@ -248,4 +249,5 @@ OUTCOME_NAMES = {team_engine.ACCEPTED: 'accepted', team_engine.INITIALIZED: 'sta
                  team_engine.GATED: 'gated', team_engine.STALE: 'stale',
                  team_engine.BEFORE_START: 'observer not tracked',
                  team_engine.OBSERVER_UNKNOWN: 'observer not tracked',
-                 team_engine.INVALID: 'invalid', team_engine.HEADING_SET: 'heading set'}
+                 team_engine.INVALID: 'invalid', team_engine.HEADING_SET: 'heading set',
+                 team_engine.HEADING_FORGOTTEN: 'heading forgotten'}

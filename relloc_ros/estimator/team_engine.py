@@ -19,7 +19,7 @@ The state rows (:class:`TeamLayout` gives the offsets for n teammates)
         odometry period, s)
     is_: time (ns, NONE before the first start) | start (ns) | last odometry stamp (n + 1) |
         period seen (n + 1) | started (n) | gated run (n) | last fix (n, the last sighting
-        that fixed the block, ns)
+        that fixed the block, ns) | gated run of the sightings by each teammate (n)
 
 The rules, beside estimator.engine's
     Prediction: every started block moves as the single pair does with [u_L, u_j] held; its
@@ -51,6 +51,13 @@ The rules, beside estimator.engine's
         An accepted update fixes the blocks it involves; a block whose last fix is more than
         ``target_lost_timeout`` old is lost (0: never). A sighting of or by a robot outside the
         team never reaches this module (the node counts it).
+    Gated runs: ``reinit_after_gated`` of a teammate's sightings of other teammates gated in a
+        row forget its heading (variance init_heading_variance, uncorrelated:
+        HEADING_FORGOTTEN), so its next sighting of a tracked robot sets it again: the others'
+        sightings of it check its
+        position, so a teammate whose sightings keep disagreeing has a wrong heading (a start
+        that found the wrong one from the motion). Its reciprocal sightings are gated as the
+        pair filter gates them, without this rule.
     The update is the Kalman update over the whole state, ``P+ = P - K H P - (K H P)^T +
     K S K^T`` (the Joseph form, expanded: equal to it for any K, and O(n^2) since H has two
     blocks at most), each block corrected as its filter corrects one target.
@@ -90,6 +97,8 @@ LOCAL = -1
 RESTARTED = 9
 #: A teammate's heading, not known yet, set from its sighting of a tracked robot.
 HEADING_SET = 11
+#: reinit_after_gated of a teammate's sightings gated in a row: its heading is forgotten.
+HEADING_FORGOTTEN = 12
 #: A sighting by a teammate not tracked (not started, or lost): it says nothing usable.
 OBSERVER_UNKNOWN = 10
 #: The estimator's counter each outcome adds to.
@@ -98,6 +107,7 @@ OUTCOME_COUNTERS[RESTARTED] = ('restarted_lost',)
 OUTCOME_COUNTERS[OBSERVER_UNKNOWN] = ('observer_not_tracked',)
 OUTCOME_COUNTERS[BEFORE_START] = ('observer_not_tracked',)
 OUTCOME_COUNTERS[HEADING_SET] = ('heading_set',)
+OUTCOME_COUNTERS[HEADING_FORGOTTEN] = ('gated_sighting', 'heading_forgotten')
 ODOMETRY_INPUT = engine.ODOMETRY_INPUT
 #: A teammate's heading is not known while its variance (rad^2) is above this: its sighting of
 #: a tracked robot then sets the heading (:func:`set_heading_from`) instead of updating.
@@ -158,6 +168,11 @@ def _fix_at(n: int) -> int:
     return _gated_at(n) + n
 
 
+@jit
+def _gated_by_at(n: int) -> int:
+    return _fix_at(n) + n
+
+
 @dataclasses.dataclass(frozen=True)
 class TeamLayout:
     """Offsets into a filter's state rows for n teammates (module docstring)."""
@@ -172,7 +187,7 @@ class TeamLayout:
     @property
     def ints(self) -> int:
         """Return the length of is_."""
-        return int(_fix_at(self.n)) + self.n
+        return int(_gated_by_at(self.n)) + self.n
 
 
 # --- settings ---------------------------------------------------------------------------------
@@ -883,9 +898,25 @@ def sighting(fp: FloatArray, ip: IntArray, n: int, lost_ns: int, fs: FloatArray,
             is_[fx + observer] = stamp
         if own:
             is_[_gated_at(n) + j] = 0
+        elif target != LOCAL:
+            is_[_gated_by_at(n) + observer] = 0
         return ACCEPTED, nis
     if outcome != kernels.GATED:
         return INVALID, math.nan
+    if not own and target != LOCAL:
+        # A teammate whose sightings keep disagreeing: its heading is wrong (its position is
+        # checked by the others' sightings of it). Forget the heading: its next sighting of a
+        # tracked robot sets it again.
+        g = _gated_by_at(n) + observer
+        is_[g] += 1
+        if ip[I_REINIT] > 0 and is_[g] >= ip[I_REINIT]:
+            r = 4 * observer + 3
+            for b in range(4 * n):
+                p[r, b] = 0.0
+                p[b, r] = 0.0
+            p[r, r] = fp[F_HEADING_VARIANCE]
+            is_[g] = 0
+            return HEADING_FORGOTTEN, nis
     if own:
         g = _gated_at(n) + j
         is_[g] += 1

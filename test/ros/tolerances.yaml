@@ -121,3 +121,20 @@ restart:
   # A killed participant stays in the graph until its lease runs out (Fast DDS: 20 s); the
   # following run waits up to this long from the kill for it to go.
   ghost_timeout: 30.0
+
+# Team mode (test_ros_team.py): sim_node with four robots, one estimator_node per robot in
+# its own namespace (config/team.yaml), every teammate of every robot against the truth.
+team:
+  # sim_node parameters of the run (seed 0, default noise).
+  duration: 30.0
+  odom_rate: 50.0
+  sighting_rate: 10.0
+  # every robot's true twist strays from its odometry with this density (sim_node publishes the
+  # matching variances with the odometry)
+  process_noise: [0.001, 0.00001, 0.00001, 0.002]
+  # Errors over the second half of the run; each (robot, teammate) needs this many estimates
+  # matched to the truth there (50 Hz: about 750 expected).
+  min_estimates: 300
+  # Tolerances of each (robot, teammate): position RMSE (m) and heading RMSE (rad).
+  position_rmse: 0.5
+  heading_rmse: 0.35
