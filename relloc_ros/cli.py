@@ -26,7 +26,7 @@ from pathlib import Path
 import sys
 from typing import Any
 
-from relloc_ros.core.config import EstimatorConfig
+from relloc_ros.core.config import EstimatorConfig, FilterKind
 from relloc_ros.core.errors import ConfigError, RellocError
 from relloc_ros.sim import SCENARIO_NAMES, SimConfig, VelocitySchedule
 
@@ -196,7 +196,7 @@ def cmd_record_sim(args: argparse.Namespace) -> int:
 
 
 #: record-sim options of team bags only (their defaults are None).
-_TEAM_ONLY = ('truth_rate', 'field_of_view', 'max_range', 'miss_probability')
+_TEAM_ONLY = ('truth_rate', 'field_of_view', 'max_range', 'miss_probability', 'process_noise')
 #: record-sim options of pair bags only.
 _PAIR_ONLY = ('scenario', 'local_odom_noise', 'target_odom_noise')
 
@@ -222,6 +222,8 @@ def _record_team_sim(args: argparse.Namespace) -> int:
     for name in ('max_range', 'miss_probability'):
         if getattr(args, name) is not None:
             options[name] = getattr(args, name)
+    if args.process_noise is not None:
+        options['process_noise'] = tuple(args.process_noise)
     cfg = TeamSimConfig(**options)
     truth_rate = args.truth_rate or min(odom_rate, 50.0)
     every = odom_rate / truth_rate
@@ -314,6 +316,10 @@ def cmd_eval(args: argparse.Namespace) -> int:
     failed = 0
     for k, bag in enumerate(args.bags):
         export_dir = _export_dir(args.export, bag, several) if args.export else None
+        from relloc_ros.dataio.teambag import is_team_bag
+        if is_team_bag(bag) and not args.estimate_topic:
+            failed += _eval_team(bag, configs, window, args, k, several)
+            continue
         try:
             result = evaluate(bag, configs, args.estimate_topic, keep_traces=bool(args.plot),
                               window=window, export_dir=export_dir)
@@ -378,6 +384,41 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 2 if failed else 0
 
 
+def _eval_team(bag: str, configs: dict[str, EstimatorConfig], window: Any,
+               args: argparse.Namespace, k: int, several: bool) -> int:
+    """Evaluate one team bag (eval.team_eval): every (observer, teammate); 1 on an error."""
+    from relloc_ros.eval.team_eval import evaluate_team, format_team, TEAM_DEFAULTS
+    configs = {label: cfg for label, cfg in configs.items()
+               if cfg.filter is not FilterKind.IEKF_SCHEDULED}
+    if not args.params_file:
+        # the team's gate and restarts (config/team.yaml), as the team launch runs them
+        configs = {label: cfg.replace(**TEAM_DEFAULTS) for label, cfg in configs.items()}
+    if not configs:
+        print(f'relloc eval: error: {bag}: a team bag runs iekf or ekf', file=sys.stderr)
+        return 1
+    if args.plot or args.export:
+        print(f'relloc eval: {bag}: a team bag: --plot and --export are for pair bags; scoring '
+              'only', file=sys.stderr)
+    try:
+        result = evaluate_team(bag, configs, window)
+    except RellocError as err:
+        print(f'relloc eval: error: {bag}: {err}', file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps({'bag': bag, **result}) if several else json.dumps(result, indent=2),
+              flush=True)
+        return 0
+    rate = result['messages'] / result['seconds'] if result['seconds'] > 0 else math.inf
+    print(('\n' if k else '') + f'relloc eval {bag}: team of {len(result["robots"])} '
+          f'({", ".join(result["robots"])}), each robot observing every teammate; '
+          f'{result["messages"]} messages in {result["seconds"]:.2f} s ({rate:,.0f} '
+          f'messages/s); ' + _window_text(result['window_s']))
+    if not result['has_ground_truth']:
+        print('no /ground_truth/L/T in the bag: nothing to score against')
+    print(format_team(result), flush=True)
+    return 0
+
+
 def cmd_warm_up(args: argparse.Namespace) -> int:
     """Run ``relloc warm-up``: compile every numba function into its cache, once."""
     import tempfile
@@ -388,8 +429,10 @@ def cmd_warm_up(args: argparse.Namespace) -> int:
     from relloc_ros.eval.bag_eval import evaluate
     from relloc_ros.sim import simulate
     import numpy as np
+    from relloc_ros.estimator import team_engine
     t0 = time.perf_counter()
     engine.warm_up()
+    team_engine.warm_up()
     # the bag readers' compiled loops (dataio.mcap, dataio.cdr), with the argument types of a
     # real bag: a 2 s simulated bag evaluated once
     with tempfile.TemporaryDirectory(prefix='relloc-warm-up-') as tmp:
@@ -792,6 +835,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help='--team: farthest sighting (default 6 m)')
     rs.add_argument('--miss-probability', type=_probability, metavar='P',
                     help='--team: chance a visible robot is not sighted (default 0.2)')
+    rs.add_argument('--process-noise', type=float, nargs=4, metavar='Q',
+                    help="--team: noise density of every robot's true twist about its "
+                    'odometry (vx, vy, vz, wz; default 5e-3 1e-5 1e-5 2e-2)')
     rs.set_defaults(func=cmd_record_sim)
 
     ev = sub.add_parser(

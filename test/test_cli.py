@@ -323,7 +323,9 @@ def test_record_sim_team_writes_every_robot_sighting_and_truth(tmp_path, capsys)
         np.testing.assert_array_equal(rec.odometry[name].stamps_ns,
                                       1000 * 10**9 + 50_000_000 * np.arange(81))
         np.testing.assert_array_equal(rec.odometry[name].twist, sim.odometry[k])
-        assert not rec.odometry[name].variance.any()
+        # the variances of the true twist about it, per sample: density times the rate
+        np.testing.assert_allclose(rec.odometry[name].variance,
+                                   np.tile(np.array(sim.config.process_noise) * 20.0, (81, 1)))
     assert len(rec.sightings) == len(rec.truth) == 6
     for (a, b), seen in rec.sightings.items():
         # everyone sees everyone at every sighting stamp (5 Hz from 0.2 s to 4 s)

@@ -7,11 +7,11 @@ rosbag2_bagfile_information:
   files:
   - duration:
       nanoseconds: 40000000000
-    message_count: 8333
+    message_count: 9173
     path: team.mcap
     starting_time:
       nanoseconds_since_epoch: 1000000000000
-  message_count: 8333
+  message_count: 9173
   relative_file_paths:
   - team.mcap
   ros_distro: rosbags
@@ -51,7 +51,7 @@ rosbag2_bagfile_information:
       type: nav_msgs/msg/Odometry
       type_description_hash: 
         RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0
-  - message_count: 15
+  - message_count: 13
     topic_metadata:
       name: /robot1/sightings/robot2
       offered_qos_profiles: []
@@ -59,7 +59,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/Vector3Stamped
       type_description_hash: 
         RIHS01_d4829622288cbb443886e7ea94ea5671a3b1be6bab4ad04224432a65f7d7887a
-  - message_count: 28
+  - message_count: 23
     topic_metadata:
       name: /robot1/sightings/robot3
       offered_qos_profiles: []
@@ -67,7 +67,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/Vector3Stamped
       type_description_hash: 
         RIHS01_d4829622288cbb443886e7ea94ea5671a3b1be6bab4ad04224432a65f7d7887a
-  - message_count: 81
+  - message_count: 105
     topic_metadata:
       name: /robot1/sightings/robot4
       offered_qos_profiles: []
@@ -75,7 +75,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/Vector3Stamped
       type_description_hash: 
         RIHS01_d4829622288cbb443886e7ea94ea5671a3b1be6bab4ad04224432a65f7d7887a
-  - message_count: 18
+  - message_count: 122
     topic_metadata:
       name: /robot2/sightings/robot1
       offered_qos_profiles: []
@@ -83,7 +83,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/Vector3Stamped
       type_description_hash: 
         RIHS01_d4829622288cbb443886e7ea94ea5671a3b1be6bab4ad04224432a65f7d7887a
-  - message_count: 24
+  - message_count: 210
     topic_metadata:
       name: /robot2/sightings/robot3
       offered_qos_profiles: []
@@ -91,7 +91,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/Vector3Stamped
       type_description_hash: 
         RIHS01_d4829622288cbb443886e7ea94ea5671a3b1be6bab4ad04224432a65f7d7887a
-  - message_count: 27
+  - message_count: 117
     topic_metadata:
       name: /robot2/sightings/robot4
       offered_qos_profiles: []
@@ -99,7 +99,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/Vector3Stamped
       type_description_hash: 
         RIHS01_d4829622288cbb443886e7ea94ea5671a3b1be6bab4ad04224432a65f7d7887a
-  - message_count: 45
+  - message_count: 132
     topic_metadata:
       name: /robot3/sightings/robot1
       offered_qos_profiles: []
@@ -107,7 +107,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/Vector3Stamped
       type_description_hash: 
         RIHS01_d4829622288cbb443886e7ea94ea5671a3b1be6bab4ad04224432a65f7d7887a
-  - message_count: 18
+  - message_count: 78
     topic_metadata:
       name: /robot3/sightings/robot2
       offered_qos_profiles: []
@@ -115,7 +115,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/Vector3Stamped
       type_description_hash: 
         RIHS01_d4829622288cbb443886e7ea94ea5671a3b1be6bab4ad04224432a65f7d7887a
-  - message_count: 14
+  - message_count: 118
     topic_metadata:
       name: /robot3/sightings/robot4
       offered_qos_profiles: []
@@ -123,7 +123,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/Vector3Stamped
       type_description_hash: 
         RIHS01_d4829622288cbb443886e7ea94ea5671a3b1be6bab4ad04224432a65f7d7887a
-  - message_count: 6
+  - message_count: 49
     topic_metadata:
       name: /robot4/sightings/robot1
       offered_qos_profiles: []
@@ -131,7 +131,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/Vector3Stamped
       type_description_hash: 
         RIHS01_d4829622288cbb443886e7ea94ea5671a3b1be6bab4ad04224432a65f7d7887a
-  - message_count: 34
+  - message_count: 79
     topic_metadata:
       name: /robot4/sightings/robot2
       offered_qos_profiles: []
@@ -139,7 +139,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/Vector3Stamped
       type_description_hash: 
         RIHS01_d4829622288cbb443886e7ea94ea5671a3b1be6bab4ad04224432a65f7d7887a
-  - message_count: 7
+  - message_count: 111
     topic_metadata:
       name: /robot4/sightings/robot3
       offered_qos_profiles: []

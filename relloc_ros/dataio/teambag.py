@@ -570,8 +570,9 @@ def sim_recording(sim: TeamSimResult, truth_every: int = 1) -> TeamRecording:
     """Turn a simulated team (sim.team.simulate_team) into a recording.
 
     Robot k of the simulation is ``robot{k + 1}``. Odometry: every robot's reported twist at
-    every grid stamp, variances zeros (the simulator reports the commanded twist; its noise is
-    on the true twist). Sightings: every one, per (observer, target), every ordered pair listed
+    every grid stamp, with the variances of how far the true twist strays from it per sample
+    (``process_noise * odom_rate_hz``, as sim_node publishes them: an estimator turning a
+    variance into a density by its period gets the simulator's density back). Sightings: every one, per (observer, target), every ordered pair listed
     (empty where never seen). Truth: every ordered pair at every ``truth_every``-th grid stamp
     from the first.
 
@@ -589,8 +590,10 @@ def sim_recording(sim: TeamSimResult, truth_every: int = 1) -> TeamRecording:
         raise ConfigError(f'truth_every: an integer >= 1, got {truth_every!r}')
     n = sim.odometry.shape[0]
     names = sim_names(n)
-    zeros = np.zeros((sim.stamps_ns.size, 4))
-    odometry = {names[r]: OdomSeries(sim.stamps_ns, sim.odometry[r], zeros) for r in range(n)}
+    per_sample = np.asarray(sim.config.process_noise, dtype=np.float64) * sim.config.odom_rate_hz
+    variance = np.repeat(per_sample[None, :], sim.stamps_ns.size, axis=0)
+    odometry = {names[r]: OdomSeries(sim.stamps_ns, sim.odometry[r], variance)
+                for r in range(n)}
     sightings = {}
     truth = {}
     rows = np.arange(0, sim.stamps_ns.size, truth_every)

@@ -118,7 +118,7 @@ def test_regenerated_bag_equals_the_shipped_one(name, tmp_path, capsys):
 
 
 #: Per shipped bag, as bags/README.md says: (messages, seconds from the first to the last).
-DESCRIBED = {'permanent': (6003, 30), 'non_permanent': (6003, 30), 'team': (8333, 40)}
+DESCRIBED = {'permanent': (6003, 30), 'non_permanent': (6003, 30), 'team': (9173, 40)}
 
 
 @pytest.mark.parametrize('name', sorted(COMMANDS))
@@ -146,7 +146,7 @@ def test_the_team_bag_is_a_team_of_four():
     assert rec.names == names
     pairs = [(a, b) for a in names for b in names if a != b]
     assert list(rec.sightings) == list(rec.truth) == pairs
-    assert sum(len(s) for s in rec.sightings.values()) == 317
-    assert min(len(s) for s in rec.sightings.values()) >= 6
+    assert sum(len(s) for s in rec.sightings.values()) == 1157
+    assert min(len(s) for s in rec.sightings.values()) >= 13
     assert {len(s) for s in rec.odometry.values()} == {801}  # 20 Hz for 40 s
     assert {len(s) for s in rec.truth.values()} == {401}  # 10 Hz
