@@ -154,7 +154,17 @@ def cmd_mc(args: argparse.Namespace) -> int:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """Run ``relloc demo``."""
-    from relloc_ros.ros.demo import format_result, run_demo
+    from relloc_ros.ros.demo import format_result, format_team_result, run_demo, run_team_demo
+    if args.team is not None:
+        if args.team < 2 or args.team > 8:
+            raise ConfigError(f'--team: 2 to 8 robots, got {args.team}')
+        print(f'relloc demo: sim_node (team of {args.team}) + one estimator_node per robot '
+              f'({args.filter}) for {args.duration:g} s on ROS_DOMAIN_ID {args.domain_id}, '
+              'localhost only ...', file=sys.stderr)
+        team = run_team_demo(args.filter, args.team, args.duration, args.domain_id,
+                             Path(args.log_dir))
+        print(json.dumps(team, indent=2) if args.json else format_team_result(team))
+        return 0
     print(f'relloc demo: sim_node + estimator_node ({args.filter}, {args.model}) for '
           f'{args.duration:g} s on ROS_DOMAIN_ID {args.domain_id}, localhost only ...',
           file=sys.stderr)
@@ -786,6 +796,8 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument('--domain-id', type=int, default=int(os.environ.get('ROS_DOMAIN_ID', 42)))
     demo.add_argument('--log-dir', default='log/demo', help='where the nodes write their logs')
     demo.add_argument('--json', action='store_true', help='print one JSON object')
+    demo.add_argument('--team', type=int, metavar='N',
+                      help='a team of N robots (sim_node team mode, one estimator per robot)')
     demo.set_defaults(func=cmd_demo)
 
     mc = sub.add_parser('mc', help='Monte Carlo study on simulated scenarios')

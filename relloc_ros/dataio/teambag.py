@@ -39,6 +39,8 @@ from typing import Any, TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 from relloc_ros.core.errors import BagError, ConfigError
+from relloc_ros.core.team import (NAME, normalized_prefix, odom_topic, robot_names,
+                                  sighting_topic, truth_topic)
 from relloc_ros.dataio import cdr, conversions, mcap
 from relloc_ros.dataio.bags import BagReader, BagWriter
 
@@ -52,7 +54,6 @@ ODOMETRY_TYPE = 'nav_msgs/msg/Odometry'
 SIGHTING_TYPE = 'geometry_msgs/msg/Vector3Stamped'
 TRUTH_TYPE = 'geometry_msgs/msg/PoseStamped'
 #: A robot name: one ROS name token. 'ground_truth' is the truth's namespace, not a robot.
-NAME = r'[A-Za-z_][A-Za-z0-9_]*'
 _NAME = re.compile(NAME)
 RESERVED_NAMES = ('ground_truth',)
 #: The largest stamp a message header holds (int32 seconds).
@@ -288,28 +289,14 @@ def normalize_prefix(prefix: str) -> str:
     """Return a topic prefix as '' or '/a/b' (from 'a/b', '/a/b/', ...).
 
     Raises:
-        ConfigError: a part that is not a ROS name token.
+        ConfigError: a part that is not a ROS name token (core.team.normalized_prefix).
     """
-    parts = [p for p in str(prefix).split('/') if p]
-    for part in parts:
-        if not _NAME.fullmatch(part):
-            raise ConfigError(f'team_prefix {prefix!r}: {part!r} is not a ROS name token')
-    return ''.join(f'/{p}' for p in parts)
+    inner = normalized_prefix(prefix)
+    return f'/{inner}' if inner else ''
 
 
-def odometry_topic(robot: str, prefix: str = '') -> str:
-    """Return robot's odometry topic, /P/R/odom."""
-    return f'{normalize_prefix(prefix)}/{robot}/odom'
-
-
-def sighting_topic(observer: str, target: str, prefix: str = '') -> str:
-    """Return the topic of observer's sightings of target, /P/O/sightings/T."""
-    return f'{normalize_prefix(prefix)}/{observer}/sightings/{target}'
-
-
-def truth_topic(local: str, target: str, prefix: str = '') -> str:
-    """Return the topic of target's true pose in local's frame, /P/ground_truth/L/T."""
-    return f'{normalize_prefix(prefix)}/ground_truth/{local}/{target}'
+#: The team topics' names (core.team).
+odometry_topic = odom_topic
 
 
 @dataclasses.dataclass(frozen=True)
@@ -561,9 +548,8 @@ def is_team_bag(path: str | os.PathLike[str], prefix: str = '') -> bool:
 
 # --- a simulated team ---
 
-def sim_names(robots: int) -> tuple[str, ...]:
-    """Return the names of a simulated team of N robots: robot1 .. robotN."""
-    return tuple(f'robot{k + 1}' for k in range(robots))
+#: The names of a simulated team: robot1 .. robotN (core.team.robot_names).
+sim_names = robot_names
 
 
 def sim_recording(sim: TeamSimResult, truth_every: int = 1) -> TeamRecording:
@@ -572,9 +558,9 @@ def sim_recording(sim: TeamSimResult, truth_every: int = 1) -> TeamRecording:
     Robot k of the simulation is ``robot{k + 1}``. Odometry: every robot's reported twist at
     every grid stamp, with the variances of how far the true twist strays from it per sample
     (``process_noise * odom_rate_hz``, as sim_node publishes them: an estimator turning a
-    variance into a density by its period gets the simulator's density back). Sightings: every one, per (observer, target), every ordered pair listed
-    (empty where never seen). Truth: every ordered pair at every ``truth_every``-th grid stamp
-    from the first.
+    variance into a density by its period gets the simulator's density back). Sightings:
+    every one, per (observer, target), every ordered pair listed (empty where never seen).
+    Truth: every ordered pair at every ``truth_every``-th grid stamp from the first.
 
     Args:
         sim: the simulated team.

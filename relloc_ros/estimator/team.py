@@ -23,6 +23,7 @@ import numpy as np
 import numpy.typing as npt
 from relloc_ros.core.config import EstimatorConfig, MeasurementModel
 from relloc_ros.core.errors import ConfigError
+from relloc_ros.core.team import is_name
 from relloc_ros.estimator import engine, team_engine
 from relloc_ros.estimator.timeline import _ODOM, _SIGHTING, Estimate, TimeLine
 from relloc_ros.filters import kernels
@@ -45,8 +46,7 @@ def check_team(names: Sequence[str], local: str) -> tuple[str, ...]:
     if len(team) < 2:
         raise ConfigError(f'team: at least two robots, got {list(team)}')
     for name in team:
-        if not name or not (name[0].isalpha() or name[0] == '_') or \
-                not all(c.isalnum() or c == '_' for c in name):
+        if not is_name(name):
             raise ConfigError(f"team: '{name}' is not a valid robot name (letters, digits, "
                               'underscores; not starting with a digit)')
     repeated = sorted({n for n in team if team.count(n) > 1})

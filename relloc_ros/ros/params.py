@@ -30,6 +30,7 @@ from rclpy.qos import QoSPolicyKind, QoSProfile
 from rclpy.qos_overriding_options import InvalidQosOverridesError, QoSOverridingOptions
 from relloc_ros.core.config import EstimatorConfig, FIELD_DOCS, FieldDoc
 from relloc_ros.core.errors import ConfigError, RellocError
+from relloc_ros.core.team import normalized_prefix
 
 _TYPE_NAMES = {
     ParameterType.PARAMETER_STRING: 'string',
@@ -236,17 +237,11 @@ def team_parameters(node: Node) -> tuple[str, tuple[str, ...], str]:
         raise ParameterError(f"parameter 'team': expected a string array of robot names; "
                              f'{doc.constraints}') from err
     team = tuple(str(v) for v in (param.value or ()))
-    for token in prefix.split('/') if prefix else ():
-        if not token or not (token[0].isalpha() or token[0] == '_') or \
-                not all(c.isalnum() or c == '_' for c in token):
-            raise ParameterError(f"parameter 'team_prefix': '{prefix}' is not a namespace "
-                                 f"({TEAM_DOCS['team_prefix'].constraints})")
+    try:
+        prefix = normalized_prefix(prefix)
+    except ConfigError as err:
+        raise ParameterError(f'parameter {err}') from err
     return str(name), team, prefix
-
-
-def team_topic(prefix: str, *parts: str) -> str:
-    """Return the absolute name of a team topic: /<prefix>/<parts...> (no prefix: /<parts>)."""
-    return '/' + '/'.join(([prefix] if prefix else []) + list(parts))
 
 
 #: The simulator node's parameters: name -> (default, meaning).

@@ -43,11 +43,12 @@ from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 from relloc_ros.core.config import EstimatorConfig
 from relloc_ros.core.errors import ConfigError
+from relloc_ros.core.team import odom_topic, sighting_topic, topic as team_topic
 from relloc_ros.dataio import conversions
 from relloc_ros.estimator import health, team_engine
 from relloc_ros.estimator.team import STARTS, TeamEstimator
 from relloc_ros.ros.inputs import take_queued
-from relloc_ros.ros.params import ParameterError, team_topic, with_qos_overrides
+from relloc_ros.ros.params import ParameterError, with_qos_overrides
 from std_srvs.srv import Trigger
 
 #: Seconds between repeats of the same warning.
@@ -110,12 +111,11 @@ class TeamLive:
         node = self._node
         est = self.estimator
         for robot in est.names:
-            self._input(Odometry, team_topic(self._prefix, robot, 'odom'),
+            self._input(Odometry, odom_topic(robot, self._prefix),
                         self._odometry_handler(robot))
             for other in est.names:
                 if other != robot:
-                    self._input(Vector3Stamped,
-                                team_topic(self._prefix, robot, 'sightings', other),
+                    self._input(Vector3Stamped, sighting_topic(robot, other, self._prefix),
                                 self._sighting_handler(robot, other))
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         for target in est.targets:
@@ -188,7 +188,7 @@ class TeamLive:
         self._inputs.append((sub, handle, limit))
 
     def _odometry_handler(self, robot: str) -> Callable[[bytes], None]:
-        topic = team_topic(self._prefix, robot, 'odom')
+        topic = odom_topic(robot, self._prefix)
 
         def handle(data: bytes) -> None:
             try:
@@ -204,7 +204,7 @@ class TeamLive:
         return handle
 
     def _sighting_handler(self, observer: str, target: str) -> Callable[[bytes], None]:
-        topic = team_topic(self._prefix, observer, 'sightings', target)
+        topic = sighting_topic(observer, target, self._prefix)
 
         def handle(data: bytes) -> None:
             try:

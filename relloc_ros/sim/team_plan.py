@@ -28,20 +28,20 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import re
 from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 
-from relloc_ros.core.errors import ConfigError
+# (the names are core.team's; sim_node and the tests read them here too)
+from relloc_ros.core.team import (base_frame, normalized_prefix, odom_frame,  # noqa: F401
+                                  odom_topic, robot_names, sighting_topic, truth_topic)
 from relloc_ros.sim.team import TeamSimConfig, TeamSimResult
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
 #: One token of a topic prefix: letters, digits, underscores, not starting with a digit.
-_TOKEN = re.compile(r'^[A-Za-z_][A-Za-z0-9_]*$')
 
 
 class TeamKind(enum.IntEnum):
@@ -68,89 +68,6 @@ class TeamTopic(NamedTuple):
     robot: int
     other: int
     frame_id: str
-
-
-def robot_names(count: int) -> tuple[str, ...]:
-    """Return the names of a simulated team: ``robot1`` .. ``robot<count>``.
-
-    Args:
-        count: team size, >= 1.
-    """
-    return tuple(f'robot{k + 1}' for k in range(count))
-
-
-def normalized_prefix(prefix: str) -> str:
-    """Return a topic prefix without its leading and trailing slashes ('' for none).
-
-    Args:
-        prefix: '' or tokens separated by '/', e.g. 'sim', '/sim', 'fleet/a'.
-
-    Raises:
-        ConfigError: a token is empty or not letters, digits and underscores (not starting
-            with a digit).
-    """
-    inner = prefix.strip('/')
-    if inner and not all(_TOKEN.match(token) for token in inner.split('/')):
-        raise ConfigError(f'team_prefix: {prefix!r} is not a topic namespace (names of '
-                          'letters, digits and underscores, not starting with a digit, '
-                          "separated by '/')")
-    return inner
-
-
-def _topic(prefix: str, *parts: str) -> str:
-    inner = normalized_prefix(prefix)
-    return '/' + '/'.join(((inner,) if inner else ()) + parts)
-
-
-def odom_topic(robot: str, prefix: str = '') -> str:
-    """Return robot R's odometry topic, ``/P/R/odom`` (``/R/odom`` without a prefix).
-
-    Args:
-        robot: R's name.
-        prefix: the topic prefix P.
-
-    Raises:
-        ConfigError: a bad prefix (:func:`normalized_prefix`).
-    """
-    return _topic(prefix, robot, 'odom')
-
-
-def sighting_topic(observer: str, target: str, prefix: str = '') -> str:
-    """Return the topic of R's sightings of S, ``/P/R/sightings/S``.
-
-    Args:
-        observer: R's name.
-        target: S's name.
-        prefix: the topic prefix P.
-
-    Raises:
-        ConfigError: a bad prefix (:func:`normalized_prefix`).
-    """
-    return _topic(prefix, observer, 'sightings', target)
-
-
-def truth_topic(local: str, target: str, prefix: str = '') -> str:
-    """Return the topic of T's true pose in L's frame, ``/P/ground_truth/L/T``.
-
-    Args:
-        local: L's name.
-        target: T's name.
-        prefix: the topic prefix P.
-
-    Raises:
-        ConfigError: a bad prefix (:func:`normalized_prefix`).
-    """
-    return _topic(prefix, 'ground_truth', local, target)
-
-
-def odom_frame(robot: str) -> str:
-    """Return the frame_id of R's odometry, ``R/odom``."""
-    return f'{robot}/odom'
-
-
-def base_frame(robot: str) -> str:
-    """Return R's body frame, ``R/base_link`` (odometry child frame, sightings, truth)."""
-    return f'{robot}/base_link'
 
 
 def team_topics(robots: int, prefix: str = '') -> tuple[TeamTopic, ...]:

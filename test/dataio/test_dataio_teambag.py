@@ -246,7 +246,7 @@ def test_write_refusals(recording, tmp_path):
         np.zeros(0, dtype=np.int64), np.zeros((0, 3)))}, {})
     with pytest.raises(BagError, match='no messages'):
         write_team_bag(tmp_path / 'empty', empty)
-    with pytest.raises(ConfigError, match='not a ROS name token'):
+    with pytest.raises(ConfigError, match='not a topic namespace'):
         write_team_bag(tmp_path / 'prefix', recording, 'bad prefix')
     assert sorted(p.name for p in tmp_path.iterdir()) == ['there']
 
