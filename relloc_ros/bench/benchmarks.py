@@ -1058,6 +1058,125 @@ def bench_startup(smoke: bool, workdir: Path) -> list[Row]:
     return rows
 
 
+# --- team mode -----------------------------------------------------------------------------------
+
+def team_inputs(targets: int, duration_s: float,
+                seed: int = 0) -> tuple[tuple[str, ...], list[tuple[int, int, str, str, Any]]]:
+    """Simulate a team of targets + 1 robots for the team benchmark (sim.team, 100 Hz odometry).
+
+    Returns:
+        (the names, the inputs in stamp order: (stamp ns, kind 0 odometry / 1 sighting, robot
+        or observer, '' or target, values)): every robot's odometry, and the sightings of the
+        local robot (robot1) of each teammate and each teammate's of it, every 0.1 s, all in
+        view (a wide field of view and range).
+    """
+    from relloc_ros.core.team import robot_names
+    from relloc_ros.sim.team import simulate_team, TeamSimConfig
+    config = TeamSimConfig(robots=targets + 1, duration_s=duration_s, odom_rate_hz=100.0,
+                           sighting_rate_hz=10.0, field_of_view=2 * math.pi,
+                           max_range=1000.0, miss_probability=0.0, arena_radius=6.0,
+                           process_noise=(1e-3, 1e-5, 1e-5, 2e-3))
+    sim = simulate_team(config, np.random.default_rng(seed))
+    names = robot_names(config.robots)
+    rows: list[tuple[int, int, str, str, Any]] = []
+    for r in range(config.robots):
+        for k, stamp in enumerate(sim.stamps_ns.tolist()):
+            rows.append((stamp, 0, names[r], '', sim.odometry[r, k]))
+    for stamp, o, t, z in zip(sim.sighting_stamps_ns.tolist(), sim.observer.tolist(),
+                              sim.target.tolist(), sim.z):
+        if o == 0 or t == 0:
+            rows.append((stamp, 1, names[o], names[t], z))
+    rows.sort(key=lambda r: (r[0], r[1], r[2], r[3]))
+    return names, rows
+
+
+def feed_team(names: tuple[str, ...], inputs: Sequence[tuple[int, int, str, str, Any]],
+              pairwise: bool) -> float:
+    """Feed robot1's estimator(s) the inputs one by one, advancing to each; return s.
+
+    ``pairwise``: one single-target estimator per teammate (its robot's odometry, robot1's and
+    the reciprocal sightings), the package's default without team mode; else the team
+    estimator (estimator.team).
+    """
+    from relloc_ros.estimator.team import TeamEstimator
+    from relloc_ros.estimator.timeline import RelativeEstimator, Robot
+    config = EstimatorConfig(use_reciprocal=True, gate_threshold=16.27)
+    local = names[0]
+    start = time.perf_counter()
+    if not pairwise:
+        team = TeamEstimator(config, names, local)
+        for stamp, kind, who, whom, values in inputs:
+            if kind == 0:
+                team.add_odometry(who, stamp, values)
+            else:
+                team.add_sighting(who, whom, stamp, values)
+            team.advance(stamp)
+        return time.perf_counter() - start
+    pairs = {name: RelativeEstimator(config) for name in names[1:]}
+    for stamp, kind, who, whom, values in inputs:
+        if kind == 0:
+            for name, est in pairs.items():
+                if who == local or who == name:
+                    est.add_odometry(Robot.LOCAL if who == local else Robot.TARGET, stamp,
+                                     values)
+                    est.advance(stamp)
+        else:
+            est = pairs[whom if who == local else who]
+            est.add_sighting(stamp, values, MeasurementModel.RANGE_BEARING if who == local
+                             else MeasurementModel.RECIPROCAL)
+            est.advance(stamp)
+    return time.perf_counter() - start
+
+
+def bench_team(smoke: bool, workdir: Path) -> list[Row]:
+    """Team mode: cost per input against teammates (1 to 16), beside pairwise filters; eval."""
+    counts = (1, 2, 4) if smoke else (1, 2, 4, 8, 16)
+    duration = 1.0 if smoke else 5.0
+    feeds = {n: team_inputs(n, duration) for n in counts}
+    best = {(n, p): math.inf for n in counts for p in (False, True)}
+    for _ in range(2 if smoke else 3):
+        for n in counts:
+            for pairwise in (False, True):
+                best[(n, pairwise)] = min(best[(n, pairwise)],
+                                          feed_team(*feeds[n], pairwise=pairwise))
+    team_us = [best[(n, False)] / len(feeds[n][1]) * 1e6 for n in counts]
+    pair_us = [best[(n, True)] / len(feeds[n][1]) * 1e6 for n in counts]
+    slope, intercept, r2 = linear_fit(counts, team_us)
+    quad = [float(c) for c in np.polyfit(np.asarray(counts, dtype=np.float64), team_us, 2)] \
+        if len(counts) > 2 else [0.0, slope, intercept]
+    rows = [Row('team', f'one team filter, teammates {", ".join(map(str, counts))}', slope,
+                'us/input per teammate', pair_us[-1], f'{counts[-1]} pair filters us/input',
+                team_us[-1] / pair_us[-1], f'team/pairwise at {counts[-1]}',
+                note=f'per input: team {", ".join(f"{t:.0f}" for t in team_us)} us, pairwise '
+                     f'{", ".join(f"{t:.0f}" for t in pair_us)} us; linear fit '
+                     f'{slope:.2f} us x n + {intercept:.1f} us (R^2 {r2:.4f}), quadratic '
+                     f'{quad[0]:.3f} n^2 + {quad[1]:.2f} n + {quad[2]:.1f} us',
+                details={'teammates': list(counts), 'team_us_per_input': team_us,
+                         'pairwise_us_per_input': pair_us, 'linear': [slope, intercept, r2],
+                         'quadratic': quad})]
+    from relloc_ros.dataio.teambag import sim_recording, write_team_bag
+    from relloc_ros.eval.team_eval import evaluate_team, TEAM_DEFAULTS
+    from relloc_ros.sim.team import simulate_team, TeamSimConfig
+    # the shipped team bag's run (bags/README.md), written here
+    bag = workdir / 'team'
+    write_team_bag(bag, sim_recording(simulate_team(TeamSimConfig(
+        robots=4, duration_s=40.0, odom_rate_hz=20.0, sighting_rate_hz=10.0,
+        process_noise=(1e-3, 1e-5, 1e-5, 2e-3)), np.random.default_rng(3)), 2))
+    config = {'iekf': EstimatorConfig().replace(**TEAM_DEFAULTS)}
+    evaluate_team(bag, config, observers=['robot1'])  # (compiled, cached: not timed)
+    seconds = math.inf
+    for _ in range(1 if smoke else 3):
+        start = time.perf_counter()
+        result = evaluate_team(bag, config)
+        seconds = min(seconds, time.perf_counter() - start)
+    rate = result['messages'] / seconds
+    rows.append(Row('team', 'relloc eval of a team bag (bags/team), 4 observers, iekf', rate,
+                    'messages/s',
+                    note=f'{result["messages"]} messages, every robot as observer of every '
+                         f'teammate, in {seconds:.2f} s (each message taken by 4 observers)'))
+    return rows
+
+
 BENCHMARKS: dict[str, Callable[[bool, Path], list[Row]]] = {
     'filter_step': bench_filter_step,
     'batch_mc': bench_batch_mc,
@@ -1066,6 +1185,7 @@ BENCHMARKS: dict[str, Callable[[bool, Path], list[Row]]] = {
     'scaling': bench_scaling,
     'node': bench_node,
     'startup': bench_startup,
+    'team': bench_team,
 }
 #: What ``relloc bench --only`` takes.
 BENCHMARK_NAMES = tuple(BENCHMARKS)
