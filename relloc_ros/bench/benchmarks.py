@@ -1152,7 +1152,8 @@ def bench_team(smoke: bool, workdir: Path) -> list[Row]:
                      f'{slope:.2f} us x n + {intercept:.1f} us (R^2 {r2:.4f}), quadratic '
                      f'{quad[0]:.3f} n^2 + {quad[1]:.2f} n + {quad[2]:.1f} us',
                 details={'teammates': list(counts), 'team_us_per_input': team_us,
-                         'pairwise_us_per_input': pair_us, 'linear': [slope, intercept, r2],
+                         'pairwise_us_per_input': pair_us, 'slope_us': slope,
+                         'intercept_us': intercept, 'r2': r2,
                          'quadratic': quad})]
     from relloc_ros.dataio.teambag import sim_recording, write_team_bag
     from relloc_ros.eval.team_eval import evaluate_team, TEAM_DEFAULTS
