@@ -540,6 +540,27 @@ def cmd_mrclam_report(args: argparse.Namespace) -> int:
                         progress=_Progress('mrclam-report', sys.stderr.isatty()))
     seconds = time.perf_counter() - start
     title = f'{Path(args.dataset).name}: relloc mrclam-report'
+    if args.team:
+        from relloc_ros.eval.team_eval import TEAM_DEFAULTS
+        from relloc_ros.studies.mrclam_report import run_team_report, team_markdown
+        label = next(iter(configs))
+        # the team's gate and restarts beside the file's (config/team.yaml's), unless set there
+        team_config = configs[label].replace(**{k: v for k, v in TEAM_DEFAULTS.items()
+                                                if k not in params})
+        start = time.perf_counter()
+        team_report = run_team_report(dataset, team_config,
+                                      progress=_Progress('mrclam-report --team',
+                                                         sys.stderr.isatty()))
+        text = team_markdown(team_report, report, label, f'{title} --team')
+        print(text if args.full else '\n## '.join(text.split('\n## ')[:2]))
+        print(f'team: 5 observers in {time.perf_counter() - start:.1f} s; pairwise: 20 pairs '
+              f'in {seconds:.1f} s')
+        if args.out:
+            out = Path(args.out)
+            out.mkdir(parents=True, exist_ok=True)
+            (out / 'team_report.md').write_text(text)
+            print(f'wrote {out / "team_report.md"}')
+        return 0
     text = markdown(report, title)
     # Without --full, the title and the medians section (up to the per-pair tables).
     print(text if args.full else '\n## '.join(text.split('\n## ')[:2]))
@@ -930,6 +951,9 @@ def build_parser() -> argparse.ArgumentParser:
     mrr.add_argument('--all', action='store_true',
                      help='also the variants worth comparing (reciprocal off, direct, ekf, ...)')
     mrr.add_argument('--full', action='store_true', help='print the per-pair tables too')
+    mrr.add_argument('--team', action='store_true',
+                     help='also each robot as observer of all its teammates in one joint '
+                     'filter, every sighting of the team (team mode), beside the pairwise')
     mrr.set_defaults(func=cmd_mrclam_report)
 
     ga = sub.add_parser('gains', help="the scheduled observer's table of steady-state gains")

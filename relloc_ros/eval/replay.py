@@ -232,9 +232,11 @@ def scored_trace(trace: Trace, truth_ns: IntArray, truth: FloatArray) -> RunTrac
 
 
 def _four_columns(values: FloatArray, n: int) -> FloatArray:
-    """Pad (n, m <= 4) values with zero columns to (n, 4)."""
-    v = np.asarray(values, dtype=np.float64).reshape(n, -1)
+    """Pad (n, m <= 4) values with zero columns to (n, 4) (n = 0: an empty stream)."""
     out = np.zeros((n, 4))
+    if n == 0:
+        return out
+    v = np.asarray(values, dtype=np.float64).reshape(n, -1)
     out[:, :v.shape[1]] = v
     return out
 

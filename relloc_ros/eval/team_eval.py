@@ -49,9 +49,17 @@ def team_inputs(recording: TeamRecording) -> list[tuple[int, int, str, str, Any,
     return rows
 
 
-def replay_team(recording: TeamRecording, config: EstimatorConfig,
-                local: str) -> dict[str, tuple[IntArray, FloatArray, FloatArray]]:
+def replay_team(recording: TeamRecording, config: EstimatorConfig, local: str,
+                tick_hz: float | None = None) -> dict[str, tuple[IntArray, FloatArray,
+                                                                 FloatArray]]:
     """Run robot local's team estimator over the recording, with the node's ticks.
+
+    Args:
+        recording: the team's inputs.
+        config: the estimator configuration.
+        local: the observer.
+        tick_hz: the rate of the ticks (the inputs up to a tick, then the estimates at it);
+            default the node's, ``config.frequency``.
 
     Returns:
         Per teammate: (stamps (N,), estimates (N, 4), local-frame covariances (N, 4, 4)) at
@@ -63,7 +71,7 @@ def replay_team(recording: TeamRecording, config: EstimatorConfig,
     if not inputs:
         return {t: (np.zeros(0, dtype=np.int64), np.zeros((0, 4)), np.zeros((0, 4, 4)))
                 for t in est.targets}
-    period = int(round(1e9 / config.frequency))
+    period = int(round(1e9 / (tick_hz or config.frequency)))
     first, last = inputs[0][0], inputs[-1][0]
     i = 0
     for tick in range(first + period, last + period, period):

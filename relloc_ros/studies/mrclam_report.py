@@ -85,11 +85,16 @@ def _rms(x: FloatArray) -> float:
 
 def score_pair(tr: RunTrace, sighting_ns: IntArray) -> dict[str, float]:
     """Figures of one pair (module docstring)."""
-    err = tr.errors
+    return score_errors(tr.stamps_ns, tr.errors, tr.covariance, sighting_ns)
+
+
+def score_errors(stamps_ns: IntArray, err: FloatArray, covariance: FloatArray,
+                 sighting_ns: IntArray) -> dict[str, float]:
+    """Figures of one pair from its errors (N, 4) and covariances (N, 4, 4) at the stamps."""
     pos = np.linalg.norm(err[:, :2], axis=1)
     head = np.abs(err[:, 3])
-    after = after_sighting_mask(tr.stamps_ns, sighting_ns)
-    nees = metrics.nees(err, tr.covariance, dims=list(NEES_DIMS))
+    after = after_sighting_mask(stamps_ns, sighting_ns)
+    nees = metrics.nees(err, covariance, dims=list(NEES_DIMS))
     q95 = metrics.chi2_quantile(0.95, len(NEES_DIMS))
     return {
         'pos_after_m': _rms(pos[after]), 'head_after_deg': math.degrees(_rms(head[after])),
@@ -215,3 +220,64 @@ def write_report(report: Report, out_dir: str | os.PathLike[str], title: str,
                               f'{title}: {which} pair {a} -> {b} ({label})')
         files.append(path)
     return files
+
+
+#: Columns of the team report (the pair report's, without the sighting counts).
+TEAM_COLUMNS = ('pos_after_m', 'head_after_deg', 'pos_all_m', 'head_all_deg', 'nees_after',
+                'in95_after')
+
+
+def run_team_report(dataset: Dataset, config: EstimatorConfig,
+                    progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+    """Every robot as observer of all its teammates in one joint filter (team mode).
+
+    The whole team's inputs (studies.mrclam.team: every odometry, every sighting between the
+    robots) run through each observer's team estimator (eval.team_eval.replay_team, the node's
+    time line), sampled at SAMPLE_HZ; each (L, T) is scored as a pair is
+    (:func:`score_errors`; "after a sighting": after one of L's own sightings of T), from
+    the first estimate of T on.
+
+    Returns:
+        ``{"rows": {(L, T): figures}, "medians": {column: median over the 20 pairs}}``.
+    """
+    from relloc_ros.eval.team_eval import replay_team
+    from relloc_ros.studies.mrclam import robot_name, team
+    recording = team(dataset).recording
+    rows: dict[tuple[int, int], dict[str, float]] = {}
+    for k, a in enumerate(ROBOTS):
+        out = replay_team(recording, config, robot_name(a), tick_hz=SAMPLE_HZ)
+        for b in ROBOTS:
+            if b == a:
+                continue
+            stamps, x, p = out[robot_name(b)]
+            truth = recording.truth[(robot_name(a), robot_name(b))]
+            sightings = recording.sightings[(robot_name(a), robot_name(b))].stamps_ns
+            ref = metrics.interpolate_truth(stamps, truth.stamps_ns, truth.pose)
+            ok = np.isfinite(ref[:, 0])
+            err = metrics.state_errors(ref[ok], x[ok])
+            rows[(a, b)] = score_errors(stamps[ok], err, p[ok], np.sort(sightings))
+        if progress is not None:
+            progress(k + 1, len(ROBOTS))
+    medians = {c: float(np.nanmedian([r[c] for r in rows.values()])) for c in TEAM_COLUMNS}
+    return {'rows': rows, 'medians': medians}
+
+
+def team_markdown(team_report: Mapping[str, Any], pairwise: Report, label: str,
+                  title: str) -> str:
+    """Format the team report beside the pairwise one's medians (markdown)."""
+    head = ('', 'pos after m', 'head after deg', 'pos all m', 'head all deg', 'NEES after',
+            'in 95%')
+
+    def cells(v: Mapping[str, float]) -> str:
+        return (f'{v["pos_after_m"]:.3f} | {v["head_after_deg"]:.1f} | {v["pos_all_m"]:.3f} | '
+                f'{v["head_all_deg"]:.1f} | {v["nees_after"]:.2f} | '
+                f'{100 * v["in95_after"]:.0f}%')
+    out = [f'# {title}', '', '## Medians over the 20 ordered pairs', '',
+           '| ' + ' | '.join(head) + ' |', '|---' * len(head) + '|',
+           f'| pairwise ({label}) | {cells(pairwise.medians[label])} |',
+           f'| team ({label}) | {cells(team_report["medians"])} |', '',
+           '## Team, per pair', '', '| pair | ' + ' | '.join(head[1:]) + ' |',
+           '|---' * len(head) + '|']
+    for (a, b), r in team_report['rows'].items():
+        out.append(f'| {a}->{b} | {cells(r)} |')
+    return '\n'.join(out) + '\n'

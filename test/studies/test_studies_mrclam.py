@@ -632,3 +632,44 @@ def test_after_sighting_mask():
     assert after_sighting_mask(sightings + 1, sightings, 0.0).tolist() == [False] * 3
     assert after_sighting_mask(stamps, np.zeros(0, dtype=np.int64)).tolist() == \
         [False] * stamps.size
+
+
+# --- team mode on the carved fixture ---
+
+@needs_d6
+def test_team_report_scores_every_pair_of_the_joint_filter(carved):
+    """Every robot as observer of all its teammates in one filter, scored like the pairs."""
+    from relloc_ros.core.config import EstimatorConfig
+    from relloc_ros.dataio.paramsfile import node_parameters, without_ros_parameters
+    from relloc_ros.eval import metrics
+    from relloc_ros.eval.team_eval import replay_team
+    from relloc_ros.studies.mrclam import team
+    from relloc_ros.studies.mrclam_report import run_team_report, SAMPLE_HZ, score_errors
+    config = EstimatorConfig.from_mapping(without_ros_parameters(node_parameters(PARAMS)))
+    dataset = load_dataset(carved)
+    report = run_team_report(dataset, config)
+    assert sorted(report['rows']) == [(a, b) for a in ROBOTS for b in ROBOTS if a != b]
+    # the pair the fixture is carved for, scored again by hand from the replay
+    recording = team(dataset).recording
+    out = replay_team(recording, config, f'robot{OBSERVER}', tick_hz=SAMPLE_HZ)
+    stamps, x, p = out[f'robot{TARGET}']
+    assert stamps.size > 100
+    truth = recording.truth[(f'robot{OBSERVER}', f'robot{TARGET}')]
+    ref = metrics.interpolate_truth(stamps, truth.stamps_ns, truth.pose)
+    ok = np.isfinite(ref[:, 0])
+    again = score_errors(stamps[ok], metrics.state_errors(ref[ok], x[ok]), p[ok],
+                         recording.sightings[(f'robot{OBSERVER}', f'robot{TARGET}')].stamps_ns)
+    assert again == report['rows'][(OBSERVER, TARGET)]
+    figures = report['rows'][(OBSERVER, TARGET)]
+    # 5 sees 3 sixty times in this minute: right after a sighting it is close
+    assert figures['pos_after_m'] < 0.5 and figures['samples_after'] > 20
+    assert all(math.isfinite(v) for v in report['medians'].values())
+
+
+@needs_d6
+def test_cli_mrclam_report_team(carved, tmp_path):
+    out = tmp_path / 'report'
+    code, stdout, _ = _main('mrclam-report', carved, '--team', '--out', out)
+    assert code == 0
+    assert '| pairwise (default (mrclam.yaml)) |' in stdout and '| team (' in stdout
+    assert (out / 'team_report.md').read_text().count('->') == 20
