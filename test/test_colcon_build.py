@@ -88,9 +88,10 @@ def workspace(tmp_path_factory):
     assert f'Finished <<< {PACKAGE}' in build.stdout, build.stdout
     # The install space holds its own copy of the compiled kernels' source: compile them into
     # numba's cache once here (what a user's first run after a build does), not inside the
-    # timed runs below.
+    # timed runs below. (From nothing: 125 s on an idle machine with the team engine's
+    # kernels, 247 s beside a second test worker; the pair engine's alone took 56 s.)
     warm = subprocess.run(sourced('relloc warm-up'), cwd=ws, env=env,
-                          stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=300)
+                          stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=600)
     assert warm.returncode == 0, warm.stderr
     return ws, env
 

@@ -1118,7 +1118,10 @@ class TeamFilter:
 
 
 def warm_up() -> None:
-    """Compile (or load from numba's cache) the team engine for its callers' types."""
+    """Compile (or load from numba's cache) what the live team estimator runs.
+
+    (:func:`run`, the loop over whole arrays, is compiled at its first call.)
+    """
     f = TeamFilter.of(EstimatorConfig(), 2)
     tw, var = np.array([0.1, 0.0, 0.0, 0.1]), np.zeros(4)
     nu, s, k = np.empty(3), np.empty((3, 3)), np.zeros((8, 3))
@@ -1130,12 +1133,3 @@ def warm_up() -> None:
                  rb, np.eye(3) * 0.01, nu, s, k)
     estimate_at(f.fp, f.ip, f.n, f.fs, f.is_, 20, np.empty(8), np.empty((8, 8)),
                 np.empty(2, dtype=np.int8))
-    n_in = 2
-    run(f.fp, f.ip, f.n, f.lost_ns, f.fs, f.is_, np.array([30, 31], dtype=np.int64),
-        np.array([ODOMETRY_INPUT, kernels.RANGE_BEARING], dtype=np.int64),
-        np.zeros(n_in, dtype=np.int64), np.array([0, LOCAL], dtype=np.int64),
-        np.array([0, 0], dtype=np.int64), np.zeros((n_in, 4)), np.zeros((n_in, 4)),
-        np.zeros(n_in, dtype=bool), np.zeros((n_in, 3, 3)) + np.eye(3) * 0.01,
-        np.array([2], dtype=np.int64), np.array([32], dtype=np.int64),
-        np.empty(1, dtype=np.int64), np.empty((1, 2, 4)), np.empty((1, 2, 4, 4)),
-        np.empty((1, 2), dtype=np.int8), np.empty(n_in, dtype=np.int8), np.empty(n_in))

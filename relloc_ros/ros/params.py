@@ -23,7 +23,7 @@ from typing import Any, TypeVar
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
-                              ParameterException)
+                              ParameterException, ParameterUninitializedException)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSPolicyKind, QoSProfile
@@ -227,7 +227,11 @@ def team_parameters(node: Node) -> tuple[str, tuple[str, ...], str]:
     doc = TEAM_DOCS['team']
     try:
         if node.has_parameter('team'):
-            param = node.get_parameter('team')
+            # (declared by an earlier configure; never set, it holds no value)
+            try:
+                param = node.get_parameter('team')
+            except ParameterUninitializedException:
+                return str(name), (), normalized_prefix(prefix)
         else:
             param = node.declare_parameter(
                 'team', Parameter.Type.STRING_ARRAY,

@@ -12,6 +12,7 @@ from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import DescribeParameters, ListParameters
 from rclpy._rclpy_pybind11 import NodeNameNonExistentError
 from relloc_ros.core.config import FIELD_DOCS
+from relloc_ros.ros.params import TEAM_DOCS
 
 #: Topics every rclpy node has.
 STANDARD = {'/rosout': 'rcl_interfaces/msg/Log',
@@ -110,7 +111,9 @@ def test_estimator_parameters_are_declared_with_descriptions(ros_client, ros_pro
     assert set(FIELD_DOCS) <= declared, f'not declared: {sorted(set(FIELD_DOCS) - declared)}'
     # (and the read-only QoS override parameters of each topic: test_ros_qos_overrides.py)
     extra = {n for n in declared - set(FIELD_DOCS) if not n.startswith('qos_overrides./')}
-    assert extra <= {'use_sim_time', 'start_type_description_service'}, f'extra: {extra}'
+    # (and team mode's: robot_name, team, team_prefix)
+    assert extra <= {'use_sim_time', 'start_type_description_service', *TEAM_DOCS}, \
+        f'extra: {extra}'
 
     names = sorted(FIELD_DOCS)
     described = ros_client.call(
