@@ -1144,9 +1144,9 @@ def bench_team(smoke: bool, workdir: Path) -> list[Row]:
     slope, intercept, r2 = linear_fit(counts, team_us)
     quad = [float(c) for c in np.polyfit(np.asarray(counts, dtype=np.float64), team_us, 2)] \
         if len(counts) > 2 else [0.0, slope, intercept]
-    rows = [Row('team', f'one team filter, teammates {", ".join(map(str, counts))}', slope,
-                'us/input per teammate', pair_us[-1], f'{counts[-1]} pair filters us/input',
-                team_us[-1] / pair_us[-1], f'team/pairwise at {counts[-1]}',
+    rows = [Row('team', f'one team filter of {counts[-1]} teammates (fit over '
+                f'{", ".join(map(str, counts))})', team_us[-1], 'us/input', pair_us[-1],
+                f'{counts[-1]} pair filters', team_us[-1] / pair_us[-1], 'team/pairwise',
                 note=f'per input: team {", ".join(f"{t:.0f}" for t in team_us)} us, pairwise '
                      f'{", ".join(f"{t:.0f}" for t in pair_us)} us; linear fit '
                      f'{slope:.2f} us x n + {intercept:.1f} us (R^2 {r2:.4f}), quadratic '
