@@ -47,11 +47,14 @@ def _stack(messages: list) -> tuple[np.ndarray, np.ndarray]:
             np.array([x for _, x in pairs], dtype=np.float64).reshape(-1, 4))
 
 
-def _split_at_jump(stamps: np.ndarray) -> int:
-    """Return the index of the first stamp after the (single) backward jump."""
+def _passes(stamps: np.ndarray) -> tuple[int, int]:
+    """Return where the second pass of a looped bag starts and ends (the first two jumps back).
+
+    The end is the next jump back (a third pass) or the end of the stamps.
+    """
     back = np.flatnonzero(np.diff(stamps) < 0)
-    assert back.size == 1, f'{back.size} backward jumps in the stamps'
-    return int(back[0]) + 1
+    assert back.size >= 1, 'no jump back in the stamps: the bag did not loop'
+    return int(back[0]) + 1, int(back[1]) + 1 if back.size > 1 else int(stamps.size)
 
 
 @pytest.mark.ros
@@ -132,12 +135,14 @@ def test_looped_bag_resets_the_estimator(ros_client, ros_process, relloc_process
     est_ns, est = _stack(estimates)
     cov = np.array([conversions.covariance_from_msg(m) for m in estimates])
     true_ns, true = _stack(truth)
-    e, t = _split_at_jump(est_ns), _split_at_jump(true_ns)
+    # The first two passes. (A client slowed down may see the second pass's 12 s only after
+    # the player has looped once more: a third pass, cut off, is left out.)
+    (e, e2), (t, t2) = _passes(est_ns), _passes(true_ns)
     begin = int(est_ns[e])  # where the second pass's estimates start
-    end = int(est_ns[-1])
+    end = int(est_ns[e2 - 1])
     first = (est_ns[:e] >= begin) & (est_ns[:e] <= end)
     one = score(est_ns[:e][first], est[:e][first], cov[:e][first], true_ns[:t], true[:t])
-    two = score(est_ns[e:], est[e:], cov[e:], true_ns[t:], true[t:])
+    two = score(est_ns[e:e2], est[e:e2], cov[e:e2], true_ns[t:t2], true[t:t2])
     print(f'position RMSE over [{begin * 1e-9:.2f}, {end * 1e-9:.2f}] s: first pass '
           f'{one["position_rmse_m"]:.4f} m ({one["scored"]} scored), second pass '
           f'{two["position_rmse_m"]:.4f} m ({two["scored"]} scored); heading '
