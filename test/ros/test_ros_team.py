@@ -1,9 +1,9 @@
-"""Team mode over DDS: sim_node with four robots, one estimator_node per robot, namespaced.
+"""Team mode over DDS: sim_node with a team, one estimator_node per robot, namespaced.
 
 Every process is separate, as on robots: sim_node publishes each robot's odometry, every
 sighting between them and the truth of every ordered pair; the estimator of robot L (namespace
 /L, config/team.yaml, robot_name L) publishes /L/relative_pose/T for each teammate T. This
-client compares each of the twelve with /ground_truth/L/T over the second half of the run and
+client compares each (L, T) with /ground_truth/L/T over the second half of the run and
 reads each estimator's /diagnostics: a status per teammate, tracked. Run and tolerances:
 tolerances.yaml (team).
 """
@@ -22,7 +22,7 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[2]
 RUN = yaml.safe_load((Path(__file__).parent / 'tolerances.yaml').read_text())['team']
-TEAM = ('robot1', 'robot2', 'robot3', 'robot4')
+TEAM = tuple(f'robot{k + 1}' for k in range(RUN['robots']))
 #: Wall seconds allowed beyond the run for start-up (four estimators compiling) and the end.
 SLACK_S = 60.0
 
@@ -37,6 +37,7 @@ def test_every_robot_tracks_every_teammate(ros_client, ros_process):
     for robot in TEAM:
         ros_process('estimator_node', '-r', f'__ns:=/{robot}', '--params-file',
                     str(ROOT / 'config' / 'team.yaml'), '-p', f'robot_name:={robot}',
+                    '-p', f"team:=[{', '.join(TEAM)}]", '-p', f"frequency:={RUN['frequency']}",
                     name=f'estimator_{robot}')
     duration = float(RUN['duration'])
     sim = ros_process('sim_node', '-p', 'mode:=team', '-p', f'team_size:={len(TEAM)}',
