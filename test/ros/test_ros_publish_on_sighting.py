@@ -14,7 +14,9 @@ from __future__ import annotations
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 import pytest
+from relloc_ros.core.config import EstimatorConfig, MeasurementModel
 from relloc_ros.dataio import conversions
+from relloc_ros.estimator.timeline import RelativeEstimator, Robot
 
 POSITION = np.array([1.5, -0.5, 0.0])
 #: Measured sightings, sent every PERIOD_S.
@@ -23,6 +25,8 @@ COUNT, PERIOD_S = 15, 0.1
 #: period, so that a tick can stand in for one of them at most, and above the worst stalls of
 #: this VM (0.08 s).
 WITHIN_NS = 500_000_000
+#: The node's parameters, also given to the estimator the test replays the sightings in.
+PARAMETERS = {'measurement_model': 'position', 'frequency': 0.5, 'publish_on_sighting': True}
 
 
 def own_estimates(sent: list[int], stamps: list[int]) -> list[int | None]:
@@ -45,6 +49,33 @@ def own_estimates(sent: list[int], stamps: list[int]) -> list[int | None]:
     return matched
 
 
+def filter_variances(stamps: list[int]) -> list[float]:
+    """The x variance the estimator gives after each of these sightings of POSITION.
+
+    The node's own filter, run here on the same stamps, each sighting with both odometries
+    (standing still) at its stamp, as the test sends them.
+    """
+    cfg = EstimatorConfig.from_mapping(PARAMETERS)
+    est = RelativeEstimator(cfg)
+    variances: list[float] = []
+    for t in stamps:
+        est.add_sighting(t, POSITION, MeasurementModel.POSITION)
+        for robot in Robot:
+            est.add_odometry(robot, t, np.zeros(4))
+        est.advance(t)
+        estimate = est.estimate()
+        assert estimate is not None
+        variances.append(float(estimate.covariance[0, 0]))
+    return variances
+
+
+def test_the_variance_shrinks_less_the_more_sightings_came_before():
+    stamps = [1_000_000_000 + j * 100_000_000 for j in range(40)]
+    v = filter_variances(stamps)
+    assert all(b < a for a, b in zip(v, v[1:]))
+    assert v[15] / v[1] < v[25] / v[11] < v[35] / v[21] < 1.0
+
+
 def test_own_estimates_are_distinct_and_within_the_window():
     ms = 1_000_000
     # the second sighting's estimate is late: the third's may not stand in for it
@@ -55,8 +86,8 @@ def test_own_estimates_are_distinct_and_within_the_window():
 
 @pytest.mark.ros
 def test_each_sighting_is_published_when_it_arrives(ros_client, ros_process, estimator_inputs):
-    ros_process('estimator_node', '-p', 'measurement_model:=position', '-p', 'frequency:=0.5',
-                '-p', 'publish_on_sighting:=true')
+    ros_process('estimator_node', *(a for k, v in PARAMETERS.items()
+                                    for a in ('-p', f'{k}:={str(v).lower()}')))
     feed = estimator_inputs()
     output = ros_client.collect(PoseWithCovarianceStamped, 'relative_pose')
     feed.wait_matched()
@@ -74,6 +105,7 @@ def test_each_sighting_is_published_when_it_arrives(ros_client, ros_process, est
     ros_client.node.destroy_timer(timer)
     ros_client.spin_for(0.3)
     output.clear()
+    before = sent.copy()
     sent.clear()
 
     def send_measured() -> None:
@@ -98,4 +130,10 @@ def test_each_sighting_is_published_when_it_arrives(ros_client, ros_process, est
     # stands in for it, without it (seen in CI).
     own = [variances[k] for k in matched if k is not None]
     rises = [j for j in range(1, len(own)) if own[j] >= own[j - 1]]
-    assert len(rises) <= 1 and own[-1] < 0.6 * own[0], (rises, own)
+    assert len(rises) <= 1, (rises, own)
+    # And by as much as the filter shrinks it over these sightings after those sent before
+    # (fewer before, if the node missed some: more shrinking), one of them stood in for at most.
+    # A fixed ratio would not do: the first estimate took 8 sightings to come back once in CI,
+    # and from there 15 sightings shrink the variance by 0.69, not 0.5.
+    expected = filter_variances(before + sent)[len(before):]
+    assert own[-1] / own[0] <= expected[-2] / expected[0] * (1 + 1e-6), (own, expected)
