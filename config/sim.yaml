@@ -92,3 +92,9 @@ sim_node:
     # Team mode: chance that a robot in view and in range is not sighted.
     # Allowed: >= 0 and < 1. Default: 0.2.
     miss_probability: 0.2
+    # Time zero of the run on the node clock (s since the epoch), for several sim_nodes that run
+    # one team between them (same seed and parameters, each publishing its own robots, see
+    # publish_robots): messages due before this node started are skipped, so a robot started
+    # again rejoins the run where it is. 0: the run starts when wait_for_subscribers is met.
+    # Allowed: >= 0; > 0 needs clock_speed 0. Default: 0.0.
+    start_time: 0.0

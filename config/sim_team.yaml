@@ -4,6 +4,9 @@
 # The names and meanings are relloc_ros.ros.params.SIM_PARAMETERS (config/sim.yaml lists them
 # all); team mode reads those of relloc_ros.ros.params.TEAM_MODE_PARAMETERS. Robots robot1 ..
 # robotN publish /R/odom, /R/sightings/S and /ground_truth/L/T (under /team_prefix when set).
+# One node publishes them all; to run one robot's part alone (a robot on its own host), give
+# every node the same seed and start_time and each its robots (a string array, unset here):
+#   -p publish_robots:=[robot2] -p start_time:=1797900000.0
 sim_node:
   ros__parameters:
     # 'pair': a local and a target robot; 'team': team_size robots, each on its own circle, with
@@ -59,3 +62,9 @@ sim_node:
     # Time (s) of /clock at the start of the run, when clock_speed > 0.
     # Allowed: 0.001 to 1000000000.0. Default: 1000.0.
     clock_start: 1000.0
+    # Time zero of the run on the node clock (s since the epoch), for several sim_nodes that run
+    # one team between them (same seed and parameters, each publishing its own robots, see
+    # publish_robots): messages due before this node started are skipped, so a robot started
+    # again rejoins the run where it is. 0: the run starts when wait_for_subscribers is met.
+    # Allowed: >= 0; > 0 needs clock_speed 0. Default: 0.0.
+    start_time: 0.0

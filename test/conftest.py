@@ -13,5 +13,7 @@ def pytest_configure(config):
         'pep257: docstring style, as ament_pep257 checks it',
         'ros: starts ROS processes that talk over DDS (each test uses its own ROS_DOMAIN_ID)',
         'colcon: builds the package with colcon in a temporary workspace',
+        'exclusive: needs the machine to itself (many node processes); ./dev test runs these '
+        'after the others, one at a time',
     ):
         config.addinivalue_line('markers', marker)

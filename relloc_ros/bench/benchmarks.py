@@ -37,6 +37,10 @@ Benchmarks (``--only NAME``)
                      messages received (no loss), sighting latency p50/p99 (target p99 <= timer
                      period + 2 ms); relloc_ros.bench.nodeload explains each figure. First, how
                      late this machine wakes a thread from 1 ms sleeps (10 s; smoke 0.5 s).
+                     Then team mode: robot1's estimator_node in a team of 5, fed 5 x 100 Hz
+                     odometry + 20 x 5 Hz sightings for 20 s (smoke: 3 robots, 20 Hz, 2 Hz,
+                     2 s), beside a bare subscriber to the same topics: CPU (target <= 1.25x
+                     bare), messages received (no loss).
     startup          whole processes, median of 7 (smoke 2): ``relloc --help`` (target
                      <= 0.3 s), ``relloc eval`` on a 5-minute 102 k-message bag (target
                      <= 1.5 s), estimator_node from exec until its inputs are matched (target
@@ -924,7 +928,43 @@ def bench_node(smoke: bool, workdir: Path) -> list[Row]:
             node = nodeload.measure('estimator_node', odom_rate, sighting_rate, duration,
                                     domain, workdir, executor, params)
             rows += _node_rows(name, load, node, bare)
+        rows += _team_node_rows(smoke, domain, workdir)
     return rows
+
+
+#: Team mode's node load: robots, odometry rate (Hz, each), sighting rate (Hz, each ordered
+#: pair), seconds measured; and the smoke run's.
+TEAM_NODE_LOAD, TEAM_NODE_SMOKE = (5, 100.0, 5.0, 20.0), (3, 20.0, 2.0, 2.0)
+
+
+def _team_node_rows(smoke: bool, domain: int, workdir: Path) -> list[Row]:
+    """estimator_node in team mode beside a bare subscriber to the same team topics."""
+    from relloc_ros.bench import nodeload
+    robots, odom_rate, sighting_rate, duration = TEAM_NODE_SMOKE if smoke else TEAM_NODE_LOAD
+    figures = {module: nodeload.measure_team(module, robots, odom_rate, sighting_rate,
+                                             duration, domain, workdir)
+               for module in ('bare_subscriber', 'estimator_node')}
+    bare, node = figures['bare_subscriber'], figures['estimator_node']
+    topics = robots * (robots - 1)
+    load = (f'{robots} x {odom_rate:g} Hz odometry + {topics} x {sighting_rate:g} Hz sightings, '
+            f'{duration:g} s')
+    ratio = node.cpu / bare.cpu
+    common = {'load': load, 'load_cpu': node.load_cpu, 'bare_load_cpu': bare.load_cpu,
+              'publisher_skipped': node.record['skipped'],
+              'publisher_late_max_s': node.record['publisher_late_max_s']}
+    name = f'team of {robots} (robot1 tracks {robots - 1})'
+    return [
+        Row('node', f'{name}: CPU', node.cpu * 100.0, '% of a core', bare.cpu * 100.0,
+            'bare rclpy subscriber', ratio, 'node/bare', '<= 1.25x bare', ratio <= 1.25,
+            f'{load}; utime+stime from /proc over the load', common),
+        Row('node', f'{name}: messages received', node.received_share * 100.0, '%',
+            bare.received_share * 100.0, 'bare rclpy subscriber', target='100 % (no loss)',
+            met=node.lost == 0,
+            note=f'lost {node.lost} (bare {bare.lost}) of '
+                 f'{sum(p for p, _ in node.received.values())}; received: the '
+                 "team status's 'received' counters on /diagnostics",
+            details={**common, 'received': node.received, 'bare_received': bare.received}),
+    ]
 
 
 def _node_rows(name: str, load: str, node: Any, bare: Any) -> list[Row]:

@@ -13,6 +13,18 @@ Observes (reliable, deep)
                               (sent by the node), of every estimate
     /diagnostics              every status (the estimator's, or bare_subscriber's)
 
+With ``team_size`` N > 0 it publishes team mode's inputs instead (same QoS):
+
+    /R/odom                   nav_msgs/Odometry at ``odom_rate``, every robot R of robot1 ..
+                              robotN: zero twist (frames R/odom, R/base_link)
+    /R/sightings/S            geometry_msgs/Vector3Stamped at ``sighting_rate``, every ordered
+                              pair: the robots stand on a line, TEAM_SPACING_M apart, heading
+                              along it, and each sights each other where it is
+
+counted as 'odometry' and 'sightings' (every topic's messages), and the warm-up is counted from
+the first /diagnostics status (a team's estimator spins, and reports, only once its filter is
+compiled or loaded).
+
 Every message is stamped with the system clock just before it is published, so a sighting's
 stamp is its publication time. The publishing loop sleeps until the next message is due and
 publishes what is due; how late it ran is recorded, and a slot overdue by more than CATCH_UP_S
@@ -50,6 +62,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from relloc_ros.core.config import FieldDoc
+from relloc_ros.core.team import base_frame, odom_frame, odom_topic, robot_names, sighting_topic
 from relloc_ros.dataio import conversions
 from relloc_ros.ros.params import declare, ParameterError
 
@@ -76,6 +89,10 @@ LOAD_PARAMETERS: dict[str, tuple[Any, FieldDoc]] = {
     'observe_estimate': (True, FieldDoc('Wait for a relative_pose publisher and record the '
                                         'estimates (false for bare_subscriber).')),
     'output': ('', FieldDoc('Path of the JSON record ("": not written).')),
+    'team_size': (0, FieldDoc(
+        "Team mode's inputs instead: robots robot1 .. robotN, each /R/odom at odom_rate and "
+        'each /R/sightings/S at sighting_rate (0: the pair topics).', (0, 64),
+        '0, or 2 to 64')),
 }
 #: Depth of the observer's reliable subscriptions: a whole run of estimates.
 OBSERVER_DEPTH = 10000
@@ -88,6 +105,11 @@ WARMUP_RATES = (10.0, 2.0)
 WARMUP_SLICE_NS = 500_000_000
 #: Topics published, in the order of the record's 'published' counts.
 INPUT_TOPICS = ('local/odom', 'target/odom', 'range_bearing')
+#: Team mode's 'published' counts: every odometry, every sighting.
+TEAM_COUNTS = ('odometry', 'sightings')
+#: Team mode: robot k (from 0) stands still at (TEAM_SPACING_M * k, 0, 0), heading 0, so that
+#: the sightings between the robots agree with each other.
+TEAM_SPACING_M = 2.0
 _ZERO = np.zeros(4)
 
 
@@ -102,6 +124,8 @@ class Observer(Node):
         self.statuses: list[dict[str, Any]] = []
         #: When the first estimate reflecting an update (not only the start) arrived.
         self.updated_ns: int | None = None
+        #: When the first /diagnostics status arrived (the node is spinning).
+        self.status_ns: int | None = None
         self.estimate_sub = (self.create_subscription(
             PoseWithCovarianceStamped, 'relative_pose', self._on_estimate, qos)
             if observe_estimate else None)
@@ -125,6 +149,8 @@ class Observer(Node):
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         arrival = time.time_ns()
+        if self.status_ns is None:
+            self.status_ns = arrival
         for status in msg.status:
             self.statuses.append({'arrival_ns': arrival, 'name': status.name,
                                   'level': conversions.diagnostic_level(status),
@@ -147,22 +173,45 @@ class LoadGenerator(Node):
         if len(self.p['sighting']) != 3:
             raise ParameterError("parameter 'sighting': expected 3 values (range, azimuth, "
                                  'elevation)')
+        if self.p['team_size'] == 1:
+            raise ParameterError("parameter 'team_size': 0 (pair) or a team of 2 to 64")
         qos = QoSProfile(depth=qos_profile_sensor_data.depth,
                          reliability=qos_profile_sensor_data.reliability,
                          durability=qos_profile_sensor_data.durability,
                          history=qos_profile_sensor_data.history)
-        self.pubs = [self.create_publisher(Odometry, 'local/odom', qos),
-                     self.create_publisher(Odometry, 'target/odom', qos),
-                     self.create_publisher(Vector3Stamped, 'range_bearing', qos)]
-        local, target, sighting = self.pubs
-        z = np.array(self.p['sighting'], dtype=np.float64)
-        # One message per topic, restamped before each publication.
-        self._odoms = ((local, conversions.odometry(0, _ZERO, _ZERO, ODOM_FRAME, LOCAL_FRAME)),
-                       (target, conversions.odometry(0, _ZERO, _ZERO, ODOM_FRAME,
-                                                     TARGET_FRAME)))
-        self._sighting = (sighting, conversions.range_bearing_msg(0, z, LOCAL_FRAME))
-        self._counts = [0, 0, 0]
+        # One message per topic, restamped before each publication; the counts by name.
+        if self.p['team_size']:
+            self.counted: tuple[str, ...] = TEAM_COUNTS
+            self.odoms, self.sightings = self._team_inputs(int(self.p['team_size']), qos)
+        else:
+            self.counted = INPUT_TOPICS
+            z = np.array(self.p['sighting'], dtype=np.float64)
+            self.odoms = [(self.create_publisher(Odometry, 'local/odom', qos), 0,
+                           conversions.odometry(0, _ZERO, _ZERO, ODOM_FRAME, LOCAL_FRAME)),
+                          (self.create_publisher(Odometry, 'target/odom', qos), 1,
+                           conversions.odometry(0, _ZERO, _ZERO, ODOM_FRAME, TARGET_FRAME))]
+            self.sightings = [(self.create_publisher(Vector3Stamped, 'range_bearing', qos), 2,
+                               conversions.range_bearing_msg(0, z, LOCAL_FRAME))]
+        self.pubs = [pub for pub, _, _ in (*self.odoms, *self.sightings)]
+        self._counts = [0] * len(self.counted)
         self._stamps: list[int] = []
+
+    def _team_inputs(self, n: int, qos: QoSProfile) -> tuple[list[Any], list[Any]]:
+        """Create team mode's publishers; return (odometry, sightings) as (pub, count, msg)."""
+        names = robot_names(n)
+        odoms = [(self.create_publisher(Odometry, odom_topic(r), qos), 0,
+                  conversions.odometry(0, _ZERO, _ZERO, odom_frame(r), base_frame(r)))
+                 for r in names]
+        sightings = []
+        for i, observer in enumerate(names):
+            for j, target in enumerate(names):
+                if i != j:
+                    gap = TEAM_SPACING_M * (j - i)
+                    z = np.array([abs(gap), 0.0 if gap > 0 else np.pi, 0.0])
+                    sightings.append((self.create_publisher(
+                        Vector3Stamped, sighting_topic(observer, target), qos), 1,
+                        conversions.range_bearing_msg(0, z, base_frame(observer))))
+        return odoms, sightings
 
     def matched(self, observer: Observer) -> bool:
         """Whether every input has its subscribers (and the estimate a publisher, if observed)."""
@@ -179,7 +228,7 @@ class LoadGenerator(Node):
         that reflects an update, so that the measured part at ``odom_rate`` and
         ``sighting_rate`` finds the node running.
         """
-        self._counts = [0, 0, 0]
+        self._counts = [0] * len(self.counted)
         self._stamps = []
         start_wall = time.time_ns()
         warmup = int(self.p['warmup'] * 1e9)
@@ -187,8 +236,13 @@ class LoadGenerator(Node):
         while True:
             t = time.monotonic_ns()
             self._schedule(t, t + WARMUP_SLICE_NS, WARMUP_RATES)
-            done = time.time_ns() - warmup >= (start_wall if observer is None else
-                                               observer.updated_ns or time.time_ns())
+            if observer is None:
+                since = start_wall
+            elif observer.estimate_sub is None:
+                since = observer.status_ns or time.time_ns()
+            else:
+                since = observer.updated_ns or time.time_ns()
+            done = time.time_ns() - warmup >= since
             if done or time.monotonic_ns() > deadline:
                 break
         measure_wall = time.time_ns()
@@ -197,7 +251,7 @@ class LoadGenerator(Node):
                                (self.p['odom_rate'], self.p['sighting_rate']))
         return {'start_ns': start_wall, 'measure_start_ns': measure_wall,
                 'end_ns': time.time_ns(),
-                'published': dict(zip(INPUT_TOPICS, self._counts)),
+                'published': dict(zip(self.counted, self._counts)),
                 'sighting_stamps_ns': self._stamps, **stats}
 
     def _schedule(self, start: int, end: int, rates: tuple[float, float]) -> dict[str, Any]:
@@ -230,14 +284,14 @@ class LoadGenerator(Node):
             late_over_1ms += late > 1_000_000
             if k == 1:
                 stamp = time.time_ns()
-                pub, msg = self._sighting
-                pub.publish(conversions.restamp(msg, stamp))
+                for pub, count, msg in self.sightings:
+                    pub.publish(conversions.restamp(msg, stamp))
+                    self._counts[count] += 1
                 self._stamps.append(stamp)
-                self._counts[2] += 1
             else:
-                for i, (pub, msg) in enumerate(self._odoms):
+                for pub, count, msg in self.odoms:
                     pub.publish(conversions.restamp(msg, time.time_ns()))
-                    self._counts[i] += 1
+                    self._counts[count] += 1
             due[k] += periods[k]
         return {'publisher_late_max_s': late_max * 1e-9,
                 'publisher_late_over_1ms': late_over_1ms,
@@ -259,13 +313,15 @@ def run_load(generator: LoadGenerator, observer: Observer) -> dict[str, Any]:
         deadline = time.monotonic() + p['match_timeout']
         while not generator.matched(observer):
             if time.monotonic() > deadline:
-                raise TimeoutError(f"no subscribers of {', '.join(INPUT_TOPICS)} (or no "
-                                   f"relative_pose publisher) within {p['match_timeout']:g} s")
+                topics = ', '.join(pub.topic_name for pub in generator.pubs)
+                raise TimeoutError(f'no subscribers of {topics} (or no relative_pose '
+                                   f"publisher) within {p['match_timeout']:g} s")
             time.sleep(0.05)
         time.sleep(p['settle'])
         generator.get_logger().info(
-            f"load: 2 x {p['odom_rate']:g} Hz odometry + {p['sighting_rate']:g} Hz sightings "
-            f"for {p['warmup']:g} + {p['duration']:g} s")
+            f"load: {len(generator.odoms)} x {p['odom_rate']:g} Hz odometry + "
+            f"{len(generator.sightings)} x {p['sighting_rate']:g} Hz sightings for "
+            f"{p['warmup']:g} + {p['duration']:g} s")
         record = generator.publish_load(observer if observer.estimate_sub is not None
                                         else None)
         time.sleep(p['drain'])

@@ -87,6 +87,13 @@ BARE_STATUS = 'bare_subscriber: received'
 #: Load topic -> the node's 'received' key.
 RECEIVED_KEYS = {'local/odom': 'local/odom received', 'target/odom': 'target/odom received',
                  'range_bearing': 'sightings received'}
+#: Team mode: the load's counts -> the 'received' keys (of the node's team status and the
+#: bare subscriber's), and the team estimator's status name.
+TEAM_RECEIVED_KEYS = {'odometry': 'odometry received', 'sightings': 'sightings received'}
+TEAM_STATUS = 'estimator_node: team'
+#: Team mode: the estimator's parameters besides the team (the zero process noise and the
+#: long sensor_timeout of LATENCY_PARAMETERS, so that nothing changes with the load).
+TEAM_NODE_PARAMETERS: dict[str, Any] = {**LATENCY_PARAMETERS, 'robot_name': 'robot1'}
 _NS = 1_000_000_000
 
 
@@ -358,11 +365,12 @@ def statuses(record: Mapping[str, Any], status_name: str) -> list[dict[str, Any]
     return [s for s in record['statuses'] if s['name'] == status_name]
 
 
-def received_counts(record: Mapping[str, Any], status_name: str) -> dict[str, tuple[int, int]]:
-    """Per input topic: (published, received by the node, from its last status)."""
+def received_counts(record: Mapping[str, Any], status_name: str,
+                    keys: Mapping[str, str] = RECEIVED_KEYS) -> dict[str, tuple[int, int]]:
+    """Per input topic (or count): (published, received by the node, from its last status)."""
     values = last_values(record, status_name)
     return {topic: (int(record['published'][topic]), int(values.get(key, 0)))
-            for topic, key in RECEIVED_KEYS.items()}
+            for topic, key in keys.items()}
 
 
 def reference_variances(config: EstimatorConfig, z: Sequence[float], count: int) -> FloatArray:
@@ -564,3 +572,28 @@ def measure(module: str, odom_rate: float, sighting_rate: float, duration: float
                        received_counts(run.record, ESTIMATOR_STATUS if estimator
                                        else BARE_STATUS),
                        missed, latency, estimates, status, run.record)
+
+
+def measure_team(module: str, team_size: int, odom_rate: float, sighting_rate: float,
+                 duration: float, domain_id: int, log_dir: Path) -> NodeFigures:
+    """Run ``estimator_node`` in team mode (as robot1) or ``bare_subscriber`` under a team load.
+
+    The load: team_size odometries at odom_rate, every sighting topic at sighting_rate. The
+    estimator runs with TEAM_NODE_PARAMETERS; latency is not read (NodeFigures' latency,
+    estimates and missed_ticks are None).
+
+    Raises:
+        LoadRunError: the run failed.
+    """
+    estimator = module == 'estimator_node'
+    team = [f'robot{k + 1}' for k in range(team_size)]
+    params: dict[str, Any] = ({**TEAM_NODE_PARAMETERS, 'team': team} if estimator
+                              else {'team_size': team_size})
+    load = {**load_parameters(odom_rate, sighting_rate, duration,
+                              log_dir / f'{module}-team{team_size}.json', False),
+            'team_size': team_size}
+    run = run_under_load(module, params, load, domain_id, log_dir)
+    name = TEAM_STATUS if estimator else BARE_STATUS
+    return NodeFigures(run.cpu(), run.load_cpu(),
+                       received_counts(run.record, name, TEAM_RECEIVED_KEYS), None, None, None,
+                       last_values(run.record, name), run.record)

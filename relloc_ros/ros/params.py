@@ -214,6 +214,32 @@ TEAM_DOCS: dict[str, FieldDoc] = {
 }
 
 
+def declare_names(node: Node, name: str, doc: FieldDoc) -> tuple[str, ...]:
+    """Declare a string-array parameter without a default and return its value (empty if unset).
+
+    (rclpy gives an unset string array no value: it is declared by type. A lifecycle node's
+    second configure finds it declared already, still unset or with its value.)
+
+    Raises:
+        ParameterError: the override is not a string array.
+    """
+    try:
+        if node.has_parameter(name):
+            try:
+                param = node.get_parameter(name)
+            except ParameterUninitializedException:
+                return ()
+        else:
+            param = node.declare_parameter(
+                name, Parameter.Type.STRING_ARRAY,
+                descriptor(name, doc, ParameterType.PARAMETER_STRING_ARRAY))
+    except (InvalidParameterTypeException, InvalidParameterValueException,
+            ParameterException) as err:
+        raise ParameterError(f"parameter '{name}': expected a string array of robot names; "
+                             f'{doc.constraints}') from err
+    return tuple(str(v) for v in (param.value or ()))
+
+
 def team_parameters(node: Node) -> tuple[str, tuple[str, ...], str]:
     """Declare the team-mode parameters; return (robot_name, team, team_prefix).
 
@@ -224,23 +250,7 @@ def team_parameters(node: Node) -> tuple[str, tuple[str, ...], str]:
     """
     name = declare(node, 'robot_name', '', TEAM_DOCS['robot_name'])
     prefix = str(declare(node, 'team_prefix', '', TEAM_DOCS['team_prefix'])).strip('/')
-    doc = TEAM_DOCS['team']
-    try:
-        if node.has_parameter('team'):
-            # (declared by an earlier configure; never set, it holds no value)
-            try:
-                param = node.get_parameter('team')
-            except ParameterUninitializedException:
-                return str(name), (), normalized_prefix(prefix)
-        else:
-            param = node.declare_parameter(
-                'team', Parameter.Type.STRING_ARRAY,
-                descriptor('team', doc, ParameterType.PARAMETER_STRING_ARRAY))
-    except (InvalidParameterTypeException, InvalidParameterValueException,
-            ParameterException) as err:
-        raise ParameterError(f"parameter 'team': expected a string array of robot names; "
-                             f'{doc.constraints}') from err
-    team = tuple(str(v) for v in (param.value or ()))
+    team = declare_names(node, 'team', TEAM_DOCS['team'])
     try:
         prefix = normalized_prefix(prefix)
     except ConfigError as err:
@@ -312,6 +322,20 @@ SIM_PARAMETERS: dict[str, tuple[Any, FieldDoc]] = {
     'miss_probability': (0.2, FieldDoc(
         'Team mode: chance that a robot in view and in range is not sighted.', (0.0, 1.0),
         '>= 0 and < 1')),
+    'start_time': (0.0, FieldDoc(
+        'Time zero of the run on the node clock (s since the epoch), for several sim_nodes '
+        'that run one team between them (same seed and parameters, each publishing its own '
+        'robots): messages due before this node started are skipped, so a robot started again '
+        'rejoins the run where it is. 0: the run starts when wait_for_subscribers is met.',
+        (0.0, 1e10), '>= 0; > 0 needs clock_speed 0')),
+}
+
+#: The simulator's string-array parameters (no default: see :func:`declare_names`).
+SIM_NAME_PARAMETERS: dict[str, FieldDoc] = {
+    'publish_robots': FieldDoc(
+        'Team mode: the robots whose odometry, sightings (as the observer) and truth (as L) '
+        'this node publishes; empty: every robot.',
+        constraints='names among robot1 .. robot<team_size>, no repeats'),
 }
 
 
@@ -319,7 +343,7 @@ SIM_PARAMETERS: dict[str, tuple[Any, FieldDoc]] = {
 TEAM_MODE_PARAMETERS = ('mode', 'team_size', 'team_prefix', 'duration', 'odom_rate',
                         'sighting_rate', 'field_of_view', 'max_range', 'miss_probability',
                         'range_bearing_noise', 'process_noise', 'seed', 'on_end',
-                        'wait_for_subscribers', 'clock_speed', 'clock_start')
+                        'wait_for_subscribers', 'clock_speed', 'clock_start', 'start_time')
 
 
 def sim_parameters(node: Node) -> dict[str, Any]:
@@ -328,5 +352,8 @@ def sim_parameters(node: Node) -> dict[str, Any]:
     Raises:
         ParameterError: naming the parameter, for a bad type or range.
     """
-    return {name: declare(node, name, default, doc)
-            for name, (default, doc) in SIM_PARAMETERS.items()}
+    values = {name: declare(node, name, default, doc)
+              for name, (default, doc) in SIM_PARAMETERS.items()}
+    values.update({name: declare_names(node, name, doc)
+                   for name, doc in SIM_NAME_PARAMETERS.items()})
+    return values

@@ -33,6 +33,13 @@ depth 100, QoS overrides as above), the team topics of relloc_ros.sim.team_plan 
     /clock                as above
 
 ``wait_for_subscribers`` then counts on every odometry and sighting topic.
+
+One team can also run across several sim_nodes (processes, or hosts): each is given the same
+seed and parameters, so each simulates the same run, and ``publish_robots`` names the robots
+whose topics it publishes (odometry, their sightings, the truth with them as L). With
+``start_time`` (s on the node clock) they share the run's time zero: each publishes what is due
+from its own start on and skips what was due before, so a robot whose node is stopped and
+started again rejoins the run where it is.
 """
 from __future__ import annotations
 
@@ -53,7 +60,8 @@ from relloc_ros.ros.run import run_node
 from relloc_ros.sim import SimConfig, SimResult, simulate, VelocitySchedule
 from relloc_ros.sim.team import simulate_team, TeamSimConfig, TeamSimResult
 from relloc_ros.sim.team_plan import (base_frame, normalized_prefix, odometry_variance,
-                                      robot_names, team_message_plan, TeamKind, TeamTopic)
+                                      robot_names, robots_part, team_message_plan, TeamKind,
+                                      TeamTopic)
 from rosgraph_msgs.msg import Clock
 
 
@@ -110,6 +118,23 @@ _TEAM_TYPES = {TeamKind.ODOM: Odometry, TeamKind.SIGHTING: Vector3Stamped,
                TeamKind.TRUTH: PoseStamped}
 
 
+def published_robots(names: tuple[str, ...] | list[str], team_size: int) -> tuple[int, ...]:
+    """Return the indices of the robots ``publish_robots`` names (every robot if none).
+
+    Raises:
+        ParameterError: a name not in the team, or one given twice.
+    """
+    team = robot_names(team_size)
+    if not names:
+        return tuple(range(team_size))
+    unknown = [n for n in names if n not in team]
+    if unknown or len(set(names)) != len(names):
+        raise ParameterError(f"parameter 'publish_robots': {list(names)} "
+                             + (f'names {unknown}, not in the team {list(team)}' if unknown
+                                else 'names a robot twice'))
+    return tuple(sorted(team.index(n) for n in names))
+
+
 def message_plan(sim: SimResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Order every message of a run by stamp: (ns since the run's start, kinds, row indices)."""
     parts = [(sim.local_odom.stamps_ns, _LOCAL), (sim.target_odom.stamps_ns, _TARGET),
@@ -151,6 +176,11 @@ class SimNode(Node):
         if clock_speed > 0.0 and self.get_parameter('use_sim_time').value:
             raise ParameterError("parameter 'clock_speed': > 0 makes this node the clock; "
                                  'use_sim_time must then be false')
+        if clock_speed > 0.0 and p['start_time'] > 0.0:
+            raise ParameterError("parameter 'start_time': > 0 needs clock_speed 0 (a node "
+                                 'that is the clock starts the run itself)')
+        if p['publish_robots'] and p['mode'] != 'team':
+            raise ParameterError("parameter 'publish_robots': team mode only (mode: team)")
         self._p = p
         self._next = 0
         self._t0: int | None = None
@@ -165,7 +195,8 @@ class SimNode(Node):
             self._wall0 = 0.0
         # Each message k goes to self._pubs[self._slots[k]], built from row self._rows[k].
         if self.team is not None:
-            plan = team_message_plan(self.team, p['team_prefix'])
+            plan = robots_part(team_message_plan(self.team, p['team_prefix']),
+                               published_robots(p['publish_robots'], p['team_size']))
             self._stamps, self._slots, self._rows = plan.stamps_ns, plan.topic, plan.row
             self._topics: tuple[TeamTopic, ...] = plan.topics
             self._pubs = [with_qos_overrides(self, self.create_publisher, _TEAM_TYPES[t.kind],
@@ -179,6 +210,8 @@ class SimNode(Node):
             self._child_frames = [base_frame(r) for r in robot_names(p['team_size'])]
             prefix = normalized_prefix(p['team_prefix'])
             what = f"a team of {p['team_size']}" + (f' under /{prefix}' if prefix else '')
+            if p['publish_robots']:
+                what += f" (publishing {', '.join(p['publish_robots'])})"
         else:
             assert self.sim is not None
             self._stamps, self._slots, self._rows = message_plan(self.sim)
@@ -239,9 +272,12 @@ class SimNode(Node):
         if now == 0:
             return  # sim time before the first /clock message
         if self._t0 is None:
-            if not self._subscribed():
+            if self._p['start_time'] > 0.0:
+                self._join(now, int(round(self._p['start_time'] * 1e9)))
+            elif not self._subscribed():
                 return
-            self._t0 = now
+            else:
+                self._t0 = now
         self._publish_due(now - self._t0)
         if self.finished:
             self._timer.cancel()
@@ -257,6 +293,15 @@ class SimNode(Node):
         if self._t0 is not None:
             self._publish_due(self._clock_ns - self._t0)
         self._clock_pub.publish(conversions.clock_msg(self._clock_ns))
+
+    def _join(self, now: int, t0: int) -> None:
+        """Take the shared time zero; skip the messages due before now (start_time given)."""
+        self._t0 = t0
+        skipped = int(np.searchsorted(self._stamps, now - t0, side='right'))
+        if skipped:
+            self._next = skipped
+            self.get_logger().info(f'joining the run at {(now - t0) * 1e-9:.3f} s: {skipped} '
+                                   'messages due before this node started skipped')
 
     def _subscribed(self) -> bool:
         wanted = self._p['wait_for_subscribers']

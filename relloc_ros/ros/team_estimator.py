@@ -14,7 +14,8 @@ Publishes (reliable)
     /diagnostics       diagnostic_msgs/DiagnosticArray at 1 Hz: one status per teammate
                        '<node>: <T>' (hardware_id T: tracked, lost, not seen; its sightings'
                        outcomes; estimator.health.TeamHealth) and one for the node
-                       '<node>: team' (inputs, refusals, sightings of robots outside the team)
+                       '<node>: team' (inputs received, refused, pending; sightings of
+                       robots outside the team)
 Services
     ~/reset            std_srvs/Trigger: forget every estimate
 
@@ -284,7 +285,13 @@ class TeamLive:
         values = [('robot', est.local), ('team', ' '.join(est.names)),
                   ('sightings outside the team', str(sum(self.outside_count.values())))]
         values += [(k, str(v)) for k, v in sorted(counters.items())]
-        values += [('pending inputs', str(est.pending))]
+        odometry = {odom_topic(robot, self._prefix) for robot in est.names}
+        received = self.health.received
+        values += [('odometry received', str(sum(n for t, n in received.items()
+                                                 if t in odometry))),
+                   ('sightings received', str(sum(n for t, n in received.items()
+                                                  if t not in odometry))),
+                   ('pending inputs', str(est.pending))]
         level = health.Level.WARN if self.outside_count else health.Level.OK
         message = 'OK' if not self.outside_count else \
             f'sightings of robots outside the team ignored: {sorted(self.outside_count)}'

@@ -156,3 +156,19 @@ def team_message_plan(team: TeamSimResult, prefix: str = '') -> TeamPlan:
     # by stamp, then topic (odometry < sightings < truth), then row (sightings in sim order)
     order = np.lexsort((row, topic, stamps))
     return TeamPlan(topics, stamps[order].astype(np.int64), topic[order], row[order])
+
+
+def robots_part(plan: TeamPlan, robots: tuple[int, ...]) -> TeamPlan:
+    """Keep the topics of these robots (odometry, sightings as observer, truth as L) of a plan.
+
+    The messages keep their order; topic indices are renumbered over the topics kept.
+    """
+    keep = [k for k, t in enumerate(plan.topics) if t.robot in robots]
+    if len(keep) == len(plan.topics):
+        return plan
+    renumber = np.full(len(plan.topics), -1, dtype=np.int64)
+    renumber[keep] = np.arange(len(keep))
+    mask = renumber[plan.topic] >= 0
+    return dataclasses.replace(plan, stamps_ns=plan.stamps_ns[mask],
+                               topic=renumber[plan.topic[mask]], row=plan.row[mask],
+                               topics=tuple(plan.topics[k] for k in keep))

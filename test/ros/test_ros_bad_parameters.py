@@ -64,6 +64,15 @@ BAD_SIM = [
     (['max_range:=0.0', 'mode:=team'], ["sim_node: parameter 'max_range'", 'positive']),
     (["team_prefix:='a b'", 'mode:=team'], ["sim_node: parameter 'team_prefix'",
                                             'not a topic namespace']),
+    (['publish_robots:=[robot2, robot9]', 'mode:=team', 'team_size:=3'],
+     ["sim_node: parameter 'publish_robots'", "names ['robot9'], not in the team"]),
+    (['publish_robots:=[robot2, robot2]', 'mode:=team'],
+     ["sim_node: parameter 'publish_robots'", 'names a robot twice']),
+    (['publish_robots:=[robot1]'], ["sim_node: parameter 'publish_robots'", 'team mode only']),
+    (['publish_robots:=3', 'mode:=team'], ["sim_node: parameter 'publish_robots'",
+                                           'expected a string array']),
+    (['start_time:=100.0', 'clock_speed:=2.0'], ["sim_node: parameter 'start_time'",
+                                                 'needs clock_speed 0']),
 ]
 
 

@@ -50,7 +50,7 @@ def own_estimates(sent: list[int], stamps: list[int]) -> list[int | None]:
 
 
 def filter_variances(stamps: list[int]) -> list[float]:
-    """The x variance the estimator gives after each of these sightings of POSITION.
+    """Return the x variance the estimator gives after each of these sightings of POSITION.
 
     The node's own filter, run here on the same stamps, each sighting with both odometries
     (standing still) at its stamp, as the test sends them.

@@ -28,6 +28,7 @@ SLACK_S = 60.0
 
 
 @pytest.mark.ros
+@pytest.mark.exclusive
 def test_every_robot_tracks_every_teammate(ros_client, ros_process):
     pairs = [(a, b) for a in TEAM for b in TEAM if a != b]
     estimates = {p: ros_client.collect(PoseWithCovarianceStamped, f'/{p[0]}/relative_pose/{p[1]}')

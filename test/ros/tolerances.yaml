@@ -122,17 +122,16 @@ restart:
   # following run waits up to this long from the kill for it to go.
   ghost_timeout: 30.0
 
-# Team mode (test_ros_team.py): sim_node with three robots, one estimator_node per robot in
-# its own namespace (config/team.yaml), every teammate of every robot against the truth. The
-# rates are low enough for four processes beside another test's on two cores (at 50 Hz
-# odometry, 10 Hz sightings and four robots the estimators fell behind there: 500 of 750
-# estimates, 0.5-2.2 m).
+# Team mode (test_ros_team.py): sim_node with four robots, one estimator_node per robot in its
+# own namespace (config/team.yaml), every teammate of every robot against the truth. The test
+# has the machine to itself (marked exclusive): beside another test's processes on two cores,
+# at these rates, the estimators fell behind (500 of 750 estimates, 0.5-2.2 m).
 team:
-  robots: 3
+  robots: 4
   # sim_node parameters of the run (seed 0).
   duration: 30.0
-  odom_rate: 25.0
-  sighting_rate: 5.0
+  odom_rate: 50.0
+  sighting_rate: 10.0
   # every robot's true twist strays from its odometry with this density (sim_node publishes the
   # matching variances with the odometry)
   process_noise: [0.001, 0.00001, 0.00001, 0.002]
@@ -141,9 +140,68 @@ team:
   # Errors over the second half of the run; each (robot, teammate) needs this many estimates
   # matched to the truth there (25 Hz: about 375 expected).
   min_estimates: 200
-  # Tolerances of each (robot, teammate): position RMSE (m) and heading RMSE (rad), about twice
-  # the worst measured here: 0.11-0.51 m, 3.9-14.6 degrees (three robots see each other less
-  # than four: with four at 50 Hz odometry and 10 Hz sightings, on an idle machine, 0.06-0.31 m
-  # and 3.7-7.8 degrees).
+  # Tolerances of each (robot, teammate): position RMSE (m) and heading RMSE (rad), about three
+  # times the worst measured on an idle machine (0.06-0.31 m and 3.7-7.8 degrees at 50 Hz
+  # estimates; three robots, which see each other less, 0.11-0.51 m and 3.9-14.6 degrees).
   position_rmse: 1.0
   heading_rmse: 0.5
+
+# A robot stopped and started again (test_ros_team_kill.py): each robot's estimator_node and its
+# own sim_node (publish_robots, a shared start_time); the last robot's two processes are stopped
+# at `kill` s into the run and started again at `back` s. Phases of `phase` s are scored.
+team_kill:
+  robots: 3
+  # every robot sees every other within 20 m (a sensor all round: every pair is tracked
+  # within seconds, so the test is of the loss and the return, not of a slow start)
+  field_of_view: 6.283185307179586
+  max_range: 20.0
+  duration: 70.0
+  # (not before 30 s: in the first 20 s a robot may not have sighted each teammate long enough
+  # to know its heading; 0.60 m, 37 degrees for one pair over 10-20 s in a run here)
+  kill: 30.0
+  back: 45.0
+  phase: 10.0
+  odom_rate: 25.0
+  sighting_rate: 5.0
+  process_noise: [0.001, 0.00001, 0.00001, 0.002]
+  frequency: 25.0
+  # each (robot, teammate) needs this many estimates matched to the truth in a phase (25 Hz:
+  # about 250 expected in 10 s; while down 325)
+  min_estimates: 120
+  # while down, the lost robot's median position error over its position sigma (sqrt of the
+  # trace) is at most this: its covariance has grown with its error
+  lost_error_over_sigma: 2.0
+  # as team's
+  position_rmse: 1.0
+  heading_rmse: 0.5
+  # while down, the median position sigma of the lost robot (as the others hold it) is above
+  # this many times its median before (measured: 6.3 and 16 times)
+  grown: 3.0
+
+# Robots on separate hosts (test_ros_team_hosts.py): each robot's processes, as in team_kill, in
+# a network namespace of their own, an observer in another, joined by a bridge. The last robot's
+# link is cut at `cut` s into the run for `partition` s; from `rejoin` s after the heal on, its
+# pairs are scored again. Phases of `phase` s before the cut.
+team_hosts:
+  robots: 3
+  # every robot sees every other within 20 m (a sensor all round: every pair is tracked
+  # within seconds, so the test is of the loss and the return, not of a slow start)
+  field_of_view: 6.283185307179586
+  max_range: 20.0
+  duration: 50.0
+  cut: 20.0
+  partition: 10.0
+  rejoin: 3.0
+  phase: 10.0
+  odom_rate: 25.0
+  sighting_rate: 5.0
+  process_noise: [0.001, 0.00001, 0.00001, 0.002]
+  frequency: 25.0
+  # each (robot, teammate) needs this many estimates matched to the truth in a phase (25 Hz:
+  # about 250 expected before the cut, 200 while cut, 425 rejoined)
+  min_estimates: 120
+  position_rmse: 1.0
+  heading_rmse: 0.5
+  # while cut, the median position sigma of the cut-off robot (as the others hold it) is above
+  # this many times its median before
+  grown: 1.2

@@ -9,7 +9,7 @@ from relloc_ros.core.errors import ConfigError
 from relloc_ros.sim.team import simulate_team, TeamSimConfig
 from relloc_ros.sim.team_plan import (
     base_frame, normalized_prefix, odom_frame, odom_topic, odometry_variance, robot_names,
-    sighting_topic, team_message_plan, team_topics, TeamKind, truth_topic)
+    robots_part, sighting_topic, team_message_plan, team_topics, TeamKind, truth_topic)
 
 
 def _team(robots: int = 3, seed: int = 0):
@@ -112,3 +112,21 @@ def test_the_odometry_variance_is_the_process_noise_per_sample():
     yaw_rate = np.diff(team.world[0, :, 3]) / dt
     spread = np.var(yaw_rate - team.odometry[0, :-1, 3])
     assert spread == pytest.approx(odometry_variance(team.config)[3], rel=0.1)
+
+
+def test_the_parts_of_the_robots_are_the_whole_plan_between_them():
+    plan = team_message_plan(_team(3))
+    parts = [robots_part(plan, (r,)) for r in range(3)]
+    for r, part in enumerate(parts):
+        assert {t.robot for t in part.topics} == {r}
+        assert np.all(np.diff(part.stamps_ns) >= 0)
+        assert np.all((part.topic >= 0) & (part.topic < len(part.topics)))
+    # every message of the whole is in exactly one part, on the same topic, from the same row
+    whole = Counter(zip(plan.stamps_ns.tolist(), [plan.topics[k].name for k in plan.topic],
+                        plan.row.tolist()))
+    split = Counter(m for part in parts for m in zip(
+        part.stamps_ns.tolist(), [part.topics[k].name for k in part.topic], part.row.tolist()))
+    assert split == whole
+    assert robots_part(plan, (0, 1, 2)) is plan
+    two = robots_part(plan, (0, 2))
+    assert two.stamps_ns.size == parts[0].stamps_ns.size + parts[2].stamps_ns.size
