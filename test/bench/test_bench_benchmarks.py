@@ -158,3 +158,19 @@ def test_startup_rows_time_the_three_processes(smoke: dict[str, Any]) -> None:
         assert rows[case]['note'].startswith('median of 2 starts at random phases (0 timed '
                                              'out)'), rows[case]
     assert rows[target]['target'] and not rows[default]['target']
+
+
+def test_the_team_node_rows_count_every_team_topic(smoke: dict[str, Any]) -> None:
+    rows = {r['case']: r for r in smoke['rows'] if r['benchmark'] == 'node'}
+    robots, odom_rate, sighting_rate, duration = benchmarks.TEAM_NODE_SMOKE
+    name = f'team of {robots} (robot1 tracks {robots - 1})'
+    cpu, received = rows[f'{name}: CPU'], rows[f'{name}: messages received']
+    assert cpu['baseline_label'] == 'bare rclpy subscriber'
+    assert cpu['ratio'] == pytest.approx(cpu['figure'] / cpu['baseline'])
+    # every odometry and every sighting topic of the team was published in each run (the
+    # node's and the bare subscriber's), and counted
+    for counts in (received['details']['received'], received['details']['bare_received']):
+        assert set(counts) == {'odometry', 'sightings'}
+        published = {k: v[0] for k, v in counts.items()}
+        assert published['odometry'] >= robots * odom_rate * duration * 0.5
+        assert published['sightings'] >= robots * (robots - 1) * sighting_rate * duration * 0.5
