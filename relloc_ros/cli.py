@@ -96,6 +96,7 @@ def _study_table(filters: list[tuple[str, EstimatorConfig]], sim_config: SimConf
 
 
 def _format_table(rows: list[dict[str, object]]) -> str:
+    from relloc_ros.eval.tables import text_table
     head = ('filter', 'pos RMSE m', 'head RMSE deg', 'NEES mean', 'NEES band 95%',
             'runs in 95%', 'gain spread', 'converged')
     lines = []
@@ -106,10 +107,7 @@ def _format_table(rows: list[dict[str, object]]) -> str:
                       f'{r["heading_rmse_deg"]:.3f}', f'{r["nees_mean"]:.3f}',
                       f'[{band[0]:.2f}, {band[1]:.2f}]', f'{r["runs_in_95"]:.2f}',
                       f'{r["gain_spread"]:.2e}', f'{r["converged"]}/{r["runs"]}'))
-    widths = [max(len(h), *(len(x[k]) for x in lines)) for k, h in enumerate(head)]
-    fmt = '  '.join(f'{{:>{w}}}' for w in widths)
-    return '\n'.join([fmt.format(*head), fmt.format(*('-' * w for w in widths))]
-                     + [fmt.format(*x) for x in lines])
+    return text_table(head, lines)
 
 
 def cmd_mc(args: argparse.Namespace) -> int:
@@ -261,22 +259,17 @@ def _eval_configs(args: argparse.Namespace) -> dict[str, EstimatorConfig]:
 
 
 def _format_eval(result: dict[str, object]) -> str:
+    from relloc_ros.eval.tables import cell, text_table
     head = ('filter', 'pos RMSE m', 'head RMSE deg', 'NEES mean', 'NEES in 95%', 'updates',
             'estimates', 'scored')
-
-    def fmt(v: object, spec: str) -> str:
-        return '-' if v is None else format(v, spec)
     rows = []
     for label, r in result.items():
         if not isinstance(r, dict) or 'position_rmse_m' not in r:
             continue
-        rows.append((label, fmt(r['position_rmse_m'], '.4f'), fmt(r['heading_rmse_deg'], '.3f'),
-                     fmt(r['nees_mean'], '.3f'), fmt(r['nees_in_95'], '.3f'),
-                     fmt(r['updates'], 'd'), fmt(r['estimates'], 'd'), fmt(r['scored'], 'd')))
-    widths = [max(len(h), *(len(x[k]) for x in rows)) for k, h in enumerate(head)]
-    line = '  '.join(f'{{:>{w}}}' for w in widths)
-    return '\n'.join([line.format(*head), line.format(*('-' * w for w in widths))]
-                     + [line.format(*x) for x in rows])
+        rows.append((label, cell(r['position_rmse_m'], '.4f'), cell(r['heading_rmse_deg'], '.3f'),
+                     cell(r['nees_mean'], '.3f'), cell(r['nees_in_95'], '.3f'),
+                     cell(r['updates'], 'd'), cell(r['estimates'], 'd'), cell(r['scored'], 'd')))
+    return text_table(head, rows)
 
 
 def _plot_path(plot: str, bag: str, several: bool) -> str:

@@ -70,6 +70,7 @@ import numpy as np
 import numpy.typing as npt
 from relloc_ros.core.config import EstimatorConfig, MeasurementModel
 from relloc_ros.core.errors import RellocError
+from relloc_ros.eval.tables import text_table
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -1285,11 +1286,7 @@ def format_report(report: Report) -> str:
         ratio = '-' if r.ratio is None else f'{r.ratio:.3g} {r.ratio_label}'
         table.append((r.benchmark, r.case, _number(r.figure, r.unit), base, ratio,
                       r.target or '-', status))
-    widths = [max(len(h), *(len(t[k]) for t in table)) if table else len(h)
-              for k, h in enumerate(head)]
-    fmt = '  '.join(f'{{:<{w}}}' for w in widths)
-    lines += [fmt.format(*head), fmt.format(*('-' * w for w in widths))]
-    lines += [fmt.format(*t) for t in table]
+    lines += text_table(head, table, align='<').split('\n')
     lines.append('')
     lines += [f'{r.benchmark} / {r.case}: {r.note}' for r in report.rows if r.note]
     return '\n'.join(lines)

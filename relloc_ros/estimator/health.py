@@ -125,7 +125,77 @@ def is_spd(p: FloatArray) -> bool:
     return bool(np.linalg.eigvalsh(0.5 * (p + p.T)).min() > 0.0)
 
 
-class HealthMonitor:
+class InputLog:
+    """What came on each input: counts, arrival times, and the screening every input gets.
+
+    The part of the node's bookkeeping the single pair (:class:`HealthMonitor`, by stream) and
+    team mode (:class:`TeamHealth`, by robot) share: messages received per topic, refusals by
+    reason, arrivals per stream over the last RATE_WINDOW_S, and the screening before the core
+    (an input identical to the previous one on its topic: 'duplicate'; stamped more than
+    future_tolerance ahead of the node clock: 'stamp_in_future').
+
+    Args:
+        config: future_tolerance.
+        streams: the streams whose arrivals are kept.
+        start_ns: node clock at the start (the reference of rates and silences until data).
+    """
+
+    def __init__(self, config: EstimatorConfig, streams: tuple[str, ...], start_ns: int) -> None:
+        """Start with nothing received."""
+        self._future_ns = int(config.future_tolerance * _NS)
+        self.refusals: Counter[str] = Counter()
+        self.received: Counter[str] = Counter()
+        self._arrivals: dict[str, deque[int]] = {s: deque() for s in streams}
+        self._last: dict[str, int | None] = dict.fromkeys(streams)
+        self._last_keys: dict[str, bytes] = {}
+        self._start_ns = start_ns
+
+    def restart(self, now_ns: int) -> None:
+        """Forget the arrival times (after a reset or a clock jump); counters stay."""
+        self._start_ns = now_ns
+        self._last = dict.fromkeys(self._arrivals)
+        for arrivals in self._arrivals.values():
+            arrivals.clear()
+        self._last_keys.clear()
+
+    def _screen(self, topic: str, key: bytes, stamp_ns: int, now_ns: int) -> str | None:
+        """Record an arrival on topic; return 'duplicate', 'stamp_in_future' (counted) or None."""
+        self.received[topic] += 1
+        previous = self._last_keys.get(topic)
+        self._last_keys[topic] = key
+        if previous == key:
+            return self._refuse('duplicate')
+        if now_ns > 0 and stamp_ns > now_ns + self._future_ns:
+            return self._refuse('stamp_in_future')
+        return None
+
+    def _refuse(self, reason: str) -> str:
+        self.refusals[reason] += 1
+        return reason
+
+    def arrived(self, stream: str, now_ns: int) -> None:
+        """Record that an input of a stream was taken."""
+        arrivals = self._arrivals[stream]
+        arrivals.append(now_ns)
+        self._last[stream] = now_ns
+        horizon = now_ns - int(RATE_WINDOW_S * _NS)
+        while arrivals and arrivals[0] < horizon:
+            arrivals.popleft()
+
+    def rate(self, stream: str, now_ns: int) -> float:
+        """Arrivals per second of a stream over the last RATE_WINDOW_S (node clock)."""
+        horizon = now_ns - int(RATE_WINDOW_S * _NS)
+        count = sum(1 for t in self._arrivals[stream] if t >= horizon)
+        span = min(RATE_WINDOW_S, max((now_ns - self._start_ns) / _NS, 1e-9))
+        return count / span
+
+    def silence_s(self, stream: str, now_ns: int) -> float:
+        """Seconds since the last input of a stream (since the start when none came yet)."""
+        last = self._last[stream]
+        return (now_ns - (self._start_ns if last is None else last)) / _NS
+
+
+class HealthMonitor(InputLog):
     """What the node has received, refused and missed; see the module docstring.
 
     Args:
@@ -136,30 +206,20 @@ class HealthMonitor:
 
     def __init__(self, config: EstimatorConfig, start_ns: int, sim_time: bool = False) -> None:
         """Start with nothing received."""
+        super().__init__(config, (*ODOMETRY_TOPICS, SIGHTINGS), start_ns)
         self._config = config
         self._timeout_ns = int(config.sensor_timeout * _NS)
-        self._future_ns = int(config.future_tolerance * _NS)
         self._period_ns = _NS / config.frequency
         self._sim_time = sim_time
-        self.refusals: Counter[str] = Counter()
-        self.received: Counter[str] = Counter()
         self.missed_ticks = 0
         self.last_nis: float | None = None
         self.nis = consistency.NisMonitor(config.nis_window, config.nis_alarm_windows)
-        self._arrivals: dict[str, deque[int]] = {
-            t: deque() for t in (*ODOMETRY_TOPICS, SIGHTINGS)}
-        self._last_keys: dict[str, bytes] = {}
         self._last_wall_ns: int | None = None  # of the clock ticks are timed on
         self._reported_refusals = 0
-        self.restart(start_ns)
 
     def restart(self, now_ns: int) -> None:
         """Forget the arrival times (after a reset or a clock jump); counters stay."""
-        self._start_ns = now_ns
-        self._last: dict[str, int | None] = dict.fromkeys(self._arrivals)
-        for arrivals in self._arrivals.values():
-            arrivals.clear()
-        self._last_keys.clear()
+        super().restart(now_ns)
         self.last_nis = None
         self.nis.reset()
 
@@ -183,13 +243,9 @@ class HealthMonitor:
             'duplicate', 'stamp_in_future' or (policy 'reject') 'frame_id_mismatch', counted;
             None when the input goes on to the core (a 'warn' mismatch is counted and passes).
         """
-        self.received[topic] += 1
-        previous = self._last_keys.get(topic)
-        self._last_keys[topic] = key
-        if previous == key:
-            return self._refuse('duplicate')
-        if now_ns > 0 and stamp_ns > now_ns + self._future_ns:
-            return self._refuse('stamp_in_future')
+        refusal = self._screen(topic, key, stamp_ns, now_ns)
+        if refusal is not None:
+            return refusal
         policy = self._config.frame_id_policy
         if (frame_id is not None and policy is not FrameIdPolicy.IGNORE
                 and frame_id != self._config.local_frame):
@@ -201,19 +257,6 @@ class HealthMonitor:
     def refuse(self, reason: str) -> str:
         """Count a refusal decided by the node (e.g. a set_pose); return the reason."""
         return self._refuse(reason)
-
-    def _refuse(self, reason: str) -> str:
-        self.refusals[reason] += 1
-        return reason
-
-    def arrived(self, stream: str, now_ns: int) -> None:
-        """Record that an input of ``stream`` (an odometry topic or SIGHTINGS) was taken."""
-        arrivals = self._arrivals[stream]
-        arrivals.append(now_ns)
-        self._last[stream] = now_ns
-        horizon = now_ns - int(RATE_WINDOW_S * _NS)
-        while arrivals and arrivals[0] < horizon:
-            arrivals.popleft()
 
     def tick(self, wall_ns: int, now_ns: int | None = None) -> bool:
         """Record a timer tick; return whether ticks were missed before it.
@@ -235,18 +278,6 @@ class HealthMonitor:
     def resume_ticks(self) -> None:
         """Forget the last tick: the timer (re)starts, and the gap to its next one is no miss."""
         self._last_wall_ns = None
-
-    def rate(self, stream: str, now_ns: int) -> float:
-        """Arrivals per second of a stream over the last RATE_WINDOW_S (node clock)."""
-        horizon = now_ns - int(RATE_WINDOW_S * _NS)
-        count = sum(1 for t in self._arrivals[stream] if t >= horizon)
-        span = min(RATE_WINDOW_S, max((now_ns - self._start_ns) / _NS, 1e-9))
-        return count / span
-
-    def silence_s(self, stream: str, now_ns: int) -> float:
-        """Seconds since the last input of a stream (since the start when none came yet)."""
-        last = self._last[stream]
-        return (now_ns - (self._start_ns if last is None else last)) / _NS
 
     def report(self, now_ns: int, counters: Mapping[str, int],
                covariance: FloatArray | None,
@@ -343,12 +374,12 @@ class TeammateView:
     outcomes: Mapping[str, int]
 
 
-class TeamHealth:
+class TeamHealth(InputLog):
     """Team mode's screening and per-teammate status (the pair's HealthMonitor, by robot).
 
-    Screening is the pair's (:meth:`HealthMonitor.screen`: duplicates per topic, stamps in the
-    future; the team's sightings are in the observer's frame, so no frame check); arrivals are
-    kept per robot's odometry and per teammate's sightings (those of it and by it).
+    Screening is :class:`InputLog`'s (duplicates per topic, stamps in the future; the team's
+    sightings are in the observer's frame, so no frame check); the arrivals kept are each
+    robot's odometry (the streams are the robots' names).
 
     Args:
         config: sensor_timeout, future_tolerance, target_lost_timeout.
@@ -358,56 +389,24 @@ class TeamHealth:
 
     def __init__(self, config: EstimatorConfig, robots: tuple[str, ...], start_ns: int) -> None:
         """Start with nothing received."""
+        super().__init__(config, robots, start_ns)
         self._config = config
-        self._timeout_ns = int(config.sensor_timeout * _NS)
-        self._future_ns = int(config.future_tolerance * _NS)
-        self.refusals: Counter[str] = Counter()
-        self.received: Counter[str] = Counter()
-        self._last_keys: dict[str, bytes] = {}
-        self._arrivals: dict[str, deque[int]] = {r: deque() for r in robots}
-        self._last: dict[str, int | None] = dict.fromkeys(robots)
-        self._start_ns = start_ns
-
-    def restart(self, now_ns: int) -> None:
-        """Forget the arrival times (after a reset or a clock jump); counters stay."""
-        self._start_ns = now_ns
-        for arrivals in self._arrivals.values():
-            arrivals.clear()
-        self._last = dict.fromkeys(self._last)
-        self._last_keys.clear()
 
     def screen(self, topic: str, key: bytes, stamp_ns: int, now_ns: int) -> str | None:
         """Record an arrival on topic and screen it: 'duplicate', 'stamp_in_future' or None."""
-        self.received[topic] += 1
-        previous = self._last_keys.get(topic)
-        self._last_keys[topic] = key
-        if previous == key:
-            self.refusals['duplicate'] += 1
-            return 'duplicate'
-        if now_ns > 0 and stamp_ns > now_ns + self._future_ns:
-            self.refusals['stamp_in_future'] += 1
-            return 'stamp_in_future'
-        return None
+        return self._screen(topic, key, stamp_ns, now_ns)
 
     def odometry_arrived(self, robot: str, now_ns: int) -> None:
         """Record that one of a robot's odometry samples was taken."""
-        arrivals = self._arrivals[robot]
-        arrivals.append(now_ns)
-        self._last[robot] = now_ns
-        horizon = now_ns - int(RATE_WINDOW_S * _NS)
-        while arrivals and arrivals[0] < horizon:
-            arrivals.popleft()
+        self.arrived(robot, now_ns)
 
     def odometry_rate(self, robot: str, now_ns: int) -> float:
         """Return a robot's odometry arrivals per second over the last RATE_WINDOW_S."""
-        horizon = now_ns - int(RATE_WINDOW_S * _NS)
-        count = sum(1 for t in self._arrivals[robot] if t >= horizon)
-        return count / min(RATE_WINDOW_S, max((now_ns - self._start_ns) / _NS, 1e-9))
+        return self.rate(robot, now_ns)
 
     def odometry_silence_s(self, robot: str, now_ns: int) -> float:
         """Return seconds since a robot's last odometry (since the start when none came)."""
-        last = self._last[robot]
-        return (now_ns - (self._start_ns if last is None else last)) / _NS
+        return self.silence_s(robot, now_ns)
 
     def teammate_report(self, now_ns: int, filter_ns: int | None,
                         mate: TeammateView) -> HealthReport:

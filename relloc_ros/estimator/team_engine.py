@@ -79,7 +79,7 @@ from relloc_ros.estimator import engine
 from relloc_ros.estimator.engine import (F_DROPOUT, F_FALLBACK, F_GATE, F_HEADING_VARIANCE,
                                          F_INITIAL_COVARIANCE, F_INITIAL_STATE, F_NOISE_GAIN,
                                          F_Q, F_Q_FLOOR, I_DIRECT, I_FROM_SIGHTING, I_KIND,
-                                         I_MODE, I_REINIT, I_TIMEOUT, NONE)
+                                         I_MODE, I_REINIT, NONE)
 from relloc_ros.filters import kernels
 
 FloatArray = npt.NDArray[np.float64]
@@ -145,7 +145,8 @@ def _period_at(n: int) -> int:
     return _density_at(n) + 4 * (n + 1)
 
 
-TIME, START, LAST_ODOM = 0, 1, 2
+# (as the pair engine's state row begins, so that its dropout_onset reads this row too)
+TIME, START, LAST_ODOM = engine.TIME, engine.START, engine.LAST_ODOM
 
 
 @jit
@@ -256,17 +257,6 @@ def set_block(kind: int, n: int, fs: FloatArray, j: int, x: FloatArray,
 
 
 @jit
-def dropout_onset(ip: IntArray, n: int, is_: IntArray, robot: int) -> int:
-    """Return when a robot's twist is (or will be) unknown (engine.dropout_onset)."""
-    ref = is_[LAST_ODOM + robot]
-    if ref == NONE:
-        ref = is_[START]
-    if ref == NONE:
-        return NONE
-    return int(ref + ip[I_TIMEOUT])
-
-
-@jit
 def _started(n: int, is_: IntArray, j: int) -> bool:
     return bool(is_[_started_at(n) + j] != 0)
 
@@ -334,24 +324,10 @@ def predict_piece(fp: FloatArray, ip: IntArray, n: int, is_: IntArray, x: FloatA
         use[j] = kernels.odometry_noise_applies(mode, d8)
         gs[j] = kernels.error_input_jacobian(kind, xj)
         block = np.zeros((4, 4))
-        if use[j]:
-            kernels._input_noise(gs[j], d8, dt, block)
         if has_dropout:
             _pair(drop, j, q8)
-            kernels._input_noise(gs[j], q8, dt, block)
-        fixed = q_floor if use[j] else q
-        if kind == kernels.IEKF_KIND:
-            for a in range(4):
-                for b in range(4):
-                    block[a, b] += fixed[a, b] * dt
-        else:
-            mm = np.eye(4)
-            mm[0, 0], mm[0, 1], mm[1, 0], mm[1, 1] = c, -s, s, c
-            mq = np.empty((4, 4))
-            kernels.abat(mm, fixed, mq)
-            for a in range(4):
-                for b in range(4):
-                    block[a, b] += mq[a, b] * dt
+        kernels.process_noise(kind, gs[j], c, s, dt, q, q_floor, use[j], d8, has_dropout, q8,
+                              block)
         for a in range(4):
             for b in range(4):
                 qd[4 * j + a, 4 * j + b] = 0.5 * (block[a, b] + block[b, a])
@@ -425,7 +401,7 @@ def predict_span(fp: FloatArray, ip: IntArray, n: int, fs: FloatArray, is_: IntA
     m = 0
     any_before = False
     for r in range(robots):
-        on = dropout_onset(ip, n, is_, r)
+        on = engine.dropout_onset(fp, ip, is_, r)
         onsets[r] = big if on == NONE else on
         if onsets[r] < t1:
             any_before = True
@@ -1113,7 +1089,7 @@ class TeamFilter:
 
     def dropout_onset_ns(self, robot: int) -> int | None:
         """Return when robot's twist is (or will be) unknown, None when not yet known."""
-        t = int(dropout_onset(self.ip, self.n, self.is_, robot))
+        t = int(engine.dropout_onset(self.fp, self.ip, self.is_, robot))
         return None if t == NONE else t
 
 

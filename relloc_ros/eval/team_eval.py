@@ -21,6 +21,7 @@ from relloc_ros.core.errors import ConfigError
 from relloc_ros.dataio.teambag import read_team_bag, TeamRecording
 from relloc_ros.estimator.team import TeamEstimator
 from relloc_ros.eval.bag_eval import score, Window
+from relloc_ros.eval.tables import cell, text_table
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -160,23 +161,16 @@ def format_team(result: Mapping[str, Any]) -> str:
     """Return the table ``relloc eval`` prints for a team bag: a row per filter and pair."""
     head = ('filter', 'pair', 'pos RMSE m', 'head RMSE deg', 'NEES mean', 'NEES in 95%',
             'estimates', 'scored')
-
-    def fmt(v: object, spec: str) -> str:
-        return '-' if v is None else format(v, spec)
     rows = []
     for label, r in result.items():
         if not isinstance(r, dict) or 'pairs' not in r:
             continue
         for pair, f in r['pairs'].items():
-            rows.append((label, pair, fmt(f['position_rmse_m'], '.4f'),
-                         fmt(f['heading_rmse_deg'], '.3f'), fmt(f['nees_mean'], '.3f'),
-                         fmt(f['nees_in_95'], '.3f'), fmt(f['estimates'], 'd'),
-                         fmt(f['scored'], 'd')))
-        rows.append((label, 'median', fmt(r['median position RMSE m'], '.4f'),
-                     fmt(r['median heading RMSE deg'], '.3f'), fmt(r['median NEES'], '.3f'),
+            rows.append((label, pair, cell(f['position_rmse_m'], '.4f'),
+                         cell(f['heading_rmse_deg'], '.3f'), cell(f['nees_mean'], '.3f'),
+                         cell(f['nees_in_95'], '.3f'), cell(f['estimates'], 'd'),
+                         cell(f['scored'], 'd')))
+        rows.append((label, 'median', cell(r['median position RMSE m'], '.4f'),
+                     cell(r['median heading RMSE deg'], '.3f'), cell(r['median NEES'], '.3f'),
                      '', '', ''))
-    widths = [max(len(h), *(len(x[k]) for x in rows)) if rows else len(h)
-              for k, h in enumerate(head)]
-    line = '  '.join(f'{{:>{w}}}' for w in widths)
-    return '\n'.join([line.format(*head), line.format(*('-' * w for w in widths))]
-                     + [line.format(*x) for x in rows])
+    return text_table(head, rows)

@@ -177,6 +177,50 @@ def transition(kind: int, dix: float, diy: float, rdx: float, rdy: float, psil: 
 
 
 @jit
+def process_noise(kind: int, g: FloatArray, c: float, s: float, dt: float, q: FloatArray,
+                  q_floor: FloatArray, use_odo: bool, density: FloatArray, has_dropout: bool,
+                  dropout: FloatArray, out: FloatArray) -> None:
+    """Add one step's discrete process noise Qd to out (4, 4), not symmetrized.
+
+    Qd = G diag(density) G^T dt (with the odometry's noise) + G diag(dropout) G^T dt (a dropout)
+    + the fixed density over dt: q_floor with the odometry's noise, q without, in the target
+    frame, so rotated by the heading (c, s = cos, sin of theta) for the EKF's error and taken
+    as it is for the IEKF's.
+
+    Args:
+        kind: IEKF_KIND or EKF_KIND.
+        g: (4, 8) error_input_jacobian at the estimate (read when use_odo or has_dropout).
+        c: cos of the heading.
+        s: sin of the heading.
+        dt: duration (s).
+        q: (4, 4) fixed density.
+        q_floor: (4, 4) density added to the odometry noise.
+        use_odo: whether the odometry's noise applies.
+        density: (8,) twist noise density.
+        has_dropout: whether dropout applies.
+        dropout: (8,) density of unmeasured twists.
+        out: (4, 4) added to.
+    """
+    if use_odo:
+        _input_noise(g, density, dt, out)
+    if has_dropout:
+        _input_noise(g, dropout, dt, out)
+    fixed = q_floor if use_odo else q
+    if kind == IEKF_KIND:
+        for i in range(4):
+            for j in range(4):
+                out[i, j] += fixed[i, j] * dt
+    else:
+        m = np.eye(4)
+        m[0, 0], m[0, 1], m[1, 0], m[1, 1] = c, -s, s, c
+        mq = np.empty((4, 4))
+        abat(m, fixed, mq)
+        for i in range(4):
+            for j in range(4):
+                out[i, j] += mq[i, j] * dt
+
+
+@jit
 def predict(kind: int, x: FloatArray, p: FloatArray, u: FloatArray, dt: float, q: FloatArray,
             q_floor: FloatArray, mode: int, density: FloatArray, has_density: bool,
             dropout: FloatArray, has_dropout: bool) -> None:
@@ -207,25 +251,8 @@ def predict(kind: int, x: FloatArray, p: FloatArray, u: FloatArray, dt: float, q
     transition(kind, dix, diy, rdx, rdy, psil, psii, phi)
     # (3) process noise, linearized at the estimate before the step
     qd = np.zeros((4, 4))
-    if use_odo or has_dropout:
-        g = error_input_jacobian(kind, x)
-        if use_odo:
-            _input_noise(g, density, dt, qd)
-        if has_dropout:
-            _input_noise(g, dropout, dt, qd)
-    fixed = q_floor if use_odo else q
-    if kind == IEKF_KIND:
-        for i in range(4):
-            for j in range(4):
-                qd[i, j] += fixed[i, j] * dt
-    else:
-        m = np.eye(4)
-        m[0, 0], m[0, 1], m[1, 0], m[1, 1] = c, -s, s, c
-        mq = np.empty((4, 4))
-        abat(m, fixed, mq)
-        for i in range(4):
-            for j in range(4):
-                qd[i, j] += mq[i, j] * dt
+    g = error_input_jacobian(kind, x)
+    process_noise(kind, g, c, s, dt, q, q_floor, use_odo, density, has_dropout, dropout, qd)
     # (2) x <- propagate(x, u, dt) = (R(-psi_l) (p + R d_i - d_l), theta + psi_i - psi_l)
     _propagate(x, rdx, rdy, dlx, dly, dlz, psil, diz, psii)
     # (4) P <- Phi P Phi^T + Qd, symmetric

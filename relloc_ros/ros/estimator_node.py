@@ -62,8 +62,7 @@ from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.node import Node
 from rclpy.publisher import Publisher
-from rclpy.qos import HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message
+from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rclpy.service import Service
 from rclpy.subscription import Subscription
 from rclpy.timer import Timer
@@ -72,7 +71,8 @@ from relloc_ros.core.errors import ConfigError
 from relloc_ros.dataio import conversions
 from relloc_ros.estimator import engine, health
 from relloc_ros.estimator.timeline import RelativeEstimator, Robot, SightingStatus
-from relloc_ros.ros.inputs import take_queued
+from relloc_ros.ros import inputs
+from relloc_ros.ros.inputs import take_queued  # noqa: F401 (where users found it)
 from relloc_ros.ros.params import (estimator_config, ParameterError, team_parameters,
                                    with_qos_overrides)
 from relloc_ros.ros.run import run_node
@@ -135,7 +135,8 @@ class LiveEstimator:
         self._resumed = False
         self._pending_pose: tuple[np.ndarray, np.ndarray] | None = None
         self._most_pending = 0
-        self._inputs: list[tuple[Subscription, Callable[[bytes], None], int]] = []
+        self._inputs = inputs.RawInputs(node, INPUT_QOS, QUEUED_PER_CALLBACK,
+                                        self.config.queue_limit)
         self._timers: list[Timer] = []
         self.resets = 0
         sim_time = bool(node.get_parameter('use_sim_time').value)
@@ -158,14 +159,14 @@ class LiveEstimator:
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         # Inputs arrive serialized (raw) and are read straight from the bytes (conversions);
         # each callback also takes what else its subscription holds (take_queued).
-        self._input(Odometry, 'local/odom', self._on_local_odom)
-        self._input(Odometry, 'target/odom', self._on_target_odom)
+        self._inputs.add(Odometry, 'local/odom', self._on_local_odom)
+        self._inputs.add(Odometry, 'target/odom', self._on_target_odom)
         if self._model is MeasurementModel.RANGE_BEARING:
-            self._input(Vector3Stamped, 'range_bearing', self._on_range_bearing)
+            self._inputs.add(Vector3Stamped, 'range_bearing', self._on_range_bearing)
         else:
-            self._input(PointStamped, 'relative_position', self._on_position)
+            self._inputs.add(PointStamped, 'relative_position', self._on_position)
         if self.config.use_reciprocal:
-            self._input(Vector3Stamped, 'target/range_bearing', self._on_reciprocal)
+            self._inputs.add(Vector3Stamped, 'target/range_bearing', self._on_reciprocal)
         self._subscriptions.append(with_qos_overrides(
             node, node.create_subscription, PoseWithCovarianceStamped, '~/set_pose',
             self._on_set_pose, reliable))
@@ -214,11 +215,10 @@ class LiveEstimator:
     def destroy(self) -> None:
         """Destroy the timers, subscriptions, service and publishers."""
         self.stop()
-        for sub, _, _ in self._inputs:
-            self._node.destroy_subscription(sub)
+        self._inputs.destroy()
         for sub in self._subscriptions:
             self._node.destroy_subscription(sub)
-        self._inputs, self._subscriptions = [], []
+        self._subscriptions = []
         if self._service is not None:
             self._node.destroy_service(self._service)
             self._service = None
@@ -229,24 +229,6 @@ class LiveEstimator:
     def _now(self) -> int:
         return int(self._node.get_clock().now().nanoseconds)
 
-    def _input(self, msg_type: type, topic: str, handle: Callable[[bytes], None]) -> None:
-        """Subscribe to an input (raw); its callback handles the message and the queued ones."""
-        sub: Subscription | None = None
-
-        def callback(data: bytes) -> None:
-            handle(data)
-            if sub is not None:
-                for more in take_queued(sub, QUEUED_PER_CALLBACK):
-                    handle(more)
-        sub = with_qos_overrides(self._node, self._node.create_subscription, msg_type, topic,
-                                 callback, INPUT_QOS, raw=True)
-        # A tick takes at most what the queue can hold (its depth, as overridden): a deeper
-        # history is drained as far.
-        qos = sub.qos_profile
-        limit = self.config.queue_limit if qos.history is HistoryPolicy.KEEP_ALL \
-            else max(int(qos.depth), 1)
-        self._inputs.append((sub, handle, limit))
-
     # --- inputs: convert, screen and buffer ---
 
     def _on_local_odom(self, data: bytes) -> None:
@@ -256,10 +238,7 @@ class LiveEstimator:
         self._odom(Robot.TARGET, 'target/odom', data)
 
     def _odom(self, robot: Robot, topic: str, data: bytes) -> None:
-        try:
-            stamp, twist, var = conversions.odometry_twist_cdr(data)
-        except conversions.CdrError:  # not little-endian CDR: deserialize it
-            stamp, twist, var = conversions.odometry_twist(deserialize_message(data, Odometry))
+        stamp, twist, var = inputs.odometry(data)
         now = self._now()
         key = health.input_key(stamp, twist, var)
         if self.health.screen(topic, key, stamp, now) is None and \
@@ -267,13 +246,13 @@ class LiveEstimator:
             self.health.arrived(topic, now)
 
     def _on_range_bearing(self, data: bytes) -> None:
-        self._sighting('range_bearing', *_vector3(data, Vector3Stamped), self._model)
+        self._sighting('range_bearing', *inputs.vector3(data, Vector3Stamped), self._model)
 
     def _on_position(self, data: bytes) -> None:
-        self._sighting('relative_position', *_vector3(data, PointStamped), self._model)
+        self._sighting('relative_position', *inputs.vector3(data, PointStamped), self._model)
 
     def _on_reciprocal(self, data: bytes) -> None:
-        stamp, z, _ = _vector3(data, Vector3Stamped)
+        stamp, z, _ = inputs.vector3(data, Vector3Stamped)
         # The target's own frame: not checked against local_frame.
         self._sighting('target/range_bearing', stamp, z, None, MeasurementModel.RECIPROCAL)
 
@@ -355,9 +334,7 @@ class LiveEstimator:
         # What has arrived but not been taken yet belongs to this tick too: a sighting
         # waiting in its queue is estimated now, not a tick later, and odometry stamped
         # before it is not taken after it (which would replay the history).
-        for sub, handle, limit in self._inputs:
-            for data in take_queued(sub, limit):
-                handle(data)
+        self._inputs.drain()
         self._most_pending = max(self._most_pending, self.estimator.pending)
         self._estimate(now, now)
 
@@ -444,16 +421,6 @@ class EstimatorNode(Node):
                                                         self.destroy_publisher)
         self.live.start()
         self.get_logger().info(self.live.describe())
-
-
-def _vector3(data: bytes, msg_type: type) -> tuple[int, np.ndarray, str]:
-    """(stamp, values, frame_id) of a serialized Vector3Stamped or PointStamped sighting."""
-    try:
-        return conversions.vector3_cdr(data)
-    except conversions.CdrError:  # not little-endian CDR: deserialize it
-        msg = deserialize_message(data, msg_type)
-        return (conversions.range_bearing(msg) if msg_type is Vector3Stamped
-                else conversions.relative_position(msg))
 
 
 def main(args: list[str] | None = None) -> int:

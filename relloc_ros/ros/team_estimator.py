@@ -37,8 +37,7 @@ from geometry_msgs.msg import PoseWithCovarianceStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.publisher import Publisher
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.service import Service
 from rclpy.subscription import Subscription
 from rclpy.timer import Timer
@@ -48,7 +47,7 @@ from relloc_ros.core.team import odom_topic, sighting_topic, topic as team_topic
 from relloc_ros.dataio import conversions
 from relloc_ros.estimator import health, team_engine
 from relloc_ros.estimator.team import STARTS, TeamEstimator
-from relloc_ros.ros.inputs import take_queued
+from relloc_ros.ros import inputs
 from relloc_ros.ros.params import ParameterError, with_qos_overrides
 from std_srvs.srv import Trigger
 
@@ -90,10 +89,9 @@ class TeamLive:
             raise ParameterError(f'parameter {err}') from err
         self._prefix = prefix
         self._destroy_publisher = destroy_publisher
-        self._queued = queued
         self._input_qos = input_qos
         self._timers: list[Timer] = []
-        self._inputs: list[tuple[Subscription, Callable[[bytes], None], int]] = []
+        self._inputs = inputs.RawInputs(node, input_qos, queued, config.queue_limit)
         self._outside: dict[str, Subscription] = {}
         self.outside_count: Counter[str] = Counter()
         self._warned: dict[str, float] = {}
@@ -112,12 +110,15 @@ class TeamLive:
         node = self._node
         est = self.estimator
         for robot in est.names:
-            self._input(Odometry, odom_topic(robot, self._prefix),
-                        self._odometry_handler(robot))
+            topic = odom_topic(robot, self._prefix)
+            self._inputs.add(Odometry, topic,
+                             lambda data, r=robot, t=topic: self._on_odometry(r, t, data))
             for other in est.names:
                 if other != robot:
-                    self._input(Vector3Stamped, sighting_topic(robot, other, self._prefix),
-                                self._sighting_handler(robot, other))
+                    topic = sighting_topic(robot, other, self._prefix)
+                    self._inputs.add(Vector3Stamped, topic,
+                                     lambda data, r=robot, o=other, t=topic:
+                                     self._on_sighting(r, o, t, data))
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         for target in est.targets:
             self._pubs[target] = with_qos_overrides(node, create_publisher,
@@ -157,11 +158,10 @@ class TeamLive:
     def destroy(self) -> None:
         """Destroy the timers, subscriptions, service and publishers."""
         self.stop()
-        for sub, _, _ in self._inputs:
-            self._node.destroy_subscription(sub)
+        self._inputs.destroy()
         for sub in self._outside.values():
             self._node.destroy_subscription(sub)
-        self._inputs, self._outside = [], {}
+        self._outside = {}
         if self._service is not None:
             self._node.destroy_service(self._service)
             self._service = None
@@ -173,51 +173,20 @@ class TeamLive:
     def _now(self) -> int:
         return int(self._node.get_clock().now().nanoseconds)
 
-    def _input(self, msg_type: type, topic: str, handle: Callable[[bytes], None]) -> None:
-        sub: Subscription | None = None
+    def _on_odometry(self, robot: str, topic: str, data: bytes) -> None:
+        stamp, twist, var = inputs.odometry(data)
+        now = self._now()
+        key = health.input_key(stamp, twist, var)
+        if self.health.screen(topic, key, stamp, now) is None and \
+                self.estimator.add_odometry(robot, stamp, twist, var) is None:
+            self.health.odometry_arrived(robot, now)
 
-        def callback(data: bytes) -> None:
-            handle(data)
-            if sub is not None:
-                for more in take_queued(sub, self._queued):
-                    handle(more)
-        sub = with_qos_overrides(self._node, self._node.create_subscription, msg_type, topic,
-                                 callback, self._input_qos, raw=True)
-        qos = sub.qos_profile
-        limit = self.config.queue_limit if qos.history is HistoryPolicy.KEEP_ALL \
-            else max(int(qos.depth), 1)
-        self._inputs.append((sub, handle, limit))
-
-    def _odometry_handler(self, robot: str) -> Callable[[bytes], None]:
-        topic = odom_topic(robot, self._prefix)
-
-        def handle(data: bytes) -> None:
-            try:
-                stamp, twist, var = conversions.odometry_twist_cdr(data)
-            except conversions.CdrError:
-                stamp, twist, var = conversions.odometry_twist(
-                    deserialize_message(data, Odometry))
-            now = self._now()
-            key = health.input_key(stamp, twist, var)
-            if self.health.screen(topic, key, stamp, now) is None and \
-                    self.estimator.add_odometry(robot, stamp, twist, var) is None:
-                self.health.odometry_arrived(robot, now)
-        return handle
-
-    def _sighting_handler(self, observer: str, target: str) -> Callable[[bytes], None]:
-        topic = sighting_topic(observer, target, self._prefix)
-
-        def handle(data: bytes) -> None:
-            try:
-                stamp, z, frame = conversions.vector3_cdr(data)
-            except conversions.CdrError:
-                stamp, z, frame = conversions.range_bearing(
-                    deserialize_message(data, Vector3Stamped))
-            now = self._now()
-            key = health.input_key(stamp, z, frame_id=frame)
-            if self.health.screen(topic, key, stamp, now) is None:
-                self.estimator.add_sighting(observer, target, stamp, z)
-        return handle
+    def _on_sighting(self, observer: str, target: str, topic: str, data: bytes) -> None:
+        stamp, z, frame = inputs.vector3(data, Vector3Stamped)
+        now = self._now()
+        key = health.input_key(stamp, z, frame_id=frame)
+        if self.health.screen(topic, key, stamp, now) is None:
+            self.estimator.add_sighting(observer, target, stamp, z)
 
     def _on_reset(self, request: Trigger.Request,
                   response: Trigger.Response) -> Trigger.Response:
@@ -242,9 +211,7 @@ class TeamLive:
             self._reset(f'clock jumped forward by {(now - self._last_tick_ns) * 1e-9:.3f} s '
                         f'(max_time_jump {self.config.max_time_jump:g} s)')
         self._last_tick_ns = now
-        for sub, handle, limit in self._inputs:
-            for data in take_queued(sub, limit):
-                handle(data)
+        self._inputs.drain()
         for out in self.estimator.advance(now):
             if out.outcome in STARTS:
                 what = {team_engine.INITIALIZED: 'started',
