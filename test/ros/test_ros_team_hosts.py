@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+import subprocess
 import sys
 import time
 from typing import Any
@@ -98,7 +99,7 @@ def test_a_robot_cut_off_from_its_team_is_reported_and_rejoins(ros_domain, tmp_p
     finally:
         left = netns.namespaces_with(tag)
         for ns in left:  # (a failure while making the network: delete what was made)
-            os.system(f'ip netns del {ns}')
+            subprocess.run(['ip', 'netns', 'del', ns], check=False)
     assert not left, f'namespaces left behind: {left}'
 
 
