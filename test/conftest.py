@@ -17,3 +17,23 @@ def pytest_configure(config):
         'after the others, one at a time',
     ):
         config.addinivalue_line('markers', marker)
+
+
+def pytest_sessionstart(session):
+    """Remove Fast DDS shared-memory files no live process uses (once, not in xdist workers).
+
+    Files left by dead processes (a crash, a SIGKILL; in an earlier run or outside the suite)
+    are found again by a participant that reuses their port names, with the dead one's state in
+    them (test/ros/ros_processes.remove_unused_fastdds_files).
+    """
+    if hasattr(session.config, 'workerinput') or not os.path.isdir('/dev/shm'):
+        return
+    import sys
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), 'ros'))
+    try:
+        from ros_processes import remove_unused_fastdds_files
+    finally:
+        sys.path.pop(0)
+    removed = remove_unused_fastdds_files()
+    if removed:
+        print(f'removed {len(removed)} Fast DDS file(s) in /dev/shm that no process uses')

@@ -192,3 +192,51 @@ def remove_zombie_fastdds_files(lock_files: set[Path]) -> list[Path]:
                 except FileNotFoundError:
                     pass
     return removed
+
+
+def _shm_files_in_use(directory: Path = SHM_DIR) -> set[str]:
+    """Return the names of the files in directory some process has open or mapped (/proc)."""
+    used: set[str] = set()
+    prefix = f'{directory}/'
+    for pid in (p for p in os.listdir('/proc') if p.isdigit()):
+        try:
+            for fd in os.scandir(f'/proc/{pid}/fd'):
+                target = os.readlink(fd.path)
+                if target.startswith(prefix):
+                    used.add(target[len(prefix):].split(' ')[0])
+            with open(f'/proc/{pid}/maps') as maps:
+                for line in maps:
+                    at = line.find(prefix)
+                    if at >= 0:
+                        used.add(line[at + len(prefix):].split(' ')[0].strip())
+        except (FileNotFoundError, PermissionError, ProcessLookupError, NotADirectoryError):
+            continue
+    return used
+
+
+#: Fast DDS's files in SHM_DIR: segments and ports, their lock files, the ports' mutexes.
+_FASTDDS_FILE = re.compile(r'^(sem\.)?(fastrtps_(port\d{1,5}|[0-9a-z]{16}))(_el|_sl|_mutex)?$')
+
+
+def remove_unused_fastdds_files(directory: Path = SHM_DIR) -> list[str]:
+    """Remove every Fast DDS file in directory that no live process has open or mapped.
+
+    Left by processes that died without cleaning up (a crash, a SIGKILL), with or without their
+    lock files; a participant that later opens the same port name finds the dead one's state in
+    it. The suite removes them at its start (test/conftest.py), before any process of its own:
+    a file a running participant uses is open or mapped by it, and is kept, and so are the
+    lock file and the mutex of a segment or port in use (a mutex is not held open). Returns the
+    names removed.
+    """
+    used = _shm_files_in_use(directory)
+    removed = []
+    for entry in os.scandir(directory):
+        match = _FASTDDS_FILE.match(entry.name)
+        if not match or entry.name in used or match.group(2) in used:
+            continue
+        try:
+            os.unlink(entry.path)
+            removed.append(entry.name)
+        except (FileNotFoundError, PermissionError):
+            continue
+    return sorted(removed)
