@@ -183,7 +183,11 @@ line: 7
 
 @pytest.mark.ros
 def test_hz_measures_the_odometry_rate(graph):
-    as_json, text = graph.run(['hz', '/local/odom', '--duration', '3', '--json'],
+    # The last report covers the last 40 intervals (2 s) of 4 s: the first samples after the
+    # match can arrive late, at once (the interval sum of 3 s from the start came out 10% short
+    # in a CI run: 22.05 Hz).
+    as_json, text = graph.run(['hz', '/local/odom', '--duration', '4', '--window', '40',
+                               '--json'],
                               ['hz', '/target/odom', '--count', '50'])
     assert as_json.returncode == 0, as_json.report()
     reports = [json.loads(line) for line in stdout(as_json).splitlines()]
