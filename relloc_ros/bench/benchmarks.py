@@ -949,32 +949,49 @@ def _team_node_rows(smoke: bool, domain: int, workdir: Path) -> list[Row]:
     topics = robots * (robots - 1)
     load = (f'{robots} x {odom_rate:g} Hz odometry + {topics} x {sighting_rate:g} Hz sightings, '
             f'{duration:g} s')
-    ratio = node.cpu / bare.cpu
-    common = {'load': load, 'load_cpu': node.load_cpu, 'bare_load_cpu': bare.load_cpu,
-              'publisher_skipped': node.record['skipped'],
-              'publisher_late_max_s': node.record['publisher_late_max_s']}
     name = f'team of {robots} (robot1 tracks {robots - 1})'
+    return _load_rows(name, load, node, bare, _load_details(load, node, bare),
+                      f'{load}; utime+stime from /proc over the load', "team status's")
+
+
+def _load_details(load: str, node: Any, bare: Any, **more: Any) -> dict[str, Any]:
+    """Return the details of every row of a node under load (node, bare: NodeFigures)."""
+    return {'load': load, **more, 'load_cpu': node.load_cpu, 'bare_load_cpu': bare.load_cpu,
+            'publisher_skipped': node.record['skipped'],
+            'publisher_late_max_s': node.record['publisher_late_max_s']}
+
+
+def _load_rows(name: str, load: str, node: Any, bare: Any, common: dict[str, Any],
+               cpu_note: str, counters: str) -> list[Row]:
+    """Build the CPU row (against the bare subscriber) and the messages-received row.
+
+    Args:
+        name: the case.
+        load: what the load was.
+        node: the node's NodeFigures.
+        bare: the bare subscriber's.
+        common: the details of both rows.
+        cpu_note: the CPU row's note.
+        counters: whose 'received' counters the node's counts are ("node's", ...).
+    """
+    ratio = node.cpu / bare.cpu
     return [
         Row('node', f'{name}: CPU', node.cpu * 100.0, '% of a core', bare.cpu * 100.0,
             'bare rclpy subscriber', ratio, 'node/bare', '<= 1.25x bare', ratio <= 1.25,
-            f'{load}; utime+stime from /proc over the load', common),
+            cpu_note, common),
         Row('node', f'{name}: messages received', node.received_share * 100.0, '%',
             bare.received_share * 100.0, 'bare rclpy subscriber', target='100 % (no loss)',
             met=node.lost == 0,
             note=f'lost {node.lost} (bare {bare.lost}) of '
                  f'{sum(p for p, _ in node.received.values())}; received: the '
-                 "team status's 'received' counters on /diagnostics",
+                 f"{counters} 'received' counters on /diagnostics",
             details={**common, 'received': node.received, 'bare_received': bare.received}),
     ]
 
 
 def _node_rows(name: str, load: str, node: Any, bare: Any) -> list[Row]:
     """Build the CPU, loss and latency rows of one executor (``node``, ``bare``: NodeFigures)."""
-    ratio = node.cpu / bare.cpu
-    common = {'load': load, 'missed_ticks': node.missed_ticks,
-              'load_cpu': node.load_cpu, 'bare_load_cpu': bare.load_cpu,
-              'publisher_skipped': node.record['skipped'],
-              'publisher_late_max_s': node.record['publisher_late_max_s']}
+    common = _load_details(load, node, bare, missed_ticks=node.missed_ticks)
     lat = node.latency
     arrival = np.asarray(lat.to_arrival_s) * 1e3
     stamp = np.asarray(lat.to_stamp_s) * 1e3
@@ -991,17 +1008,9 @@ def _node_rows(name: str, load: str, node: Any, bare: Any) -> list[Row]:
            "reception timestamp; sightings counted from the estimate's covariance: "
            'relloc_ros.bench.nodeload)')
     return [
-        Row('node', f'{name}: CPU', node.cpu * 100.0, '% of a core', bare.cpu * 100.0,
-            'bare rclpy subscriber', ratio, 'node/bare', '<= 1.25x bare', ratio <= 1.25,
-            f'{load}; utime+stime from /proc over the load; missed ticks {node.missed_ticks}',
-            common),
-        Row('node', f'{name}: messages received', node.received_share * 100.0, '%',
-            bare.received_share * 100.0, 'bare rclpy subscriber', target='100 % (no loss)',
-            met=node.lost == 0,
-            note=f'lost {node.lost} (bare {bare.lost}) of '
-                 f'{sum(p for p, _ in node.received.values())}; received: the '
-                 "node's 'received' counters on /diagnostics",
-            details={**common, 'received': node.received, 'bare_received': bare.received}),
+        *_load_rows(name, load, node, bare, common,
+                    f'{load}; utime+stime from /proc over the load; missed ticks '
+                    f'{node.missed_ticks}', "node's"),
         Row('node', f'{name}: sighting latency p50', p50, 'ms', note=how, details=latency),
         Row('node', f'{name}: sighting latency p99', p99, 'ms', ratio=p99 / target_ms,
             ratio_label='of target', target=f'<= {target_ms:g} ms (period + 2 ms)',

@@ -33,6 +33,38 @@ def sim_args(robot: str, team: tuple[str, ...], run: dict[str, Any], start_s: fl
               for a in ('-p', f'{name}:={float(run[name])!r}'))]
 
 
+def collect_team(client: Any, team: tuple[str, ...]) -> tuple[list[tuple[str, str]], dict[
+        tuple[str, str], Any], dict[tuple[str, str], Any], Any]:
+    """Subscribe the test's client to a team's estimates, truth and /diagnostics.
+
+    Returns:
+        (the ordered pairs, each pair's estimates, each pair's truth, the statuses), each a
+        growing list (RosClient.collect).
+    """
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+    pairs = [(a, b) for a in team for b in team if a != b]
+    estimates = {p: client.collect(PoseWithCovarianceStamped, f'/{p[0]}/relative_pose/{p[1]}')
+                 for p in pairs}
+    truth = {p: client.collect(PoseStamped, f'/ground_truth/{p[0]}/{p[1]}') for p in pairs}
+    return pairs, estimates, truth, client.collect(DiagnosticArray, '/diagnostics')
+
+
+def sigma_by_phase(stamps_ns: np.ndarray, covariances: np.ndarray, start_ns: int,
+                   phases: dict[str, tuple[float, float]]) -> dict[str, float]:
+    """Return the median position sigma (sqrt of the position covariance's trace) per phase.
+
+    Args:
+        stamps_ns: (N,) the estimates' stamps.
+        covariances: (N, 4, 4) their covariances.
+        start_ns: the run's time zero.
+        phases: name -> (begin, end) s into the run.
+    """
+    sigma = np.sqrt(np.trace(np.asarray(covariances)[:, :3, :3], axis1=1, axis2=2))
+    return {phase: float(np.median(sigma[in_phase(stamps_ns, start_ns, *window)]))
+            for phase, window in phases.items()}
+
+
 def in_phase(stamps_ns: np.ndarray, start_ns: int, begin_s: float, end_s: float) -> np.ndarray:
     """Return which stamps fall in [begin_s, end_s) of the run (s from its time zero)."""
     run = (np.asarray(stamps_ns, dtype=np.int64) - start_ns) * 1e-9

@@ -11,16 +11,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 import numpy as np
 import pytest
 from relloc_ros.dataio import conversions
 from relloc_ros.eval import metrics
+from team_runs import collect_team, estimator_args
 from test_ros_end_to_end import stack
 import yaml
 
-ROOT = Path(__file__).resolve().parents[2]
 RUN = yaml.safe_load((Path(__file__).parent / 'tolerances.yaml').read_text())['team']
 TEAM = tuple(f'robot{k + 1}' for k in range(RUN['robots']))
 #: Wall seconds allowed beyond the run for start-up (four estimators compiling) and the end.
@@ -30,15 +28,9 @@ SLACK_S = 60.0
 @pytest.mark.ros
 @pytest.mark.exclusive
 def test_every_robot_tracks_every_teammate(ros_client, ros_process):
-    pairs = [(a, b) for a in TEAM for b in TEAM if a != b]
-    estimates = {p: ros_client.collect(PoseWithCovarianceStamped, f'/{p[0]}/relative_pose/{p[1]}')
-                 for p in pairs}
-    truth = {p: ros_client.collect(PoseStamped, f'/ground_truth/{p[0]}/{p[1]}') for p in pairs}
-    diagnostics = ros_client.collect(DiagnosticArray, '/diagnostics')
+    pairs, estimates, truth, diagnostics = collect_team(ros_client, TEAM)
     for robot in TEAM:
-        ros_process('estimator_node', '-r', f'__ns:=/{robot}', '--params-file',
-                    str(ROOT / 'config' / 'team.yaml'), '-p', f'robot_name:={robot}',
-                    '-p', f"team:=[{', '.join(TEAM)}]", '-p', f"frequency:={RUN['frequency']}",
+        ros_process('estimator_node', *estimator_args(robot, TEAM, RUN),
                     name=f'estimator_{robot}')
     duration = float(RUN['duration'])
     sim = ros_process('sim_node', '-p', 'mode:=team', '-p', f'team_size:={len(TEAM)}',

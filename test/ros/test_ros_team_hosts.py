@@ -30,7 +30,7 @@ from typing import Any
 import netns
 import numpy as np
 import pytest
-from team_runs import errors, estimator_args, in_phase, sim_args
+from team_runs import errors, estimator_args, in_phase, sigma_by_phase, sim_args
 import yaml
 
 RUN = yaml.safe_load((Path(__file__).parent / 'tolerances.yaml').read_text())['team_hosts']
@@ -159,9 +159,7 @@ def _run(net: netns.Network, out: Path) -> None:
 
     for local in TEAM[:-1]:
         est_ns, _, covs = seen.topic(f'/{local}/relative_pose/{CUT_OFF}')
-        sigma = np.sqrt(np.trace(covs[:, :3, :3], axis1=1, axis2=2))
-        level = {phase: float(np.median(sigma[in_phase(est_ns, start_ns, *window)]))
-                 for phase, window in phases.items()}
+        level = sigma_by_phase(est_ns, covs, start_ns, phases)
         print(f'{local}: position sigma of {CUT_OFF} (median, m): {level}')
         assert level['cut'] > RUN['grown'] * level['before'], level
         assert level['rejoined'] < level['cut'], level

@@ -24,13 +24,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 import numpy as np
 import pytest
 from relloc_ros.dataio import conversions
 from relloc_ros.eval import metrics
-from team_runs import errors, estimator_args, in_phase, sim_args
+from team_runs import (collect_team, errors, estimator_args, in_phase, sigma_by_phase,
+                       sim_args)
 from test_ros_end_to_end import stack
 import yaml
 
@@ -48,11 +47,7 @@ LEAD_S = 6.0
 @pytest.mark.ros
 @pytest.mark.exclusive
 def test_a_robot_stopped_and_started_again_is_lost_then_found(ros_client, ros_process):
-    pairs = [(a, b) for a in TEAM for b in TEAM if a != b]
-    estimates = {p: ros_client.collect(PoseWithCovarianceStamped, f'/{p[0]}/relative_pose/{p[1]}')
-                 for p in pairs}
-    truth = {p: ros_client.collect(PoseStamped, f'/ground_truth/{p[0]}/{p[1]}') for p in pairs}
-    diagnostics = ros_client.collect(DiagnosticArray, '/diagnostics')
+    pairs, estimates, truth, diagnostics = collect_team(ros_client, TEAM)
 
     def estimator(robot: str, generation: int = 0) -> Any:
         return ros_process('estimator_node', *estimator_args(robot, TEAM, RUN),
@@ -119,10 +114,8 @@ def test_a_robot_stopped_and_started_again_is_lost_then_found(ros_client, ros_pr
     for local in TEAM[:-1]:
         est = estimates[(local, LOST)]
         est_ns, _ = stack(est)
-        sigma = np.array([np.sqrt(np.trace(conversions.covariance_from_msg(m)[:3, :3]))
-                          for m in est])
-        level = {phase: float(np.median(sigma[in_phase(est_ns, start_ns, *window)]))
-                 for phase, window in phases.items()}
+        level = sigma_by_phase(est_ns, [conversions.covariance_from_msg(m) for m in est],
+                               start_ns, phases)
         print(f'{local}: position sigma of {LOST} (median, m): {level}')
         assert level['down'] > RUN['grown'] * level['before'], level
         assert level['after'] < level['down'], level
