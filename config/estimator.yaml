@@ -155,3 +155,9 @@ estimator_node:
     # covariance, and restarted from the next sighting of it; 0 never loses one. Allowed: >= 0.
     # Default: 30.0.
     target_lost_timeout: 30.0
+    # Start and restart with this many heading hypotheses, evenly spaced on the circle around
+    # the start heading and weighted by its variance (a Gaussian sum, one filter each, weighted
+    # by their innovations, pruned below 0.001 and merged once their spread is no wider than
+    # one of them); the best is published, with a covariance that covers the spread. 1 starts a
+    # single filter. Allowed: 1 to 36. Default: 1.
+    heading_hypotheses: 1

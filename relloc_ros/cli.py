@@ -62,19 +62,26 @@ class _Progress:
 MC_ALL = ('ekf', 'iekf', 'iekf-direct')
 
 
-def _mc_filters(names: Sequence[str], model: str,
-                gain_table: str = '') -> list[tuple[str, EstimatorConfig]]:
+def _mc_filters(names: Sequence[str], model: str, gain_table: str = '', hypotheses: int = 1,
+                heading_variance: float | None = None) -> list[tuple[str, EstimatorConfig]]:
+    """Return the study's (label, config) pairs; with hypotheses > 1 each beside its bank."""
     out = []
     for name in names:
         labels = list(MC_ALL) if name == 'all' else [name]
         for label in labels:
             if model == 'position' and label == 'iekf-direct':
                 continue  # identical to 'iekf' without range-bearing sightings
-            extra = {'gain_table': gain_table} if label == 'iekf-scheduled' else {}
+            extra: dict[str, object] = {'gain_table': gain_table} \
+                if label == 'iekf-scheduled' else {}
+            if heading_variance is not None:
+                extra.update(initial_covariance=[1.0, 1.0, 1.0, heading_variance],
+                             init_heading_variance=heading_variance)
             cfg = EstimatorConfig.from_mapping(
                 {**MC_FILTERS[label], 'measurement_model': model, 'process_noise_mode': 'fixed',
                  **extra})
             out.append((label, cfg))
+            if hypotheses > 1:
+                out.append((f'{label} x{hypotheses}', cfg.replace(heading_hypotheses=hypotheses)))
     return out
 
 
@@ -98,7 +105,7 @@ def _study_table(filters: list[tuple[str, EstimatorConfig]], sim_config: SimConf
 def _format_table(rows: list[dict[str, object]]) -> str:
     from relloc_ros.eval.tables import text_table
     head = ('filter', 'pos RMSE m', 'head RMSE deg', 'NEES mean', 'NEES band 95%',
-            'runs in 95%', 'gain spread', 'converged')
+            'runs in 95%', 'gain spread', 'converged', 'head RMSE 0-10 s deg', 'converge s')
     lines = []
     for r in rows:
         band = r['nees_band_95']
@@ -106,7 +113,8 @@ def _format_table(rows: list[dict[str, object]]) -> str:
         lines.append((str(r['label']), f'{r["position_rmse_m"]:.4f}',
                       f'{r["heading_rmse_deg"]:.3f}', f'{r["nees_mean"]:.3f}',
                       f'[{band[0]:.2f}, {band[1]:.2f}]', f'{r["runs_in_95"]:.2f}',
-                      f'{r["gain_spread"]:.2e}', f'{r["converged"]}/{r["runs"]}'))
+                      f'{r["gain_spread"]:.2e}', f'{r["converged"]}/{r["runs"]}',
+                      f'{r["start_heading_rmse_deg"]:.2f}', f'{r["converge_time_s"]:.2f}'))
     return text_table(head, lines)
 
 
@@ -117,7 +125,8 @@ def cmd_mc(args: argparse.Namespace) -> int:
     sim_config = SimConfig(duration_s=args.duration, odom_rate_hz=args.odom_rate,
                            sighting_rate_hz=args.sighting_rate)
     import tempfile
-    filters = _mc_filters(args.filter, args.model, args.gain_table or '')
+    filters = _mc_filters(args.filter, args.model, args.gain_table or '',
+                          args.heading_hypotheses, args.initial_heading_variance)
     progress = _Progress(f'mc {args.scenario} {args.model}', sys.stderr.isatty())
     with tempfile.TemporaryDirectory(prefix='relloc-mc-') as tmp:
         filters = _study_table(filters, sim_config, Path(tmp))
@@ -797,6 +806,14 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _hypotheses(text: str) -> int:
+    from relloc_ros.core.config import MAX_HEADING_HYPOTHESES
+    value = _positive_int(text)
+    if value > MAX_HEADING_HYPOTHESES:
+        raise argparse.ArgumentTypeError(f'must be 1 to {MAX_HEADING_HYPOTHESES}, got {text}')
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Build the argument parser of ``relloc``."""
     parser = argparse.ArgumentParser(prog='relloc', description=__doc__.splitlines()[0])
@@ -829,6 +846,12 @@ def build_parser() -> argparse.ArgumentParser:
     mc.add_argument('--plot', metavar='FILE.png', help="the paper's Fig. 3 and 4 for run 0")
     mc.add_argument('--gain-table', metavar='TABLE',
                     help='iekf-scheduled: this table (default: one built for the study)')
+    mc.add_argument('--heading-hypotheses', type=_hypotheses, default=1, metavar='K',
+                    help='also run each filter with a bank of K heading hypotheses '
+                         '(heading_hypotheses), beside it as "FILTER xK"')
+    mc.add_argument('--initial-heading-variance', type=_positive_float, metavar='RAD2',
+                    help='the start heading variance (rad^2; initial_covariance[3] and '
+                         'init_heading_variance; 3.29 = pi^2/3 is a uniform heading)')
     mc.set_defaults(func=cmd_mc)
 
     rs = sub.add_parser(

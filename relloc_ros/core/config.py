@@ -87,6 +87,8 @@ class FrameIdPolicy(str, Enum):
 
 #: Variance (rad^2) of a heading that is unknown: uniform on [-pi, pi).
 UNKNOWN_HEADING_VARIANCE = math.pi ** 2 / 3.0
+#: Most heading hypotheses a filter starts with (heading_hypotheses).
+MAX_HEADING_HYPOTHESES = 36
 
 
 @dataclasses.dataclass(frozen=True)
@@ -134,6 +136,7 @@ class EstimatorConfig:
     nis_window: int = 20
     nis_alarm_windows: int = 3
     target_lost_timeout: float = 30.0
+    heading_hypotheses: int = 1
 
     def __post_init__(self) -> None:
         """Coerce and validate every field; raise ConfigError naming the first bad one."""
@@ -201,7 +204,8 @@ class EstimatorConfig:
         if self.schedule_threshold > 1.0:
             raise ConfigError('schedule_threshold: must be in (0, 1], got '
                               f'{self.schedule_threshold}')
-        for name, top in (('nis_window', 100_000), ('nis_alarm_windows', 1000)):
+        for name, top in (('nis_window', 100_000), ('nis_alarm_windows', 1000),
+                          ('heading_hypotheses', MAX_HEADING_HYPOTHESES)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or \
                     not 1 <= value <= top:
@@ -430,6 +434,12 @@ FIELD_DOCS: dict[str, FieldDoc] = {
         "a teammate's of it) for this many seconds is lost: reported (WARN) with its grown "
         'covariance, and restarted from the next sighting of it; 0 never loses one.',
         (0.0, 1e6), '>= 0'),
+    'heading_hypotheses': FieldDoc(
+        'Start and restart with this many heading hypotheses, evenly spaced on the circle around '
+        'the start heading and weighted by its variance (a Gaussian sum, one filter each, '
+        'weighted by their innovations, pruned below 0.001 and merged once their spread is no '
+        'wider than one of them); the best is published, with a covariance that covers the '
+        'spread. 1 starts a single filter.', (1, 36), '1 to 36'),
 }
 
 # (name, length, non-negative, strictly positive)

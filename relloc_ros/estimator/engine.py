@@ -88,11 +88,17 @@ NONE = np.iinfo(np.int64).min
 # --- the state row: floats --------------------------------------------------------------------
 X, P, GAIN, U, VAR, DENSITY, PERIOD, SIGHT_PERIOD, WHERE, CACHE = (0, 4, 20, 32, 40, 48, 56, 58,
                                                                    59, 64)
-STATE_FLOATS = CACHE + kernels.CACHE_SIZE
+#: The heading bank's part of the row (heading_hypotheses > 1 only): the hypotheses' starting
+#: heading variance, then COMPONENT floats per hypothesis.
+BANK = CACHE + kernels.CACHE_SIZE
+#: The floats of one hypothesis: x (4) | P (16, error coordinates) | its log-weight.
+COMPONENT = 21
+#: The state row's floats without a heading bank (:func:`state_floats`).
+STATE_FLOATS = BANK
 # --- the state row: integers ------------------------------------------------------------------
 (TIME, START, LAST_ODOM, STARTED, GATED_RUN, SEEN_PERIOD, SCHEDULED, LAST_SIGHT,
- SEEN_SIGHT) = 0, 1, 2, 4, 5, 6, 8, 9, 10
-STATE_INTS = 11
+ SEEN_SIGHT, HYPOTHESES) = 0, 1, 2, 4, 5, 6, 8, 9, 10, 11
+STATE_INTS = 12
 # --- the settings row: floats (then, for the scheduled observer, its table) -------------------
 (F_Q, F_Q_FLOOR, F_FALLBACK, F_NOISE_GAIN, F_DROPOUT, F_R_POSITION, F_R_RANGE_BEARING, F_GATE,
  F_INITIAL_STATE, F_INITIAL_COVARIANCE, F_HEADING_VARIANCE, F_THRESHOLD) = (
@@ -100,8 +106,11 @@ STATE_INTS = 11
 SETTING_FLOATS = 81
 F_TABLE = SETTING_FLOATS
 # --- the settings row: integers ---------------------------------------------------------------
-I_KIND, I_DIRECT, I_MODE, I_REINIT, I_FROM_SIGHTING, I_TIMEOUT, I_SCHEDULE = 0, 1, 2, 3, 4, 5, 6
-SETTING_INTS = 7
+(I_KIND, I_DIRECT, I_MODE, I_REINIT, I_FROM_SIGHTING, I_TIMEOUT, I_SCHEDULE,
+ I_HYPOTHESES) = 0, 1, 2, 3, 4, 5, 6, 7
+SETTING_INTS = 8
+#: A hypothesis whose weight falls below this is dropped from the heading bank.
+PRUNE_WEIGHT = 1e-3
 
 #: Robots, as estimator.timeline.Robot numbers them.
 LOCAL, TARGET = 0, 1
@@ -157,7 +166,14 @@ def settings(config: EstimatorConfig) -> tuple[FloatArray, IntArray]:
     ip[I_FROM_SIGHTING] = int(config.init_from_first_sighting)
     ip[I_TIMEOUT] = int(round(config.sensor_timeout * 1e9))
     ip[I_SCHEDULE] = int(scheduled.is_scheduled(config))
+    ip[I_HYPOTHESES] = config.heading_hypotheses
     return fp, ip
+
+
+def state_floats(config: EstimatorConfig) -> int:
+    """Return the length of a filter's float state row: STATE_FLOATS, plus its heading bank."""
+    k = config.heading_hypotheses
+    return STATE_FLOATS + (1 + COMPONENT * k if k > 1 else 0)
 
 
 @dataclasses.dataclass(eq=False)
@@ -180,7 +196,8 @@ class Bank:
     def of(cls, configs: Sequence[EstimatorConfig]) -> Bank:
         """Return a bank of one filter per config, each waiting for data (:meth:`reset`).
 
-        The settings rows are as long as the longest (a gain table), the others zero-padded.
+        The settings rows are as long as the longest (a gain table), the others zero-padded;
+        the state rows as long as the longest (a heading bank).
         """
         rows = [settings(c) for c in configs]
         width = max([SETTING_FLOATS] + [r[0].size for r in rows])
@@ -190,7 +207,7 @@ class Bank:
         bank = cls(fp,
                    np.array([r[1] for r in rows], dtype=np.int64).reshape(len(rows),
                                                                           SETTING_INTS),
-                   np.zeros((len(rows), STATE_FLOATS)),
+                   np.zeros((len(rows), max(state_floats(c) for c in configs))),
                    np.zeros((len(rows), STATE_INTS), dtype=np.int64))
         for f in range(len(rows)):
             bank.reset(f)
@@ -241,6 +258,16 @@ class Bank:
         """Return filter f's running mean sighting period (s), None before two sightings."""
         return float(self.fs[f, SIGHT_PERIOD]) if self.is_[f, SEEN_SIGHT] else None
 
+    def hypotheses(self, f: int) -> int:
+        """Return how many heading hypotheses filter f's bank holds, 0 when it is closed."""
+        return int(self.is_[f, HYPOTHESES])
+
+    def weights(self, f: int) -> FloatArray:
+        """(n,) the weights of filter f's open heading hypotheses, best first (none: closed)."""
+        n = int(self.is_[f, HYPOTHESES])
+        w = np.exp(self.fs[f, BANK + 1 + COMPONENT - 1:BANK + 1 + COMPONENT * n:COMPONENT])
+        return np.sort(w)[::-1]
+
 
 # --- the rules, compiled ----------------------------------------------------------------------
 
@@ -278,14 +305,24 @@ def reset_state(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray) -> 
 def set_estimate(kind: int, fs: FloatArray, x: FloatArray, p_local: FloatArray) -> None:
     """Restart the filter at x (4,) with a local-frame covariance (4, 4); the gain is cleared.
 
+    (:func:`store_estimate` into the row's x and P; the heading bank is left as it is.)
+    """
+    store_estimate(kind, fs[X:X + 4], fs[P:P + 16].reshape((4, 4)), x, p_local)
+    fs[GAIN:GAIN + 12] = 0.0
+
+
+@jit
+def store_estimate(kind: int, x_out: FloatArray, p: FloatArray, x: FloatArray,
+                   p_local: FloatArray) -> None:
+    """Write x (4,) and a local-frame covariance (4, 4) as a filter's x_out (4,), P (4, 4).
+
     The heading is wrapped; the IEKF stores ``T^T P_l T`` (T = diag(R(theta), 1)), the EKF
     P_l itself, both exactly symmetric.
     """
     for i in range(3):
-        fs[X + i] = x[i]
+        x_out[i] = x[i]
     theta = kernels.wrap(x[3])
-    fs[X + 3] = theta
-    p = fs[P:P + 16].reshape((4, 4))
+    x_out[3] = theta
     if kind == kernels.IEKF_KIND:
         t = np.eye(4)
         c, s = math.cos(theta), math.sin(theta)
@@ -295,7 +332,6 @@ def set_estimate(kind: int, fs: FloatArray, x: FloatArray, p_local: FloatArray) 
         for i in range(4):
             for j in range(4):
                 p[i, j] = 0.5 * (p_local[i, j] + p_local[j, i])
-    fs[GAIN:GAIN + 12] = 0.0
 
 
 @jit
@@ -367,9 +403,231 @@ def predict_to(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, t: i
         leave_schedule(fp, fs, is_)
     if is_[SCHEDULED]:
         kernels.propagate_state(fs[X:X + 4], fs[U:U + 8], (t - is_[TIME]) * 1e-9)
+    elif is_[HYPOTHESES]:
+        for c in range(is_[HYPOTHESES]):
+            b = _slot(c)
+            predict_span(fp, ip, fs, is_, fs[b:b + 4], fs[b + 4:b + 20].reshape((4, 4)),
+                         is_[TIME], t)
+        _publish(ip, fs, is_)
     else:
         predict_span(fp, ip, fs, is_, fs[X:X + 4], fs[P:P + 16].reshape((4, 4)), is_[TIME], t)
     is_[TIME] = t
+
+
+# --- the heading bank (heading_hypotheses > 1) ------------------------------------------------
+
+@jit
+def _slot(c: int) -> int:
+    """Return where hypothesis c starts in the state row."""
+    return BANK + 1 + COMPONENT * c
+
+
+@jit
+def open_bank(ip: IntArray, fs: FloatArray, is_: IntArray) -> None:
+    """Split the filter's estimate into heading_hypotheses hypotheses; nothing when it is 1.
+
+    The estimate (x, local-frame P, heading variance ``sigma_0^2``) is split along its heading:
+    k offsets ``delta_c = wrap(2 pi c / k)``, each hypothesis the Gaussian conditioned on the
+    heading ``theta + delta_c`` with a heading variance ``sigma_c^2 = min(sigma_0^2,
+    (pi / k)^2)`` (half the spacing as standard deviation, so that the truth lies within one
+    of some hypothesis): with ``g = [P_p theta; 1] / sigma_0^2``, ``x_c = x + g delta_c`` and
+    ``P_c = P - sigma_0^2 g g^T + sigma_c^2 g g^T`` (at a start the heading is uncorrelated:
+    g = e_theta). Its prior weight is the heading density there, ``exp(-delta_c^2 / (2
+    sigma_0^2))``; then the bank is weighed as after a sighting (:func:`_reweigh`).
+    """
+    k = ip[I_HYPOTHESES]
+    if k <= 1:
+        return
+    kind = ip[I_KIND]
+    x = fs[X:X + 4].copy()
+    pl = np.empty((4, 4))
+    local_covariance(kind, x, fs[P:P + 16].reshape((4, 4)), pl)
+    var0 = pl[3, 3]
+    spacing = 2.0 * math.pi / k
+    var_c = min(var0, 0.25 * spacing * spacing)
+    fs[BANK] = var_c
+    g = np.empty(4)
+    for i in range(4):
+        g[i] = pl[i, 3] / var0
+    pc = np.empty((4, 4))
+    for i in range(4):
+        for j in range(4):
+            pc[i, j] = pl[i, j] + (var_c - var0) * g[i] * g[j]
+    xc = np.empty(4)
+    for c in range(k):
+        off = kernels.wrap(c * spacing)
+        for i in range(4):
+            xc[i] = x[i] + g[i] * off
+        b = _slot(c)
+        store_estimate(kind, fs[b:b + 4], fs[b + 4:b + 20].reshape((4, 4)), xc, pc)
+        fs[b + 20] = -0.5 * off * off / var0
+    is_[HYPOTHESES] = k
+    _reweigh(ip, fs, is_)
+
+
+@jit
+def _moments(ip: IntArray, fs: FloatArray, n: int, about: int, mean: bool, x_out: FloatArray,
+             p_out: FloatArray) -> None:
+    """Write the bank's first n hypotheses' spread about a centre: x_out (4,), p_out (4, 4).
+
+    The centre is hypothesis ``about`` or (mean) the weighted mean, its heading taken as
+    ``theta_about + sum w_c wrap(theta_c - theta_about)``; ``p_out = sum w_c (P_c + d_c d_c^T)``
+    with P_c local-frame and ``d_c = x_c - centre`` (heading wrapped): the moment-matched
+    covariance (about the mean) or one that covers the bank's spread (about a hypothesis).
+    """
+    kind = ip[I_KIND]
+    w = np.empty(n)
+    total = 0.0
+    for c in range(n):
+        w[c] = math.exp(fs[_slot(c) + 20])
+        total += w[c]
+    ref = _slot(about)
+    for i in range(4):
+        x_out[i] = fs[ref + i]
+    if mean:
+        dh = 0.0
+        for i in range(3):
+            x_out[i] = 0.0
+        for c in range(n):
+            b = _slot(c)
+            for i in range(3):
+                x_out[i] += w[c] / total * fs[b + i]
+            dh += w[c] / total * kernels.wrap(fs[b + 3] - fs[ref + 3])
+        x_out[3] = kernels.wrap(fs[ref + 3] + dh)
+    p_out[:, :] = 0.0
+    pl = np.empty((4, 4))
+    d = np.empty(4)
+    for c in range(n):
+        b = _slot(c)
+        local_covariance(kind, fs[b:b + 4], fs[b + 4:b + 20].reshape((4, 4)), pl)
+        for i in range(3):
+            d[i] = fs[b + i] - x_out[i]
+        d[3] = kernels.wrap(fs[b + 3] - x_out[3])
+        for i in range(4):
+            for j in range(4):
+                p_out[i, j] += w[c] / total * (pl[i, j] + d[i] * d[j])
+
+
+@jit
+def _best(fs: FloatArray, n: int) -> int:
+    """Return the heaviest of the bank's first n hypotheses."""
+    best = 0
+    for c in range(1, n):
+        if fs[_slot(c) + 20] > fs[_slot(best) + 20]:
+            best = c
+    return best
+
+
+@jit
+def _publish(ip: IntArray, fs: FloatArray, is_: IntArray) -> None:
+    """Write the heaviest hypothesis as the filter's estimate, with the bank's covering spread."""
+    n = is_[HYPOTHESES]
+    x, pl = np.empty(4), np.empty((4, 4))
+    _moments(ip, fs, n, _best(fs, n), False, x, pl)
+    store_estimate(ip[I_KIND], fs[X:X + 4], fs[P:P + 16].reshape((4, 4)), x, pl)
+
+
+@jit
+def _reweigh(ip: IntArray, fs: FloatArray, is_: IntArray) -> None:
+    """Normalize the bank's weights, prune it, then close it or publish its best hypothesis.
+
+    Hypotheses below PRUNE_WEIGHT are dropped (the rest renormalized). The bank closes when one
+    hypothesis is left, or when the moment-matched heading variance of what is left is no
+    wider than a hypothesis started (the data has picked one heading): the filter goes on from
+    the moment-matched estimate (:func:`_moments` about the mean).
+    """
+    n = is_[HYPOTHESES]
+    for rnd in range(2):
+        top = -math.inf
+        for c in range(n):
+            top = max(top, fs[_slot(c) + 20])
+        total = 0.0
+        for c in range(n):
+            total += math.exp(fs[_slot(c) + 20] - top)
+        norm = top + math.log(total)
+        kept = 0
+        for c in range(n):
+            b = _slot(c)
+            lw = fs[b + 20] - norm
+            if rnd == 0 and math.exp(lw) < PRUNE_WEIGHT:
+                continue
+            d = _slot(kept)
+            if d != b:
+                fs[d:d + COMPONENT] = fs[b:b + COMPONENT]
+            fs[d + 20] = lw
+            kept += 1
+        n = kept
+    is_[HYPOTHESES] = n
+    x, pl = np.empty(4), np.empty((4, 4))
+    _moments(ip, fs, n, _best(fs, n), True, x, pl)
+    if n == 1 or pl[3, 3] <= fs[BANK]:
+        store_estimate(ip[I_KIND], fs[X:X + 4], fs[P:P + 16].reshape((4, 4)), x, pl)
+        is_[HYPOTHESES] = 0
+        return
+    _publish(ip, fs, is_)
+
+
+@jit
+def _det3(a: FloatArray) -> float:
+    """Return the determinant of a (3, 3) matrix."""
+    det: float = (a[0, 0] * (a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1])
+                  - a[0, 1] * (a[1, 0] * a[2, 2] - a[1, 2] * a[2, 0])
+                  + a[0, 2] * (a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]))
+    return det
+
+
+@jit
+def bank_update(ip: IntArray, fs: FloatArray, is_: IntArray, model: int, z: FloatArray,
+                noise: FloatArray, gate: float, nu: FloatArray, s: FloatArray,
+                k: FloatArray) -> tuple[int, float]:
+    """Fuse a sighting into each hypothesis and weigh them by its likelihood: (code, NIS).
+
+    Each hypothesis is updated as a single filter would be (kernels.update, its own gate).
+    When at least one accepts, each weight is multiplied by the sighting's likelihood under
+    it, ``N(nu_c; 0, S_c)``, i.e. ``log w_c += -(NIS_c + log det S_c) / 2`` (a gated one's
+    too: it stays put and loses weight; one whose update is undefined takes the least likely
+    one's), then :func:`_reweigh`. When every hypothesis gates it, the weights stay and the
+    sighting is GATED. nu, S, K and the NIS returned are the heaviest accepting hypothesis's
+    (of the heaviest gating one, when gated).
+    """
+    n = is_[HYPOTHESES]
+    kind, direct = ip[I_KIND], bool(ip[I_DIRECT])
+    ll = np.full(n, math.nan)
+    code = np.full(n, kernels.SINGULAR)
+    nis = np.full(n, math.nan)
+    nus, ss, ks = np.empty((n, 3)), np.empty((n, 3, 3)), np.zeros((n, 4, 3))
+    low = math.inf
+    for c in range(n):
+        b = _slot(c)
+        got, value = kernels.update(kind, fs[b:b + 4], fs[b + 4:b + 20].reshape((4, 4)), model,
+                                    direct, z, noise, gate, nus[c], ss[c], ks[c])
+        code[c], nis[c] = got, value
+        if code[c] == kernels.ACCEPTED or code[c] == kernels.GATED:
+            det = _det3(ss[c])
+            if det > 0.0:
+                ll[c] = -0.5 * (nis[c] + math.log(det))
+                low = min(low, ll[c])
+    pick, accepted = -1, False
+    for c in range(n):
+        if code[c] == kernels.ACCEPTED:
+            accepted = True
+    if accepted:
+        for c in range(n):
+            b = _slot(c)
+            fs[b + 20] += ll[c] if math.isfinite(ll[c]) else low
+    for c in range(n):
+        if code[c] == (kernels.ACCEPTED if accepted else kernels.GATED) and (
+                pick < 0 or fs[_slot(c) + 20] > fs[_slot(pick) + 20]):
+            pick = c
+    if pick < 0:
+        return kernels.SINGULAR, math.nan
+    nu[:] = nus[pick]
+    s[:, :] = ss[pick]
+    k[:, :] = ks[pick]
+    if accepted:
+        _reweigh(ip, fs, is_)
+        return kernels.ACCEPTED, nis[pick]
+    return kernels.GATED, nis[pick]
 
 
 # --- the scheduled-gain observer (filters.scheduled; filter iekf_scheduled) -------------------
@@ -441,11 +699,12 @@ def _lookup_point(fs: FloatArray, model: int, z: FloatArray, where: FloatArray) 
 
 
 @jit
-def _start_here(ip: IntArray, is_: IntArray, stamp: int) -> None:
+def _start_here(ip: IntArray, fs: FloatArray, is_: IntArray, stamp: int) -> None:
     """Start a filter that starts at its first input (not from a sighting) at this stamp."""
     if not is_[STARTED] and not ip[I_FROM_SIGHTING]:
         is_[STARTED] = 1
         is_[TIME] = is_[START] = stamp
+        open_bank(ip, fs, is_)
 
 
 @jit
@@ -465,7 +724,7 @@ def odometry(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamp:
         OK, or LATE_ODOMETRY for a twist stamped before the filter's time.
     """
     predict_to(fp, ip, fs, is_, stamp)
-    _start_here(ip, is_, holds_from)
+    _start_here(ip, fs, is_, holds_from)
     outcome = OK
     if is_[TIME] != NONE and holds_from < is_[TIME]:
         outcome = LATE_ODOMETRY
@@ -557,7 +816,7 @@ def sighting(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamp:
     for c in range(3):
         if not math.isfinite(z[c]):
             return INVALID, math.nan
-    _start_here(ip, is_, stamp)
+    _start_here(ip, fs, is_, stamp)
     x = fs[X:X + 4]
     p = fs[P:P + 16].reshape((4, 4))
     kind = ip[I_KIND]
@@ -572,6 +831,7 @@ def sighting(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamp:
         set_estimate(kind, fs, x0, p0)
         is_[STARTED] = 1
         is_[TIME] = is_[START] = stamp
+        open_bank(ip, fs, is_)
         return INITIALIZED, math.nan
     if stamp < is_[TIME]:
         return STALE, math.nan
@@ -598,13 +858,17 @@ def sighting(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamp:
                     return ACCEPTED, nis
             leave_schedule(fp, fs, is_)
         is_[LAST_SIGHT] = stamp
-    outcome, nis = kernels.update(kind, x, p, model, bool(ip[I_DIRECT]), z, noise,
-                                  fp[F_GATE], nu, s, k)
+    banked = is_[HYPOTHESES] > 0
+    if banked:
+        outcome, nis = bank_update(ip, fs, is_, model, z, noise, fp[F_GATE], nu, s, k)
+    else:
+        outcome, nis = kernels.update(kind, x, p, model, bool(ip[I_DIRECT]), z, noise,
+                                      fp[F_GATE], nu, s, k)
     if outcome == kernels.ACCEPTED:
         fs[GAIN:GAIN + 12] = k.ravel()
         if own:
             is_[GATED_RUN] = 0
-        if schedule:
+        if schedule and not banked:
             where = np.empty(5)
             if _lookup_point(fs, model, z, where):
                 _maybe_enter_schedule(fp, ip, fs, is_, k, where)
@@ -621,6 +885,8 @@ def sighting(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamp:
             set_estimate(kind, fs, x0, p0)
             is_[GATED_RUN] = 0
             is_[SCHEDULED] = 0
+            is_[HYPOTHESES] = 0
+            open_bank(ip, fs, is_)
             return REINITIALIZED, nis
     return GATED, nis
 

@@ -476,6 +476,27 @@ class RelativeEstimator(TimeLine):
         return (('observer', f'full IEKF: {why}'), ('sighting period', shown))
 
     @property
+    def heading_hypotheses(self) -> int:
+        """Give how many heading hypotheses the filter's bank holds; 0 when it is closed."""
+        return self._bank.hypotheses(0)
+
+    @property
+    def heading_weights(self) -> FloatArray:
+        """Give the weights of the bank's heading hypotheses, heaviest first (empty: closed)."""
+        return self._bank.weights(0)
+
+    def bank_status(self) -> tuple[tuple[str, str], ...]:
+        """Say what the heading bank holds (heading_hypotheses > 1; diagnostics key-value)."""
+        n = self.heading_hypotheses
+        if not self.started:
+            text = 'not started'
+        elif n == 0:
+            text = 'one (the bank has closed on a heading)'
+        else:
+            text = f'{n} open, the best weighs {self.heading_weights[0]:.2f}'
+        return (('heading hypotheses', text),)
+
+    @property
     def sighting_period(self) -> float | None:
         """Return the running mean period of the local sightings (s), None before two."""
         return self._bank.sighting_period(0)
@@ -524,6 +545,7 @@ class RelativeEstimator(TimeLine):
         self._inversions = 0
         self._is[engine.GATED_RUN] = 0
         self._is[engine.SCHEDULED] = 0
+        self._is[engine.HYPOTHESES] = 0
         self.heading.restart(float(self._fs[_HEADING_VARIANCE]))
         self.counters['set_state'] += 1
 

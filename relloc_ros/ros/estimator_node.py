@@ -370,6 +370,8 @@ class LiveEstimator:
         values = report.values + (('max pending inputs', str(self._most_pending)),)
         if self.config.filter is FilterKind.IEKF_SCHEDULED:
             values += self.estimator.observer_status()
+        if self.config.heading_hypotheses > 1:
+            values += self.estimator.bank_status()
         self._most_pending = 0
         self._diagnostics.publish(conversions.diagnostic_array(
             now, self._status_name, self.config.local_frame, report.level, report.message,

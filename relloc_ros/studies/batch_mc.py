@@ -102,6 +102,8 @@ def config_decline(config: EstimatorConfig) -> str | None:
         return 'the scheduled observer (iekf_scheduled) switches per run: not batched'
     if config.use_reciprocal:
         return 'reciprocal sightings (use_reciprocal) are not batched'
+    if config.heading_hypotheses > 1:
+        return 'a heading bank (heading_hypotheses > 1) weighs its hypotheses per run: not batched'
     if config.gate_threshold > 0.0 and config.reinit_after_gated:
         return 'gating with reinit_after_gated (per-run restarts) is not batched'
     if config.process_noise_mode is ProcessNoiseMode.ODOMETRY:

@@ -18,7 +18,8 @@ from relloc_ros.core.config import EstimatorConfig, FilterKind
 from relloc_ros.eval.replay import replay, RunTrace, sim_inputs
 from relloc_ros.sim import SimConfig, SimResult, simulate, simulate_runs, VelocitySchedule
 from relloc_ros.studies import batch_mc
-from relloc_ros.studies.summary import FilterSummary, INIT_MODES, start_state, summarize
+from relloc_ros.studies.summary import (FilterSummary, INIT_MODES, start_figures, start_state,
+                                        summarize)
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -146,6 +147,10 @@ def run_study(filters: Sequence[tuple[str, EstimatorConfig]], schedule: Velocity
     for label, trs in per_run.items():
         traces[label] = trs
         summaries[label] = summarize(label, trs, sim_config.duration_s, sim_config.start_ns)
+    for label, summary in summaries.items():
+        rmse, converge = start_figures(traces[label], sim_config.start_ns)
+        summaries[label] = dataclasses.replace(summary, start_heading_rmse_deg=rmse,
+                                               converge_time_s=converge)
     return StudyResult([summaries[label] for label, _ in filters],
                        {label: traces[label] for label, _ in filters}, sims,
                        {label: w for label, w in why.items() if w is not None})

@@ -10,6 +10,10 @@ Summary columns (per filter, over the runs)
     gain spread: median over runs of the largest (max - min) of a gain entry over the last 5 s.
     converged: runs whose position RMSE over the last 5 s is below CONVERGED_POSITION_M and
         heading RMSE below CONVERGED_HEADING_RAD.
+    The start (:func:`start_figures`, every filter of a study): heading RMSE over the first
+        START_WINDOW_S of every run, and the time to converge, the median over runs of the
+        first time (s from the run's start) from which the heading error stays below
+        CONVERGED_HEADING_RAD for SETTLED_S (a run that never does counts its whole length).
     The scheduled observer only (RunTrace.mode given): scheduled fraction, the share of the
         second half's samples on the table's gains; first switch, the median time (s from
         the run's start) of each run's first switch to the table; switches back, the mean
@@ -35,6 +39,10 @@ CONVERGED_POSITION_M = 0.5
 CONVERGED_HEADING_RAD = 0.5
 #: Length (s) of the final window for gain spread and convergence.
 FINAL_WINDOW_S = 5.0
+#: Length (s) of the first window, whose heading RMSE a study reports.
+START_WINDOW_S = 10.0
+#: How long (s) the heading error stays below CONVERGED_HEADING_RAD once converged.
+SETTLED_S = 5.0
 INIT_MODES = ('random', 'truth', 'sighting')
 
 
@@ -76,6 +84,8 @@ class FilterSummary:
     scheduled_fraction: float | None = None
     first_switch_s: float | None = None
     switches_back: float | None = None
+    start_heading_rmse_deg: float | None = None
+    converge_time_s: float | None = None
 
     def as_dict(self) -> dict[str, object]:
         """Plain values for JSON."""
@@ -134,3 +144,32 @@ def summarize(label: str, traces: Sequence[RunTrace], duration_s: float,
         gain_spread=float(np.median(spreads)) if spreads else math.nan,
         converged=converged,
         rejected=sum(t.rejected for t in traces), **schedule)
+
+
+def converge_time(stamps_ns: npt.NDArray[np.int64], heading_error: FloatArray,
+                  start_ns: int) -> float:
+    """Return when (s from start_ns) a run's heading error starts to stay small for SETTLED_S.
+
+    The first sample from which every error (rad) up to SETTLED_S later is below
+    CONVERGED_HEADING_RAD, with that much of the run left; the run's length when there is none.
+    """
+    t = (np.asarray(stamps_ns, dtype=np.int64) - start_ns) * 1e-9
+    bad = np.abs(heading_error) >= CONVERGED_HEADING_RAD
+    # the time of the first bad sample at or after each one (inf: none)
+    bad_t = np.where(bad, t, np.inf)
+    next_bad = np.minimum.accumulate(bad_t[::-1])[::-1]
+    settled = (next_bad > t + SETTLED_S) & (t + SETTLED_S <= t[-1])
+    hit = np.flatnonzero(settled)
+    return float(t[hit[0]]) if hit.size else float(t[-1])
+
+
+def start_figures(traces: Sequence[RunTrace], start_ns: int = 0) -> tuple[float, float]:
+    """Return (heading RMSE over the first START_WINDOW_S, deg; median time to converge, s)."""
+    sq: list[FloatArray] = []
+    times = []
+    for tr in traces:
+        err = tr.errors[:, 3]
+        sq.append(err[tr.stamps_ns < start_ns + int(START_WINDOW_S * 1e9)] ** 2)
+        times.append(converge_time(tr.stamps_ns, err, start_ns))
+    return (float(math.degrees(math.sqrt(np.mean(np.concatenate(sq))))),
+            float(np.median(times)))

@@ -272,6 +272,22 @@ def test_fast_replay_equals_stepwise_with_reciprocal_gating_and_reinit(name: str
         assert fast.counters.get('reinitialized', 0) > 0
 
 
+@pytest.mark.parametrize('name,reinit', [('iekf', 2), ('ekf', 2), ('iekf', 0)])
+def test_fast_replay_equals_stepwise_with_a_heading_bank(name: str, reinit: int) -> None:
+    """Reciprocal sightings, gating, restarts: both paths run the same bank (1e-9)."""
+    events, samples = reciprocal_case(seed=7)
+    cfg = EstimatorConfig(filter=name, use_reciprocal=True, gate_threshold=9.0,
+                          reinit_after_gated=reinit, heading_hypotheses=8,
+                          process_noise_mode='odometry',
+                          local_twist_variance=(0.01, 0.001, 0.0, 0.01),
+                          target_twist_variance=(0.01, 0.001, 0.0, 0.01))
+    fast = replay_fast(events, cfg, samples)
+    assert fast is not None
+    assert_same(replay_stepwise(events, cfg, samples), fast)
+    if reinit:
+        assert fast.counters.get('reinitialized', 0) > 0
+
+
 @pytest.mark.parametrize('sequence', [[[4, 0, 2], [1, 3]], [[7, 0, 7], [2, 2]]])
 def test_merge_inputs_follows_the_recorded_sequence(sequence: list[list[int]]) -> None:
     """Positions 0..N-1 are inverted, any others sorted stably: the same order either way."""
