@@ -159,5 +159,6 @@ estimator_node:
     # the start heading and weighted by its variance (a Gaussian sum, one filter each, weighted
     # by their innovations, pruned below 0.001 and merged once their spread is no wider than
     # one of them); the best is published, with a covariance that covers the spread. 1 starts a
-    # single filter. Allowed: 1 to 36. Default: 1.
+    # single filter. Pairwise estimator only: team mode starts each teammate as one Gaussian.
+    # Allowed: 1 to 36. Default: 1.
     heading_hypotheses: 1

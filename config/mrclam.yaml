@@ -37,3 +37,8 @@
     # team's medians over all time were 0.544 m and 19.0 degrees on Dataset 6 (tuned on),
     # 0.594 m and 15.7 on Dataset 7; with 300 s 0.400 m and 11.4, 0.502 m and 15.4.
     target_lost_timeout: 300.0
+    # Start and restart as 12 heading hypotheses (a Gaussian sum; pairwise only). On Dataset 6
+    # (tuned on) the medians went from 13.7 to 13.1 degrees right after a sighting and from
+    # 0.675 m / 16.0 degrees to 0.651 m / 15.8 over all time, the other columns unchanged;
+    # 8, 16 and 24 hypotheses gave 13.5, 14.1 and 13.6 degrees.
+    heading_hypotheses: 12

@@ -439,7 +439,8 @@ FIELD_DOCS: dict[str, FieldDoc] = {
         'the start heading and weighted by its variance (a Gaussian sum, one filter each, '
         'weighted by their innovations, pruned below 0.001 and merged once their spread is no '
         'wider than one of them); the best is published, with a covariance that covers the '
-        'spread. 1 starts a single filter.', (1, 36), '1 to 36'),
+        'spread. 1 starts a single filter. Pairwise estimator only: team mode starts each '
+        'teammate as one Gaussian.', (1, 36), '1 to 36'),
 }
 
 # (name, length, non-negative, strictly positive)
