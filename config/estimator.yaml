@@ -85,6 +85,11 @@ estimator_node:
     # s + odometry_delay (negative: it lags; every sample is then replayed from the history).
     # Allowed: -2 to 2. Default: 0.0.
     odometry_delay: 0.0
+    # Seconds by which sightings lag the moment they show (camera latency): a sighting stamped
+    # s, local or reciprocal, is applied at s - sighting_delay (before the filter's time: as a
+    # late input, from the history; negative: after its stamp).
+    # Allowed: -2 to 2. Default: 0.0.
+    sighting_delay: 0.0
     # Odometry calibration [linear, angular]: both robots' velocities and yaw rates are
     # multiplied by these (their variances by the squares).
     # Allowed: 2 values > 0. Default: [1.0, 1.0].

@@ -117,6 +117,7 @@ class EstimatorConfig:
     range_correction: tuple[float, ...] = (0.0, 0.0)
     range_noise_model: tuple[float, ...] = (0.0, 0.0)
     odometry_delay: float = 0.0
+    sighting_delay: float = 0.0
     odometry_scale: tuple[float, ...] = (1.0, 1.0)
     queue_limit: int = 10000
     use_reciprocal: bool = False
@@ -164,9 +165,10 @@ class EstimatorConfig:
                                                     non_negative=True))
         coerce(self, 'max_time_jump', _number('max_time_jump', self.max_time_jump,
                                               positive=True))
-        coerce(self, 'odometry_delay', _number('odometry_delay', self.odometry_delay))
-        if not -2.0 <= self.odometry_delay <= 2.0:
-            raise ConfigError(f'odometry_delay: must be in -2..2 s, got {self.odometry_delay}')
+        for name in ('odometry_delay', 'sighting_delay'):
+            coerce(self, name, _number(name, getattr(self, name)))
+            if not -2.0 <= getattr(self, name) <= 2.0:
+                raise ConfigError(f'{name}: must be in -2..2 s, got {getattr(self, name)}')
         if isinstance(self.queue_limit, bool) or not isinstance(self.queue_limit,
                                                                 (int, np.integer)):
             raise ConfigError(f'queue_limit: expected an integer, got {self.queue_limit!r}')
@@ -390,6 +392,12 @@ FIELD_DOCS: dict[str, FieldDoc] = {
     'odometry_delay': FieldDoc(
         'Seconds by which odometry leads the motion it reports: a twist stamped s holds from '
         's + odometry_delay (negative: it lags, and every sample is replayed from the history).',
+        (-2.0, 2.0), '-2 to 2'),
+    'sighting_delay': FieldDoc(
+        'Seconds by which sightings lag the moment they show (camera latency): a sighting '
+        "stamped s, the local robot's or the target's reciprocal one, was taken at "
+        's - sighting_delay and is applied there (before the filter time: as a late input, '
+        'from the history; negative: it is applied later than its stamp).',
         (-2.0, 2.0), '-2 to 2'),
     'odometry_scale': FieldDoc(
         "Odometry calibration [linear, angular]: both robots' reported velocities and yaw "

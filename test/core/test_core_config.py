@@ -34,6 +34,12 @@ def test_defaults_and_coercion() -> None:
     ({'gate_threshold': -1.0}, 'gate_threshold', '>= 0'),
     ({'local_frame': ''}, 'local_frame', 'non-empty'),
     ({'init_from_first_sighting': 'yes'}, 'init_from_first_sighting', 'true or false'),
+    ({'odometry_delay': 2.5}, 'odometry_delay', 'must be in -2..2 s'),
+    ({'sighting_delay': 2.5}, 'sighting_delay', 'must be in -2..2 s, got 2.5'),
+    ({'sighting_delay': -2.01}, 'sighting_delay', 'must be in -2..2 s'),
+    ({'sighting_delay': math.nan}, 'sighting_delay', 'finite'),
+    ({'sighting_delay': '45 ms'}, 'sighting_delay', 'expected a number'),
+    ({'sighting_delay': True}, 'sighting_delay', 'expected a number'),
     ({'bogus': 1}, 'bogus', 'known:'),
 ])
 def test_bad_values_name_the_field(values: dict[str, object], field: str, detail: str) -> None:
@@ -41,6 +47,12 @@ def test_bad_values_name_the_field(values: dict[str, object], field: str, detail
         EstimatorConfig.from_mapping(values)
     assert detail in str(info.value)
     assert isinstance(info.value, RellocError)
+
+
+def test_sighting_delay_bounds_are_inclusive() -> None:
+    assert EstimatorConfig(sighting_delay=2).sighting_delay == 2.0
+    assert EstimatorConfig(sighting_delay=-2.0).sighting_delay == -2.0
+    assert EstimatorConfig().sighting_delay == 0.0
 
 
 def test_config_is_frozen() -> None:
