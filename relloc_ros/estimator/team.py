@@ -9,8 +9,9 @@ so a sighting relayed late by a teammate is applied where it belongs.
 
 Which sightings are used: the local robot's own (L -> T), a teammate's of the local robot
 (T -> L, the reciprocal) and a teammate's of another (K -> T); all are range-bearing, with
-``measurement_noise`` (calibrated by ``range_correction`` and ``range_noise_model`` like the
-pair's). An input naming a robot outside the team is refused and counted (``unknown_robot``).
+``measurement_noise`` (calibrated by ``range_correction`` and ``range_noise_model``, and
+applied at their stamp less ``sighting_delay``, like the pair's). An input naming a robot
+outside the team is refused and counted (``unknown_robot``).
 """
 from __future__ import annotations
 
@@ -178,6 +179,8 @@ class TeamEstimator(TimeLine):
                      z: FloatArray) -> str | None:
         """Buffer observer's range-bearing sighting of target, in observer's frame.
 
+        It is applied at ``stamp_ns - sighting_delay``, as the pair's (estimator.timeline).
+
         Returns:
             None when buffered, else the reason it was refused (also counted).
         """
@@ -193,8 +196,8 @@ class TeamEstimator(TimeLine):
         checked = self._checked_sighting(stamp_ns, z, model, self._noise)
         if isinstance(checked, str):
             return checked
-        values, noise = checked
-        self._push(stamp_ns, _SIGHTING, (o, t, values, noise))
+        stamp, values, noise = checked
+        self._push(stamp, _SIGHTING, (o, t, values, noise))
         return None
 
     def advance(self, t_ns: int) -> list[TeamOutcome]:

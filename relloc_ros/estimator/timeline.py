@@ -32,8 +32,10 @@ Odometry noise
 
 Calibration
     ``odometry_scale`` multiplies each twist (its variance by the square) and a twist stamped s
-    holds from ``s + odometry_delay``; ``range_correction`` and ``range_noise_model`` calibrate
-    range-bearing sightings (EstimatorConfig.range_bearing_sightings), local and reciprocal.
+    holds from ``s + odometry_delay``; a sighting stamped s (local or reciprocal) is applied at
+    ``s - sighting_delay``, when it was taken (one that lands before the filter's time is late,
+    like any other); ``range_correction`` and ``range_noise_model`` calibrate range-bearing
+    sightings (EstimatorConfig.range_bearing_sightings), local and reciprocal.
 
 Dropout
     From ``sensor_timeout`` after a robot's last odometry sample (or after the start, before its
@@ -198,6 +200,7 @@ class TimeLine:
         self._odometry_delay_ns = int(round(config.odometry_delay * 1e9))
         # whether engine.calibrated_odometry changes anything (at the defaults it is skipped)
         self._calibrate_odometry = self._scale != (1.0, 1.0) or self._odometry_delay_ns != 0
+        self._sighting_delay_ns = int(round(config.sighting_delay * 1e9))
         self.counters: Counter[str] = Counter()
         self._fs: FloatArray = np.zeros(0)
         self._is: npt.NDArray[np.int64] = np.zeros(0, dtype=np.int64)
@@ -256,8 +259,12 @@ class TimeLine:
         return stamp, tw, var
 
     def _checked_sighting(self, stamp_ns: int, z: FloatArray, model: MeasurementModel,
-                          noise: FloatArray) -> tuple[FloatArray, FloatArray] | str:
-        """Check and calibrate one sighting: (values, covariance), or the refusal (counted)."""
+                          noise: FloatArray) -> tuple[int, FloatArray, FloatArray] | str:
+        """Check and calibrate one sighting: (stamp it is applied at, values, covariance).
+
+        Returns:
+            The calibrated sighting, or the reason estimator.validation refused it (counted).
+        """
         values = np.asarray(z, dtype=np.float64)
         if values.size != 3:
             self.counters['sighting_non_finite'] += 1
@@ -271,7 +278,7 @@ class TimeLine:
         if self._calibrated and model is not MeasurementModel.POSITION:
             zs, ns = self._config.range_bearing_sightings(values[None, :])
             values, noise = zs[0], ns[0]
-        return values, noise
+        return int(stamp_ns) - self._sighting_delay_ns, values, noise
 
     def _odometry_step(self, stamp: int, payload: object) -> int:
         """Run one buffered odometry input through the engine; return its outcome."""
@@ -551,6 +558,8 @@ class RelativeEstimator(TimeLine):
                      model: MeasurementModel | None = None) -> str | None:
         """Buffer one sighting (position (m), or range, azimuth, elevation (m, rad)).
 
+        It is applied at ``stamp_ns - sighting_delay`` (the module docstring's calibration).
+
         Returns:
             None when buffered, else the reason estimator.validation refused it (also counted).
         """
@@ -558,8 +567,8 @@ class RelativeEstimator(TimeLine):
         checked = self._checked_sighting(stamp_ns, z, model, self._noise[model])
         if isinstance(checked, str):
             return checked
-        values, noise = checked
-        self._push(stamp_ns, _SIGHTING, (model, values, noise))
+        stamp, values, noise = checked
+        self._push(stamp, _SIGHTING, (model, values, noise))
         return None
 
     def advance(self, t_ns: int) -> list[SightingOutcome]:

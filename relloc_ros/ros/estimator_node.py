@@ -266,8 +266,10 @@ class LiveEstimator:
             if self.config.publish_on_sighting and self.running and model is self._model \
                     and (self._last_tick_ns is None or now >= self._last_tick_ns):
                 # (not on a clock gone back: the next tick resets) Only up to the sighting's
-                # stamp: odometry stamped after it may still be on its way.
-                self._estimate(min(stamp, now), now)
+                # stamp: odometry stamped after it may still be on its way. (A negative
+                # sighting_delay applies it after its stamp: up to there.)
+                applied = stamp - int(round(self.config.sighting_delay * 1e9))
+                self._estimate(min(max(stamp, applied), now), now)
 
     # --- commands ---
 

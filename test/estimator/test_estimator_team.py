@@ -6,12 +6,14 @@ each other must make it better than its own and the reciprocal ones alone.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from relloc_ros.core.config import EstimatorConfig
 from relloc_ros.core.errors import ConfigError
 from relloc_ros.estimator import team_engine
-from relloc_ros.estimator.team import check_team, TeamEstimator
+from relloc_ros.estimator.team import check_team, TeamEstimator, TeamOutcome
 from relloc_ros.eval import metrics
 from relloc_ros.sim.team import simulate_team, TeamSimConfig, TeamSimResult
 
@@ -134,6 +136,53 @@ def test_the_outcomes_are_counted_per_teammate(sims: list[TeamSimResult]) -> Non
         assert est.per_target[name]['accepted'] > 0, est.per_target[name]
         assert est.per_target[name]['started'] == 1, est.per_target[name]
     assert sum(c['heading set'] for c in est.per_target.values()) >= 1
+
+
+@pytest.mark.parametrize('delay_ms', [60, -40])
+def test_a_sighting_delay_applies_each_sighting_when_it_was_taken(delay_ms: int) -> None:
+    """A team sighting stamped s with sighting_delay d gives what one stamped s - d does without.
+
+    Every sighting (own, reciprocal, a teammate's of another) arrives at its stamp; with
+    d > 0 it is then late and applied from the history.
+    """
+    sim = simulate_team(TeamSimConfig(robots=3, duration_s=12.0, field_of_view=1.8 * math.pi,
+                                      max_range=20.0), np.random.default_rng(4))
+    d = delay_ms * 1_000_000
+    cfg = team_config(sim.config)
+    delayed = TeamEstimator(cfg.replace(sighting_delay=delay_ms * 1e-3), NAMES[:3], 'robot1')
+    stamped = TeamEstimator(cfg, NAMES[:3], 'robot1')
+    outcomes: dict[int, list[tuple[int, str, str, int, float | None]]] = {0: [], d: []}
+
+    def seen(c: TeamOutcome) -> tuple[int, str, str, int, float | None]:
+        return c.stamp_ns, c.observer, c.target, c.outcome, None if math.isnan(c.nis) else c.nis
+
+    sightings = list(zip(sim.sighting_stamps_ns.tolist(), sim.observer.tolist(),
+                         sim.target.tolist(), sim.z))
+    for est, shift in ((delayed, 0), (stamped, d)):
+        k = 0
+        for row, stamp in enumerate(sim.stamps_ns.tolist()):
+            for r in range(3):
+                est.add_odometry(NAMES[r], stamp, sim.odometry[r, row])
+            while k < len(sightings) and sightings[k][0] == stamp:
+                _, o, t, z = sightings[k]
+                assert est.add_sighting(NAMES[o], NAMES[t], stamp - shift, z) is None
+                k += 1
+            outcomes[shift] += [seen(c) for c in est.advance(stamp)]
+        outcomes[shift] += [seen(c) for c in est.advance(int(sim.stamps_ns[-1]) + 10 * abs(d))]
+    assert len(outcomes[0]) == len(sightings) > 100
+    assert outcomes[0] == outcomes[d]
+    assert sorted(o[0] for o in outcomes[0]) == sorted(s - d for s, *_ in sightings)
+    a = delayed.estimate_at(int(sim.stamps_ns[-1]))
+    b = stamped.estimate_at(int(sim.stamps_ns[-1]))
+    assert a is not None and b is not None and a.stamp_ns == b.stamp_ns
+    np.testing.assert_array_equal(a.states, b.states)
+    np.testing.assert_array_equal(a.covariance, b.covariance)
+    assert delayed.counters == stamped.counters
+    # d > 0: the sightings of each stamp in one replay from the history, but the first (no
+    # teammate started yet: the filter has no time to be late for); d < 0: none
+    looks = len(set(sim.sighting_stamps_ns.tolist()))
+    assert delayed.counters['replayed'] == (looks - 1 if d > 0 else 0)
+    assert delayed.per_target == stamped.per_target
 
 
 def test_bad_teams_are_refused() -> None:

@@ -179,6 +179,98 @@ def test_delayed_sightings_within_history_give_the_in_order_result() -> None:
     assert delayed.counters['stale_sighting'] == 0
 
 
+def _events_with_reciprocal() -> list[tuple]:
+    """Return :func:`_events` with the target's sightings of the local robot added ('recip')."""
+    rng = np.random.default_rng(8)
+    out = _events()
+    for k in range(3, 200, 7):
+        out.append(('recip', T0 + k * 10 * MS + 7 * MS,
+                    np.array([2.0 + 0.1 * rng.normal(), 2.8 + 0.05 * rng.normal(), 0.0])))
+    return sorted(out, key=lambda e: e[1])
+
+
+def _feed_at_stamps(est: RelativeEstimator, events: list[tuple], shift_ns: int) -> list:
+    """Push events in stamp order, each at its stamp; return the sightings' outcomes.
+
+    Each event arrives at its stamp and the estimator advances to it, as the node would; the
+    sightings are stamped shift_ns earlier.
+    """
+    outcomes = []
+    for kind, stamp, value in events:
+        if kind in ('rb', 'recip'):
+            model = MeasurementModel.RECIPROCAL if kind == 'recip' else None
+            assert est.add_sighting(stamp - shift_ns, value, model) is None
+        else:
+            est.add_odometry(Robot.LOCAL if kind == 'local' else Robot.TARGET, stamp, value)
+        outcomes += est.advance(stamp)
+    return outcomes
+
+
+@pytest.mark.parametrize('delay_ms', [45, -30])
+def test_a_sighting_delay_applies_each_sighting_when_it_was_taken(delay_ms: int) -> None:
+    """A sighting stamped s with sighting_delay d gives what one stamped s - d does without.
+
+    Local and reciprocal sightings, each arriving at its stamp: with d > 0 odometry stamped
+    after s - d has been taken by then, so each is late and applied from the history (replayed),
+    exactly like a late sighting stamped s - d; with d < 0 it waits in the queue.
+    """
+    events = _events_with_reciprocal()
+    d = delay_ms * MS
+    base = EstimatorConfig(init_from_first_sighting=False, use_reciprocal=True)
+    delayed = RelativeEstimator(base.replace(sighting_delay=delay_ms * 1e-3))
+    stamped = RelativeEstimator(base)
+    out_delayed = _feed_at_stamps(delayed, events, 0)
+    out_stamped = _feed_at_stamps(stamped, events, d)
+    t_end = T0 + 2_100 * MS
+    out_delayed += delayed.advance(t_end)
+    out_stamped += stamped.advance(t_end)
+    sightings = [e for e in events if e[0] in ('rb', 'recip')]
+    assert len(out_delayed) == len(sightings) == 69
+    assert [(o.stamp_ns, o.status, o.model) for o in out_delayed] == \
+        [(o.stamp_ns, o.status, o.model) for o in out_stamped]
+    assert [o.stamp_ns for o in out_delayed] == [e[1] - d for e in sightings]
+    for a, b in zip(out_delayed, out_stamped):
+        assert a.result is not None and b.result is not None
+        np.testing.assert_array_equal(a.result.innovation, b.result.innovation)
+    a, b = delayed.estimate(), stamped.estimate()
+    assert a is not None and b is not None and a.stamp_ns == b.stamp_ns
+    np.testing.assert_array_equal(a.state, b.state)
+    np.testing.assert_array_equal(a.covariance, b.covariance)
+    assert delayed.counters == stamped.counters
+    assert delayed.counters['accepted_sighting'] == 69  # (local and reciprocal)
+    # late by d: each sighting went through the history (d > 0), or none did (d < 0)
+    assert delayed.counters['replayed'] == (69 if d > 0 else 0)
+    # and the history's replay is the in-order result
+    in_order = RelativeEstimator(base)
+    for kind, stamp, value in sorted(events, key=lambda e: e[1] - (d if e[0] in ('rb', 'recip')
+                                                                   else 0)):
+        if kind in ('rb', 'recip'):
+            in_order.add_sighting(stamp - d, value,
+                                  MeasurementModel.RECIPROCAL if kind == 'recip' else None)
+        else:
+            in_order.add_odometry(Robot.LOCAL if kind == 'local' else Robot.TARGET, stamp,
+                                  value)
+    in_order.advance(t_end)
+    c = in_order.estimate()
+    assert c is not None and c.stamp_ns == a.stamp_ns and in_order.counters['replayed'] == 0
+    np.testing.assert_allclose(a.state, c.state, atol=1e-9)
+    np.testing.assert_allclose(a.covariance, c.covariance, atol=1e-12)
+
+
+def test_a_delayed_sighting_older_than_the_history_is_stale() -> None:
+    est = RelativeEstimator(EstimatorConfig(measurement_model='position', history_length=0.0,
+                                            sighting_delay=0.1))
+    est.add_sighting(T0, np.array([2.0, 0.0, 0.0]))  # the start, at T0 - 100 ms
+    est.add_odometry(Robot.LOCAL, T0 + 200 * MS, np.zeros(4))
+    (start,) = est.advance(T0 + 200 * MS)
+    assert start.status is SightingStatus.INITIALIZED and start.stamp_ns == T0 - 100 * MS
+    # stamped after the filter's time, taken before it: late, with no history to replay
+    est.add_sighting(T0 + 250 * MS, np.array([2.0, 0.1, 0.0]))
+    (out,) = est.advance(T0 + 300 * MS)
+    assert out.status is SightingStatus.STALE and out.stamp_ns == T0 + 150 * MS
+    assert est.counters['stale_sighting'] == 1
+
+
 def _history_inversions(est: RelativeEstimator) -> int:
     keys = [(h.stamp, h.seq) for h in est._history]
     return sum(1 for a, b in zip(keys, keys[1:]) if b < a)
