@@ -299,8 +299,8 @@ def sim_inputs(sim: SimResult, model: MeasurementModel) -> InputEvents:
 #: (validation, calibration, which sightings count) and whether the fast path applies;
 #: configurations equal in them run side by side in one bank (:func:`replay_many`).
 PREPARATION_FIELDS = ('measurement_model', 'use_reciprocal', 'max_speed', 'max_yaw_rate',
-                      'max_range', 'odometry_scale', 'odometry_delay', 'range_correction',
-                      'range_noise_model', 'queue_limit')
+                      'max_range', 'odometry_scale', 'odometry_delay', 'sighting_delay',
+                      'range_correction', 'range_noise_model', 'queue_limit')
 
 
 def _preparation_key(config: EstimatorConfig) -> tuple[object, ...]:
@@ -370,6 +370,10 @@ def _prepare(events: InputEvents, config: EstimatorConfig,
     if (lin, ang) != (1.0, 1.0) or delay_ns:
         engine.calibrate_rows(stamps, values, variances, np.flatnonzero(is_odo), lin, ang,
                               delay_ns)
+    # and its sighting calibration (timeline.TimeLine._checked_sighting): applied when taken
+    sighting_delay_ns = int(round(config.sighting_delay * 1e9))
+    if sighting_delay_ns:
+        stamps[~is_odo] -= sighting_delay_ns
     pa = np.searchsorted(arrival, sample_ns, side='right')
     if np.any(np.diff(stamps) < 0):
         if np.any(arrival > stamps):

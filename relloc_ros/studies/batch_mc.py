@@ -25,10 +25,9 @@ summary for all N runs together (filters.batch.BatchFilter), equal to the per-ru
 It declines (:class:`BatchUnsupported`, the caller falls back to the per-run path) whatever it
 does not reproduce: runs whose odometry differs, twist noise densities in the process noise
 (mode odometry, or auto with twist variances), reciprocal sightings, gating with
-reinit_after_gated, calibrated range-bearing sightings, inputs the estimator refuses,
-odometry dropouts, an overflowing queue, samples between inputs, sightings where the model is
-undefined. Gating alone is batched (a
-rejected run keeps its estimate).
+reinit_after_gated, calibrated range-bearing sightings, a sighting_delay, inputs the estimator
+refuses, odometry dropouts, an overflowing queue, samples between inputs, sightings where the
+model is undefined. Gating alone is batched (a rejected run keeps its estimate).
 """
 from __future__ import annotations
 
@@ -106,6 +105,8 @@ def config_decline(config: EstimatorConfig) -> str | None:
         return 'gating with reinit_after_gated (per-run restarts) is not batched'
     if config.process_noise_mode is ProcessNoiseMode.ODOMETRY:
         return 'process_noise_mode odometry (noise from the twists at each state) is not batched'
+    if config.sighting_delay:
+        return 'sighting_delay (sightings applied off their stamps) is not batched'
     return None
 
 

@@ -272,6 +272,55 @@ def test_fast_replay_equals_stepwise_with_reciprocal_gating_and_reinit(name: str
         assert fast.counters.get('reinitialized', 0) > 0
 
 
+def stamped_earlier(events: InputEvents, shift_ns: int) -> InputEvents:
+    """Return the inputs with every sighting (local and reciprocal) stamped shift_ns earlier."""
+    from relloc_ros.eval.replay import ODOMETRY
+    stamps = events.stamps_ns.copy()
+    stamps[events.kinds != ODOMETRY] -= shift_ns
+    return InputEvents(events.arrival_ns, events.kinds, events.robots, stamps, events.values,
+                       events.variances, events.model)
+
+
+@pytest.mark.parametrize('name', ['iekf', 'ekf'])
+@pytest.mark.parametrize('delay_ms,ahead_ms', [(45, 0), (-30, 0), (45, 200)])
+def test_sighting_delay_replays_as_sightings_stamped_earlier(name: str, delay_ms: int,
+                                                             ahead_ms: int) -> None:
+    """sighting_delay d: offline as live, the sightings stamped s are those stamped s - d.
+
+    Local and reciprocal sightings, gated outliers. Inputs arriving at their stamps with d > 0:
+    each sighting is applied before it arrives, which needs the estimator's history, so the
+    fast path declines and replay runs the node's path. With d < 0, or every input arriving
+    ahead_ms before its stamp, the fast path applies and equals the node's path.
+    """
+    from relloc_ros.eval.replay import replay, replay_many
+    events, samples = reciprocal_case(seed=3)
+    events = InputEvents(events.arrival_ns - ahead_ms * 1_000_000, events.kinds, events.robots,
+                         events.stamps_ns, events.values, events.variances, events.model)
+    plain = EstimatorConfig(filter=name, use_reciprocal=True, gate_threshold=9.0,
+                            reinit_after_gated=2, process_noise_mode='odometry',
+                            local_twist_variance=(0.01, 0.001, 0.0, 0.01),
+                            target_twist_variance=(0.01, 0.001, 0.0, 0.01))
+    cfg = plain.replace(sighting_delay=delay_ms * 1e-3)
+    live = replay_stepwise(events, cfg, samples)
+    fast = replay_fast(events, cfg, samples)
+    assert (fast is None) == (delay_ms > 0 and ahead_ms == 0)
+    if fast is not None:
+        assert_same(live, fast)
+    assert_same(live, replay(events, cfg, samples))
+    earlier = stamped_earlier(events, delay_ms * 1_000_000)
+    for trace in (live, replay(earlier, plain, samples), replay_stepwise(earlier, plain, samples)):
+        assert_same(live, trace)
+    assert live.reciprocal_updates > 0 and live.counters.get('gated_sighting', 0) > 0
+    # late on arrival (applied from the history) only where the fast path declined
+    assert (live.counters.get('replayed', 0) > 100) == (fast is None)
+    # side by side: the two configurations do not share one preparation of the inputs
+    undelayed, delayed = replay_many(events, [plain, cfg], samples)
+    assert undelayed is not None and delayed is not None
+    assert_same(delayed, live)
+    assert_same(undelayed, replay(events, plain, samples))
+    assert not np.allclose(undelayed.estimate[-1], delayed.estimate[-1])
+
+
 @pytest.mark.parametrize('sequence', [[[4, 0, 2], [1, 3]], [[7, 0, 7], [2, 2]]])
 def test_merge_inputs_follows_the_recorded_sequence(sequence: list[list[int]]) -> None:
     """Positions 0..N-1 are inverted, any others sorted stably: the same order either way."""

@@ -104,15 +104,17 @@ def test_calibrated_odometry_is_batched_as_the_estimator_calibrates_it() -> None
     assert batch.summaries[0].as_dict() != plain.summaries[0].as_dict()
 
 
-def test_calibrated_range_bearing_sightings_and_delayed_odometry_decline() -> None:
-    """Decline range_correction, range_noise_model and odometry_delay.
+def test_calibrated_range_bearing_sightings_and_delayed_inputs_decline() -> None:
+    """Decline range_correction, range_noise_model, odometry_delay and sighting_delay.
 
     The first two give each sighting its own covariance; odometry_delay moves the odometry off
-    the truth stamps (samples between inputs).
+    the truth stamps (samples between inputs), sighting_delay the sightings (either sign).
     """
     for extra, why in (({'range_correction': (0.02, 1.01)}, 'calibrated range-bearing'),
                        ({'range_noise_model': (0.0, 0.01)}, 'calibrated range-bearing'),
-                       ({'odometry_delay': 0.013}, 'between inputs')):
+                       ({'odometry_delay': 0.013}, 'between inputs'),
+                       ({'sighting_delay': 0.013}, 'sighting_delay'),
+                       ({'sighting_delay': -0.013}, 'sighting_delay')):
         filters = [('iekf', _config('iekf', 'range_bearing', **extra))]
         study = run_study(filters, VelocitySchedule.permanent(), SimConfig(duration_s=2.0), 2,
                           'truth', seed=3)
