@@ -167,3 +167,9 @@ estimator_node:
     # single filter. Pairwise estimator only: team mode starts each teammate as one Gaussian.
     # Allowed: 1 to 36. Default: 1.
     heading_hypotheses: 1
+    # With reinit_after_gated: keep the estimate a restart replaces, predicted along, and go
+    # back to it (counted misidentified) when a sighting, own or reciprocal, agrees with it and
+    # not with the restart: the gated run was something else read as the target. The restart
+    # holds once it alone has taken reinit_after_gated sightings, or both agree. Pairwise
+    # estimator only. Default: false.
+    misidentification_check: false

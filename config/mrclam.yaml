@@ -42,3 +42,8 @@
     # 0.675 m / 16.0 degrees to 0.651 m / 15.8 over all time, the other columns unchanged;
     # 8, 16 and 24 hypotheses gave 13.5, 14.1 and 13.6 degrees.
     heading_hypotheses: 12
+    # Undo a restart that the next sightings contradict: on Dataset 6 robot 3 reads a
+    # landmark as robot 2 three times in a row at 592 s, restarting its filter there; with the
+    # check the pair 3->2's error over all time goes from 1.90 m to 1.35 m, the medians over
+    # the 20 pairs unchanged.
+    misidentification_check: true

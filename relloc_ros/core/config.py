@@ -138,6 +138,7 @@ class EstimatorConfig:
     nis_alarm_windows: int = 3
     target_lost_timeout: float = 30.0
     heading_hypotheses: int = 1
+    misidentification_check: bool = False
 
     def __post_init__(self) -> None:
         """Coerce and validate every field; raise ConfigError naming the first bad one."""
@@ -192,6 +193,9 @@ class EstimatorConfig:
         if not isinstance(self.use_reciprocal, bool):
             raise ConfigError(f'use_reciprocal: must be true or false, got '
                               f'{self.use_reciprocal!r}')
+        if not isinstance(self.misidentification_check, bool):
+            raise ConfigError('misidentification_check: must be true or false, got '
+                              f'{self.misidentification_check!r}')
         if not isinstance(self.init_from_first_sighting, bool):
             raise ConfigError('init_from_first_sighting: must be true or false, got '
                               f'{self.init_from_first_sighting!r}')
@@ -449,6 +453,12 @@ FIELD_DOCS: dict[str, FieldDoc] = {
         'wider than one of them); the best is published, with a covariance that covers the '
         'spread. 1 starts a single filter. Pairwise estimator only: team mode starts each '
         'teammate as one Gaussian.', (1, 36), '1 to 36'),
+    'misidentification_check': FieldDoc(
+        'With reinit_after_gated: keep the estimate a restart replaces, predicted along, and go '
+        'back to it (counted misidentified) when a sighting, own or reciprocal, agrees with it '
+        'and not with the restart: the gated run was something else read as the target. The '
+        'restart holds once it alone has taken reinit_after_gated sightings, or both agree. '
+        'Pairwise estimator only.'),
 }
 
 # (name, length, non-negative, strictly positive)

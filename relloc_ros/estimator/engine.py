@@ -88,17 +88,19 @@ NONE = np.iinfo(np.int64).min
 # --- the state row: floats --------------------------------------------------------------------
 X, P, GAIN, U, VAR, DENSITY, PERIOD, SIGHT_PERIOD, WHERE, CACHE = (0, 4, 20, 32, 40, 48, 56, 58,
                                                                    59, 64)
+#: The estimate a restart replaced (x 4, P 16), kept as a rival until the sightings decide.
+RIVAL = CACHE + kernels.CACHE_SIZE
 #: The heading bank's part of the row (heading_hypotheses > 1 only): the hypotheses' starting
 #: heading variance, then COMPONENT floats per hypothesis.
-BANK = CACHE + kernels.CACHE_SIZE
+BANK = RIVAL + 20
 #: The floats of one hypothesis: x (4) | P (16, error coordinates) | its log-weight.
 COMPONENT = 21
 #: The state row's floats without a heading bank (:func:`state_floats`).
 STATE_FLOATS = BANK
 # --- the state row: integers ------------------------------------------------------------------
 (TIME, START, LAST_ODOM, STARTED, GATED_RUN, SEEN_PERIOD, SCHEDULED, LAST_SIGHT,
- SEEN_SIGHT, HYPOTHESES) = 0, 1, 2, 4, 5, 6, 8, 9, 10, 11
-STATE_INTS = 12
+ SEEN_SIGHT, HYPOTHESES, HAS_RIVAL, RIVAL_RUN) = 0, 1, 2, 4, 5, 6, 8, 9, 10, 11, 12, 13
+STATE_INTS = 14
 # --- the settings row: floats (then, for the scheduled observer, its table) -------------------
 (F_Q, F_Q_FLOOR, F_FALLBACK, F_NOISE_GAIN, F_DROPOUT, F_R_POSITION, F_R_RANGE_BEARING, F_GATE,
  F_INITIAL_STATE, F_INITIAL_COVARIANCE, F_HEADING_VARIANCE, F_THRESHOLD) = (
@@ -107,22 +109,25 @@ SETTING_FLOATS = 81
 F_TABLE = SETTING_FLOATS
 # --- the settings row: integers ---------------------------------------------------------------
 (I_KIND, I_DIRECT, I_MODE, I_REINIT, I_FROM_SIGHTING, I_TIMEOUT, I_SCHEDULE,
- I_HYPOTHESES) = 0, 1, 2, 3, 4, 5, 6, 7
-SETTING_INTS = 8
+ I_HYPOTHESES, I_MISIDENTIFICATION) = 0, 1, 2, 3, 4, 5, 6, 7, 8
+SETTING_INTS = 9
 #: A hypothesis whose weight falls below this is dropped from the heading bank.
 PRUNE_WEIGHT = 1e-3
 
 #: Robots, as estimator.timeline.Robot numbers them.
 LOCAL, TARGET = 0, 1
 #: What became of an input (odometry: OK or LATE_ODOMETRY; sightings: the others).
-OK, LATE_ODOMETRY, ACCEPTED, INITIALIZED, REINITIALIZED, GATED, STALE, BEFORE_START, INVALID = \
-    range(9)
+(OK, LATE_ODOMETRY, ACCEPTED, INITIALIZED, REINITIALIZED, GATED, STALE, BEFORE_START, INVALID,
+ RECOVERED) = range(10)
+#: The outcomes of a sighting that updated the estimate.
+UPDATED = (ACCEPTED, RECOVERED)
 #: The estimator's counter each outcome adds to (REINITIALIZED adds to both of its).
 OUTCOME_COUNTERS: dict[int, tuple[str, ...]] = {
     LATE_ODOMETRY: ('late_odometry',), ACCEPTED: ('accepted_sighting',),
     INITIALIZED: ('initialized',), REINITIALIZED: ('gated_sighting', 'reinitialized'),
     GATED: ('gated_sighting',), STALE: ('stale_sighting',),
-    BEFORE_START: ('reciprocal_before_start',), INVALID: ('invalid_sighting',)}
+    BEFORE_START: ('reciprocal_before_start',), INVALID: ('invalid_sighting',),
+    RECOVERED: ('accepted_sighting', 'misidentified')}
 #: Input kinds of :func:`run`: odometry, or a sighting of a kernels model code (POSITION, ...).
 ODOMETRY_INPUT = -1
 
@@ -167,6 +172,7 @@ def settings(config: EstimatorConfig) -> tuple[FloatArray, IntArray]:
     ip[I_TIMEOUT] = int(round(config.sensor_timeout * 1e9))
     ip[I_SCHEDULE] = int(scheduled.is_scheduled(config))
     ip[I_HYPOTHESES] = config.heading_hypotheses
+    ip[I_MISIDENTIFICATION] = int(config.misidentification_check)
     return fp, ip
 
 
@@ -411,6 +417,9 @@ def predict_to(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, t: i
         _publish(ip, fs, is_)
     else:
         predict_span(fp, ip, fs, is_, fs[X:X + 4], fs[P:P + 16].reshape((4, 4)), is_[TIME], t)
+    if is_[HAS_RIVAL]:
+        predict_span(fp, ip, fs, is_, fs[RIVAL:RIVAL + 4],
+                     fs[RIVAL + 4:RIVAL + 20].reshape((4, 4)), is_[TIME], t)
     is_[TIME] = t
 
 
@@ -790,7 +799,7 @@ def _maybe_enter_schedule(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: Int
     if num > fp[F_THRESHOLD] * fp[F_THRESHOLD] * den:
         return
     fs[WHERE:WHERE + 5] = where
-    if _schedule_holds(fp, ip, fs, is_, is_[TIME]):
+    if not is_[HAS_RIVAL] and _schedule_holds(fp, ip, fs, is_, is_[TIME]):
         is_[SCHEDULED] = 1
 
 
@@ -858,12 +867,41 @@ def sighting(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamp:
                     return ACCEPTED, nis
             leave_schedule(fp, fs, is_)
         is_[LAST_SIGHT] = stamp
+    rival = is_[HAS_RIVAL] != 0
+    # the rival's update, on a copy (allocated only while there is one: a hot path)
+    scratch = np.zeros(44) if rival else np.zeros(0)
+    rival_code, rival_nis = kernels.SINGULAR, math.nan
+    if rival:
+        scratch[:20] = fs[RIVAL:RIVAL + 20]
+        rival_code, rival_nis = kernels.update(
+            kind, scratch[:4], scratch[4:20].reshape((4, 4)), model, bool(ip[I_DIRECT]), z,
+            noise, fp[F_GATE], scratch[20:23], scratch[23:32].reshape((3, 3)),
+            scratch[32:44].reshape((4, 3)))
     banked = is_[HYPOTHESES] > 0
     if banked:
         outcome, nis = bank_update(ip, fs, is_, model, z, noise, fp[F_GATE], nu, s, k)
     else:
         outcome, nis = kernels.update(kind, x, p, model, bool(ip[I_DIRECT]), z, noise,
                                       fp[F_GATE], nu, s, k)
+    if rival:
+        if rival_code == kernels.ACCEPTED and outcome == kernels.GATED:
+            # the sightings that made the restart were not the target (a misidentification):
+            # back to the estimate they replaced, which takes this sighting
+            fs[X:X + 20] = scratch[:20]
+            nu[:] = scratch[20:23]
+            s[:, :] = scratch[23:32].reshape((3, 3))
+            k[:, :] = scratch[32:44].reshape((4, 3))
+            fs[GAIN:GAIN + 12] = scratch[32:44]
+            is_[HYPOTHESES] = 0
+            is_[HAS_RIVAL] = 0
+            is_[GATED_RUN] = 0
+            return RECOVERED, rival_nis
+        if rival_code == kernels.ACCEPTED and outcome == kernels.ACCEPTED:
+            is_[HAS_RIVAL] = 0  # the restart agrees with it
+        elif outcome == kernels.ACCEPTED:
+            is_[RIVAL_RUN] += 1
+            if is_[RIVAL_RUN] >= ip[I_REINIT]:
+                is_[HAS_RIVAL] = 0  # the target was lost indeed
     if outcome == kernels.ACCEPTED:
         fs[GAIN:GAIN + 12] = k.ravel()
         if own:
@@ -879,7 +917,13 @@ def sighting(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamp:
         is_[GATED_RUN] += 1
         limit = ip[I_REINIT]
         if limit > 0 and is_[GATED_RUN] >= limit:
-            # Lost: the sightings keep disagreeing with a confident estimate.
+            # Lost: the sightings keep disagreeing with a confident estimate. Restart from
+            # them (with misidentification_check, keep the estimate they replace, the first
+            # when restarts follow one another, as a rival until the sightings decide).
+            if ip[I_MISIDENTIFICATION] and not is_[HAS_RIVAL]:
+                fs[RIVAL:RIVAL + 20] = fs[X:X + 20]
+                is_[HAS_RIVAL] = 1
+                is_[RIVAL_RUN] = 0
             x0, p0 = np.empty(4), np.empty((4, 4))
             first_estimate(fp, model, z, noise, x[3], x0, p0)
             set_estimate(kind, fs, x0, p0)
@@ -1027,7 +1071,7 @@ def run(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamps: Int
                                          values[v, i, :3], nz, nu, s, k)
                     outcome[f, i] = code
                     out_nis[f, i] = nis
-                    if code == ACCEPTED:
+                    if code == ACCEPTED or code == RECOVERED:
                         out_gain[f, i] = k
                 if logged:
                     _log_step(fpf, ipf, fsf, isf, log_time[f, i:i + 1], log_held[f, i],

@@ -60,11 +60,12 @@ SIGHTING_TIMEOUT_FACTOR = 10.0
 #: A tick whose wall-time gap exceeds this many timer periods is missed.
 MISSED_TICK_FACTOR = 1.5
 #: Counters that are not refusals: accepted and starting sightings, the history replays of
-#: inputs that arrived after later-stamped ones (estimator.timeline), restarts, ~/set_pose.
+#: inputs that arrived after later-stamped ones (estimator.timeline), restarts, restarts
+#: undone (the gated sightings were not the target: estimator.engine), ~/set_pose.
 NOT_REFUSALS = frozenset({'accepted_sighting', 'initialized', 'replayed', 'reinitialized',
-                          'set_state'})
+                          'misidentified', 'set_state'})
 #: Of those, the ones reported as values of their own.
-EVENTS = ('replayed', 'reinitialized', 'set_state')
+EVENTS = ('replayed', 'reinitialized', 'misidentified', 'set_state')
 #: The odometry topics and the label of all sightings, as reported.
 ODOMETRY_TOPICS = ('local/odom', 'target/odom')
 SIGHTINGS = 'sightings'

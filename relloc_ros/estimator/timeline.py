@@ -93,7 +93,7 @@ _STATUS = {engine.ACCEPTED: SightingStatus.ACCEPTED,
            engine.INITIALIZED: SightingStatus.INITIALIZED,
            engine.REINITIALIZED: SightingStatus.INITIALIZED, engine.GATED: SightingStatus.GATED,
            engine.STALE: SightingStatus.STALE, engine.BEFORE_START: SightingStatus.STALE,
-           engine.INVALID: SightingStatus.INVALID}
+           engine.INVALID: SightingStatus.INVALID, engine.RECOVERED: SightingStatus.ACCEPTED}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -553,6 +553,7 @@ class RelativeEstimator(TimeLine):
         self._is[engine.GATED_RUN] = 0
         self._is[engine.SCHEDULED] = 0
         self._is[engine.HYPOTHESES] = 0
+        self._is[engine.HAS_RIVAL] = 0
         self.heading.restart(float(self._fs[_HEADING_VARIANCE]))
         self.counters['set_state'] += 1
 
@@ -628,10 +629,10 @@ class RelativeEstimator(TimeLine):
             after = float(self._fs[_HEADING_VARIANCE])
             if code in (engine.INITIALIZED, engine.REINITIALIZED):
                 self.heading.restart(after)
-            elif code in (engine.ACCEPTED, engine.GATED):
+            elif code in (engine.ACCEPTED, engine.GATED, engine.RECOVERED):
                 self.heading.add(stamp, before, after)
         result = None
-        if code in (engine.ACCEPTED, engine.GATED, engine.REINITIALIZED):
+        if code in (engine.ACCEPTED, engine.GATED, engine.REINITIALIZED, engine.RECOVERED):
             # (kernels.update writes K only when it accepts: zeros otherwise)
-            result = UpdateResult(code == engine.ACCEPTED, nu, s, float(nis), k)
+            result = UpdateResult(code in engine.UPDATED, nu, s, float(nis), k)
         return SightingOutcome(stamp, _STATUS[code], result, model)

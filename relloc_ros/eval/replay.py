@@ -525,17 +525,19 @@ def _trace(prep: _Prepared, m: int, out_stamp: IntArray, out_x: FloatArray, out_
     rows = np.flatnonzero(out_stamp != engine.NONE)
     done = outcome[:m]
     counters: Counter[str] = Counter(prep.refused)
-    for code, count in enumerate(np.bincount(done, minlength=engine.INVALID + 1).tolist()):
+    for code, count in enumerate(np.bincount(done, minlength=len(engine.OUTCOME_COUNTERS) + 2)
+                                 .tolist()):
         for reason in engine.OUTCOME_COUNTERS.get(code, ()):
             if count:
                 counters[reason] += count
     own = prep.own[:m]
     reciprocal = (prep.kinds[:m] == engine.MODEL_CODES[MeasurementModel.RECIPROCAL])
-    accepted = np.flatnonzero(own & (done == engine.ACCEPTED))
+    updated = np.isin(done, engine.UPDATED)
+    accepted = np.flatnonzero(own & updated)
     started = (done == engine.INITIALIZED) | (done == engine.REINITIALIZED)
-    rejected = int(np.count_nonzero(own & (done != engine.ACCEPTED) & ~started))
-    recip_ok = int(np.count_nonzero(reciprocal & (done == engine.ACCEPTED)))
-    recip_not = int(np.count_nonzero(reciprocal & (done != engine.ACCEPTED)))
+    rejected = int(np.count_nonzero(own & ~updated & ~started))
+    recip_ok = int(np.count_nonzero(reciprocal & updated))
+    recip_not = int(np.count_nonzero(reciprocal & ~updated))
     computed = np.flatnonzero(np.isfinite(nis[:m]))
     return Trace(out_stamp[rows], out_x[rows], out_p[rows], rows.astype(np.intp),
                  prep.stamps[accepted], gains[accepted], nis[accepted], int(accepted.size),

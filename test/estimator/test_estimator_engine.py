@@ -10,6 +10,7 @@ dropouts and every process-noise mode.
 """
 from __future__ import annotations
 
+import copy
 import math
 import os
 from pathlib import Path
@@ -89,6 +90,9 @@ class Reference:
         self.seen = [False, False]
         self.last: list[int | None] = [None, None]
         self.gated = 0
+        # the estimate a restart replaced, until the sightings decide (engine.sighting)
+        self.rival: Any = None
+        self.rival_run = 0
         self.fallback = np.array(config.local_twist_variance + config.target_twist_variance)
         self.gain = np.array(config.local_twist_noise_gain + config.target_twist_noise_gain)
         self.timeout = int(round(config.sensor_timeout * 1e9))
@@ -106,13 +110,15 @@ class Reference:
             onset.append(np.iinfo(np.int64).max if ref is None else ref + self.timeout)
         onsets = np.array([onset], dtype=np.int64)
         b = np.array([t], dtype=np.int64)
-        if not dropout.needs_cut(b, onsets):
-            self.f.predict((t - self.time) * 1e-9, self.u, self.dens)
-        else:
-            pieces = dropout.substeps(np.array([self.time], dtype=np.int64), b, onsets,
-                                      self.u[None, :], np.array(self.c.dropout_twist_variance))
-            for dt, u, dd in zip(pieces.dt, pieces.u, pieces.dropout_density):
-                self.f.predict(float(dt), u, self.dens, dd)
+        for f in (self.f, self.rival) if self.rival is not None else (self.f,):
+            if not dropout.needs_cut(b, onsets):
+                f.predict((t - self.time) * 1e-9, self.u, self.dens)
+            else:
+                pieces = dropout.substeps(np.array([self.time], dtype=np.int64), b, onsets,
+                                          self.u[None, :],
+                                          np.array(self.c.dropout_twist_variance))
+                for dt, u, dd in zip(pieces.dt, pieces.u, pieces.dropout_density):
+                    f.predict(float(dt), u, self.dens, dd)
         self.time = t
 
     def start_here(self, stamp: int) -> None:
@@ -168,10 +174,26 @@ class Reference:
         if stamp < self.time:
             return engine.STALE, math.nan, None
         self.predict_to(stamp)
+        rival = rival_res = None
+        if self.rival is not None:
+            rival = copy.copy(self.rival)
+            try:
+                rival_res = rival.update(model, z)
+            except MeasurementError:
+                rival_res = None
         try:
             res = self.f.update(model, z)
         except MeasurementError:
             return engine.INVALID, math.nan, None
+        if rival_res is not None and rival_res.accepted:
+            if not res.accepted:  # a misidentification: back to the rival, updated
+                self.f, self.rival, self.gated = rival, None, 0
+                return engine.RECOVERED, rival_res.nis, rival_res.gain
+            self.rival = None
+        elif rival is not None and res.accepted:
+            self.rival_run += 1
+            if self.rival_run >= self.c.reinit_after_gated:
+                self.rival = None
         if res.accepted:
             if own:
                 self.gated = 0
@@ -179,6 +201,8 @@ class Reference:
         if own:
             self.gated += 1
             if self.c.reinit_after_gated and self.gated >= self.c.reinit_after_gated:
+                if self.c.misidentification_check and self.rival is None:
+                    self.rival, self.rival_run = copy.copy(self.f), 0
                 self.f.reset(*self.first(model, z, float(self.f.state[3])))
                 self.gated = 0
                 return engine.REINITIALIZED, res.nis, None
@@ -273,6 +297,12 @@ def test_engine_restarts_after_gated_sightings(name: str) -> None:
     ref, fast = reference(cfg, inp), engine_run(cfg, inp)
     assert_same(ref, fast)
     assert np.any(fast['outcome'] == engine.REINITIALIZED)
+    assert not np.any(fast['outcome'] == engine.RECOVERED)
+    # with the check, outliers in a row are found out: the restart they made is undone
+    cfg = cfg.replace(misidentification_check=True)
+    ref, fast = reference(cfg, inp), engine_run(cfg, inp)
+    assert_same(ref, fast)
+    assert np.any(fast['outcome'] == engine.RECOVERED)
 
 
 @pytest.mark.parametrize('name', ['iekf', 'ekf'])

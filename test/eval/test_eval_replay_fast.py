@@ -274,10 +274,11 @@ def test_fast_replay_equals_stepwise_with_reciprocal_gating_and_reinit(name: str
 
 @pytest.mark.parametrize('name,reinit', [('iekf', 2), ('ekf', 2), ('iekf', 0)])
 def test_fast_replay_equals_stepwise_with_a_heading_bank(name: str, reinit: int) -> None:
-    """Reciprocal sightings, gating, restarts: both paths run the same bank (1e-9)."""
+    """Reciprocal sightings, gating, restarts undone: both paths run the same bank (1e-9)."""
     events, samples = reciprocal_case(seed=7)
     cfg = EstimatorConfig(filter=name, use_reciprocal=True, gate_threshold=9.0,
                           reinit_after_gated=reinit, heading_hypotheses=8,
+                          misidentification_check=reinit > 0,
                           process_noise_mode='odometry',
                           local_twist_variance=(0.01, 0.001, 0.0, 0.01),
                           target_twist_variance=(0.01, 0.001, 0.0, 0.01))
@@ -286,6 +287,7 @@ def test_fast_replay_equals_stepwise_with_a_heading_bank(name: str, reinit: int)
     assert_same(replay_stepwise(events, cfg, samples), fast)
     if reinit:
         assert fast.counters.get('reinitialized', 0) > 0
+        assert fast.counters.get('misidentified', 0) > 0
 
 
 def stamped_earlier(events: InputEvents, shift_ns: int) -> InputEvents:
