@@ -518,6 +518,8 @@ MRCLAM_VARIANTS: dict[str, dict[str, object]] = {
     'no range calibration': {'range_correction': [0.0, 0.0], 'range_noise_model': [0.0, 0.0],
                              'measurement_noise': [0.02, 2e-4, 2e-4]},
     'no odometry calibration': {'odometry_delay': 0.0, 'odometry_scale': [1.0, 1.0]},
+    'one heading hypothesis': {'heading_hypotheses': 1},
+    'no misidentification check': {'misidentification_check': False},
 }
 
 
