@@ -18,10 +18,14 @@ A bank of F filters
         4 x 3) | u (8, each robot's held twist) | var (8) | density (8, the twists' noise
         density) | period (2, each robot's running odometry period, s) | sighting period (the
         local sightings' running mean, s) | where (5, the table point of the scheduled
-        observer's last gain) | the gain cache (kernels.CACHE_SIZE, kernels.schedule_gain)
+        observer's last gain) | the gain cache (kernels.CACHE_SIZE, kernels.schedule_gain) |
+        the rival (20: x and P of the estimate a restart replaced, misidentification_check) |
+        with heading_hypotheses k > 1, the heading bank (1 + k COMPONENT: the hypotheses'
+        starting heading variance, then per hypothesis x, P and its log-weight)
     is_: time (ns, NONE before the first) | start (ns) | last odometry stamp per robot (2) |
         started | gated run | period seen per robot (2) | scheduled (on the table) | last local
-        sighting (ns) | sighting period seen
+        sighting (ns) | sighting period seen | hypotheses open (0: no bank) | rival held |
+        sightings the restart alone took
     fp holds the table of the scheduled observer after its SETTING_FLOATS settings.
 
 The rules (the time line)
@@ -43,6 +47,19 @@ The rules (the time line)
         (filters.kernels.update: gate, Joseph form). ``reinit_after_gated`` own sightings gated
         in a row restart the filter from the last of them, keeping its heading estimate
         (REINITIALIZED).
+    Misidentification (``misidentification_check``): the restart keeps the estimate it
+        replaces as a rival, predicted along; a later sighting (own or reciprocal) the rival's
+        gate accepts and the restarted filter's gates sends the filter back to the rival, this
+        sighting fused (RECOVERED: the gated run was not the target). The rival is dropped
+        when both accept a sighting, or when the restart alone has accepted
+        ``reinit_after_gated`` of them.
+    Heading bank (``heading_hypotheses`` k > 1): a start or restart splits the estimate into
+        k hypotheses along its heading (:func:`open_bank`); each predicts and updates as the
+        filter would, its weight multiplied by each sighting's likelihood under it
+        (:func:`bank_update`); below PRUNE_WEIGHT one is dropped, and the bank closes into one
+        filter once its moment-matched heading spread is no wider than one hypothesis
+        (:func:`_reweigh`). While open, the state's x and P are the heaviest hypothesis with
+        a covariance over the bank's spread (:func:`_publish`).
     Estimates: :func:`estimate_at` predicts a copy of the state to a later time and gives its
         local-frame covariance; the state itself stays at the last input.
     The scheduled observer (filter iekf_scheduled, filters.scheduled): the IEKF as above until
@@ -57,7 +74,8 @@ The rules (the time line)
         decides); a reset or restart starts it over.
 
 Validation and calibration of the inputs come before (estimator.validation,
-EstimatorConfig.range_bearing_sightings, :func:`calibrated_odometry`), the order of the inputs
+EstimatorConfig.range_bearing_sightings, :func:`calibrated_odometry`, a sighting's stamp moved
+back by ``sighting_delay``), the order of the inputs
 and the history of late ones are the live estimator's (estimator.timeline); both offline paths
 take inputs whose order needs no history (eval.replay says when).
 """
