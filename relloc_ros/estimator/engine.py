@@ -700,7 +700,7 @@ def run(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamps: Int
         noise_of: IntArray, prefix: IntArray, sample_ns: IntArray, out_stamp: IntArray,
         out_x: FloatArray, out_p: FloatArray, outcome: Int8Array, out_nis: FloatArray,
         out_gain: FloatArray, log_time: IntArray, log_held: FloatArray,
-        log_onset: IntArray, out_mode: Int8Array) -> None:
+        log_onset: IntArray, out_mode: Int8Array, out_score: FloatArray) -> None:
     """Run N inputs in order through each of F filters, with an estimate at each of S samples.
 
     Every filter sees the same inputs (stamps, kinds, robots); their values may differ per
@@ -740,10 +740,15 @@ def run(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamps: Int
             (:func:`dropout_onset`), NONE when neither is set.
         out_mode: (F, S) written: 1 where the filter runs on its table's gains at sample j
             (iekf_scheduled), else 0.
+        out_score: (F, N, 2) written: each sighting's score and information of the scale of
+            H P H^T (kernels.scale_score_at at the prior the update linearized at, the state
+            predicted to its stamp) where an update was computed by the full filter, NaN
+            elsewhere (odometry, no update, a sighting taken on the table's gains).
     """
     shared = values.shape[0] == 1
     logged = log_time.shape[1] == stamps.shape[0]
     nu, s, k = np.empty(3), np.empty((3, 3)), np.zeros((4, 3))
+    prior_f, prior_i = np.empty(fs.shape[1]), np.empty(is_.shape[1], dtype=np.int64)
     for f in range(fp.shape[0]):
         v = 0 if shared else f
         fpf, ipf, fsf, isf = fp[f], ip[f], fs[f], is_[f]
@@ -755,14 +760,26 @@ def run(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamps: Int
                                              robots[i], values[v, i], variances[v, i],
                                              has_variance[i])
                     out_nis[f, i] = math.nan
+                    out_score[f, i, 0] = out_score[f, i, 1] = math.nan
                 else:
                     nz = noise[noise_of[i]] if noise_of[i] >= 0 else own_noise(fpf, kinds[i])
+                    full = isf[SCHEDULED] == 0  # (on the table no covariance is propagated)
+                    if full:
+                        prior_f[:] = fsf
+                        prior_i[:] = isf
                     code, nis = sighting(fpf, ipf, fsf, isf, stamps[i], kinds[i], own[i],
                                          values[v, i, :3], nz, nu, s, k)
                     outcome[f, i] = code
                     out_nis[f, i] = nis
                     if code == ACCEPTED:
                         out_gain[f, i] = k
+                    out_score[f, i, 0] = out_score[f, i, 1] = math.nan
+                    if full and (code == ACCEPTED or code == GATED or code == REINITIALIZED):
+                        predict_to(fpf, ipf, prior_f, prior_i, stamps[i])
+                        kernels.scale_score_at(ipf[I_KIND], prior_f[X:X + 4],
+                                               prior_f[P:P + 16].reshape((4, 4)), kinds[i],
+                                               ipf[I_DIRECT] != 0, values[v, i, :3], nz,
+                                               out_score[f, i])
                 if logged:
                     _log_step(fpf, ipf, fsf, isf, log_time[f, i:i + 1], log_held[f, i],
                               log_onset[f, i:i + 1])
@@ -808,4 +825,4 @@ def warm_up(offline: bool = True) -> None:
         stamps.copy(), np.empty((1, m), dtype=np.int64), np.empty((1, m, 4)),
         np.empty((1, m, 4, 4)), np.empty((1, n), dtype=np.int8), np.empty((1, n)),
         np.empty((1, n, 4, 3)), np.empty((1, n), dtype=np.int64), np.empty((1, n, 16)),
-        np.empty((1, n), dtype=np.int64), np.empty((1, m), dtype=np.int8))
+        np.empty((1, n), dtype=np.int64), np.empty((1, m), dtype=np.int8), np.empty((1, n, 2)))

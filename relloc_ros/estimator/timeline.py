@@ -55,13 +55,14 @@ from collections import Counter
 import dataclasses
 from enum import IntEnum
 import heapq
+import math
 from typing import cast
 
 import numpy as np
 import numpy.typing as npt
 from relloc_ros.core.config import EstimatorConfig, FilterKind, MeasurementModel
 from relloc_ros.estimator import consistency, engine, validation
-from relloc_ros.filters import kalman, scheduled
+from relloc_ros.filters import kalman, kernels, scheduled
 from relloc_ros.filters.ekf import EKF
 from relloc_ros.filters.iekf import IEKF
 from relloc_ros.filters.kalman import RelativeFilter, UpdateResult
@@ -96,12 +97,20 @@ _STATUS = {engine.ACCEPTED: SightingStatus.ACCEPTED,
 
 @dataclasses.dataclass(frozen=True)
 class SightingOutcome:
-    """The fate of one sighting; ``result`` is None unless an update was computed."""
+    """The fate of one sighting; ``result`` is None unless an update was computed.
+
+    ``scale_score`` and ``scale_information``: the score and Fisher information of the scale
+    of H P H^T at the prior the update linearized at (filters.kernels.scale_score_at, summed
+    by the self-check, estimator.consistency); NaN without an update, or when the sighting was
+    taken on the table's gains (iekf_scheduled: no covariance propagated there).
+    """
 
     stamp_ns: int
     status: SightingStatus
     result: UpdateResult | None
     model: MeasurementModel = MeasurementModel.RANGE_BEARING
+    scale_score: float = math.nan
+    scale_information: float = math.nan
 
 
 @dataclasses.dataclass(frozen=True)
@@ -588,6 +597,8 @@ class RelativeEstimator(TimeLine):
         nu, s = np.empty(3), np.empty((3, 3))
         before = float(self._fs[_HEADING_VARIANCE])
         on_table = bool(self._is[engine.SCHEDULED])
+        # the state rows before the sighting: predicted to its stamp, the prior it updates
+        prior = None if on_table else (self._fs.copy(), self._is.copy())
         code, nis = engine.sighting(self._fp, self._ip, self._fs, self._is, stamp,
                                     engine.MODEL_CODES[model],
                                     model is not MeasurementModel.RECIPROCAL, z, noise, nu, s, k)
@@ -600,7 +611,16 @@ class RelativeEstimator(TimeLine):
             elif code in (engine.ACCEPTED, engine.GATED):
                 self.heading.add(stamp, before, after)
         result = None
+        score = np.full(2, math.nan)
         if code in (engine.ACCEPTED, engine.GATED, engine.REINITIALIZED):
             # (kernels.update writes K only when it accepts: zeros otherwise)
             result = UpdateResult(code == engine.ACCEPTED, nu, s, float(nis), k)
-        return SightingOutcome(stamp, _STATUS[code], result, model)
+            if prior is not None:  # (as engine.run does)
+                fs, is_ = prior
+                engine.predict_to(self._fp, self._ip, fs, is_, stamp)
+                kernels.scale_score_at(int(self._ip[engine.I_KIND]), fs[engine.X:engine.X + 4],
+                                       fs[engine.P:engine.P + 16].reshape((4, 4)),
+                                       engine.MODEL_CODES[model], bool(self._ip[engine.I_DIRECT]),
+                                       z, noise, score)
+        return SightingOutcome(stamp, _STATUS[code], result, model, float(score[0]),
+                               float(score[1]))

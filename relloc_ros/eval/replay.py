@@ -86,6 +86,9 @@ class Trace:
             or gated, local and reciprocal), in processing order: the self-check's input
             (estimator.consistency).
         all_nis: (M,) their NIS.
+        all_score: (M, 2) their score and information of the scale of H P H^T
+            (timeline.SightingOutcome.scale_score; NaN for a sighting taken on the table's
+            gains).
     """
 
     stamps_ns: IntArray
@@ -103,6 +106,7 @@ class Trace:
     mode: npt.NDArray[np.int8] | None = None
     nis_stamps_ns: IntArray | None = None
     all_nis: FloatArray | None = None
+    all_score: FloatArray | None = None
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -178,6 +182,7 @@ def replay_stepwise(events: InputEvents, config: EstimatorConfig, sample_ns: Int
     reciprocal: Counter[SightingStatus] = Counter()
     nis_stamps: list[int] = []
     all_nis: list[float] = []
+    all_score: list[tuple[float, float]] = []
     k = i = 0
     n = events.count
     arrival, kinds, robots = events.arrival_ns, events.kinds, events.robots
@@ -198,6 +203,7 @@ def replay_stepwise(events: InputEvents, config: EstimatorConfig, sample_ns: Int
             if out.result is not None and math.isfinite(out.result.nis):
                 nis_stamps.append(out.stamp_ns)
                 all_nis.append(out.result.nis)
+                all_score.append((out.scale_score, out.scale_information))
             if out.model is MeasurementModel.RECIPROCAL:
                 reciprocal[out.status] += 1
                 continue
@@ -220,7 +226,8 @@ def replay_stepwise(events: InputEvents, config: EstimatorConfig, sample_ns: Int
                  np.array(gains).reshape(-1, 4, 3), np.array(nis), updates, rejected,
                  dict(est.counters), reciprocal[SightingStatus.ACCEPTED],
                  sum(v for s, v in reciprocal.items() if s is not SightingStatus.ACCEPTED),
-                 mode[:k], np.array(nis_stamps, dtype=np.int64), np.array(all_nis))
+                 mode[:k], np.array(nis_stamps, dtype=np.int64), np.array(all_nis),
+                 np.array(all_score, dtype=np.float64).reshape(-1, 2))
 
 
 def scored_trace(trace: Trace, truth_ns: IntArray, truth: FloatArray) -> RunTrace:
@@ -443,7 +450,7 @@ def replay_many(events: InputEvents, configs: list[EstimatorConfig], sample_ns: 
         for row, k in enumerate(members):
             out[k] = _trace(prep, ran.processed, ran.out_stamp[row], ran.out_x[row],
                             ran.out_p[row], ran.outcome[row], ran.out_nis[row],
-                            ran.out_gain[row], ran.out_mode[row])
+                            ran.out_gain[row], ran.out_mode[row], ran.out_score[row])
     return out
 
 
@@ -457,7 +464,8 @@ class EngineRun:
         start_ns: (F,) each filter's start stamp, engine.NONE where it has not started.
         out_stamp, out_x, out_p: the estimates at the samples; outcome, out_nis, out_gain:
             per input; log_time, log_held, log_onset: the steps taken (empty unless logged);
-            out_mode: 1 where a filter ran on its table's gains at a sample (iekf_scheduled).
+            out_mode: 1 where a filter ran on its table's gains at a sample (iekf_scheduled);
+            out_score: per input, the score and information of the scale of H P H^T.
     """
 
     prepared: _Prepared
@@ -473,6 +481,7 @@ class EngineRun:
     log_held: FloatArray
     log_onset: IntArray
     out_mode: npt.NDArray[np.int8]
+    out_score: FloatArray
 
 
 def _run_bank(prep: _Prepared, configs: list[EstimatorConfig], sample_ns: IntArray,
@@ -489,16 +498,17 @@ def _run_bank(prep: _Prepared, configs: list[EstimatorConfig], sample_ns: IntArr
     log_time, log_onset = np.empty((f, nl), dtype=np.int64), np.empty((f, nl), dtype=np.int64)
     log_held = np.empty((f, nl, 16))
     out_mode = np.empty((f, s), dtype=np.int8)
+    out_score = np.empty((f, n, 2))
     engine.run(bank.fp, bank.ip, bank.fs, bank.is_, prep.stamps, prep.kinds, prep.robots,
                prep.own, prep.values, prep.variances, prep.has_variance, prep.noise,
                prep.noise_of, prep.prefix,
                np.require(sample_ns, np.int64, ['C_CONTIGUOUS', 'WRITEABLE']), out_stamp,
                out_x, out_p, outcome, out_nis, out_gain, log_time, log_held, log_onset,
-               out_mode)
+               out_mode, out_score)
     start = np.where(bank.is_[:, engine.STARTED] != 0, bank.is_[:, engine.START], engine.NONE)
     return EngineRun(prep, int(prep.prefix[-1]) if prep.prefix.size else 0, start, out_stamp,
                      out_x, out_p, outcome, out_nis, out_gain, log_time, log_held, log_onset,
-                     out_mode)
+                     out_mode, out_score)
 
 
 def run_logged(events: InputEvents, config: EstimatorConfig,
@@ -515,7 +525,7 @@ def run_logged(events: InputEvents, config: EstimatorConfig,
 
 def _trace(prep: _Prepared, m: int, out_stamp: IntArray, out_x: FloatArray, out_p: FloatArray,
            outcome: npt.NDArray[np.int8], nis: FloatArray, gains: FloatArray,
-           mode: npt.NDArray[np.int8]) -> Trace:
+           mode: npt.NDArray[np.int8], score: FloatArray) -> Trace:
     """Turn one filter's engine outputs into the Trace replay_stepwise records."""
     from relloc_ros.estimator import engine
     rows = np.flatnonzero(out_stamp != engine.NONE)
@@ -536,4 +546,4 @@ def _trace(prep: _Prepared, m: int, out_stamp: IntArray, out_x: FloatArray, out_
     return Trace(out_stamp[rows], out_x[rows], out_p[rows], rows.astype(np.intp),
                  prep.stamps[accepted], gains[accepted], nis[accepted], int(accepted.size),
                  rejected, dict(counters), recip_ok, recip_not, mode[rows],
-                 prep.stamps[computed], nis[computed])
+                 prep.stamps[computed], nis[computed], score[computed])

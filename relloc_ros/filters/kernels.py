@@ -424,6 +424,69 @@ def cholesky_solve(s: FloatArray, rhs: FloatArray) -> bool:
 
 
 @jit
+def scale_score(nu: FloatArray, s: FloatArray, m: FloatArray, out: FloatArray) -> bool:
+    """Write the score and information of the scale of H P H^T at a = 1 into out (2,).
+
+    The innovation nu (3,) is modelled as N(0, S(a)), ``S(a) = a M + N``, M = H P H^T (3, 3),
+    S = S(1) (3, 3). The derivative of its log-likelihood at a = 1 and the Fisher information
+    there are::
+
+        g = (nu^T S^-1 M S^-1 nu - tr(S^-1 M)) / 2,    I = tr(S^-1 M S^-1 M) / 2
+
+    (estimator.consistency sums them over sightings). Returns False (out NaN) when S is not
+    positive definite.
+    """
+    rhs = np.empty((3, 4))
+    for a in range(3):
+        rhs[a, 0] = nu[a]
+        for b in range(3):
+            rhs[a, 1 + b] = m[a, b]
+    if not cholesky_solve(s, rhs):
+        out[0] = out[1] = math.nan
+        return False
+    quad = trace = trace2 = 0.0
+    for a in range(3):
+        trace += rhs[a, 1 + a]
+        for b in range(3):
+            quad += rhs[a, 0] * m[a, b] * rhs[b, 0]
+            trace2 += rhs[a, 1 + b] * rhs[b, 1 + a]
+    out[0] = 0.5 * (quad - trace)
+    out[1] = 0.5 * trace2
+    return True
+
+
+@jit
+def scale_score_at(kind: int, x: FloatArray, p: FloatArray, model: int, direct: bool,
+                   z: FloatArray, noise: FloatArray, out: FloatArray) -> bool:
+    """Write :func:`scale_score` of one sighting at the prior (x, P) it updates, into out (2,).
+
+    Linearizes as :func:`update` does (:func:`linearize`: nu, H and N in the filter's own
+    measurement coordinates, so N is the sighting's covariance rotated or converted as the
+    filter has it), with M = H P H^T and S = M + N. Returns False (out NaN) when the
+    linearization is undefined or S not positive definite.
+    """
+    nu, h, n = np.empty(3), np.empty((3, 4)), np.empty((3, 3))
+    if not linearize(kind, x, model, direct, z, noise, nu, h, n):
+        out[0] = out[1] = math.nan
+        return False
+    ph_t, m, s = np.empty((4, 3)), np.empty((3, 3)), np.empty((3, 3))
+    for a in range(4):
+        for b in range(3):
+            acc = 0.0
+            for c in range(4):
+                acc += p[a, c] * h[b, c]
+            ph_t[a, b] = acc
+    for a in range(3):
+        for b in range(3):
+            acc = 0.0
+            for c in range(4):
+                acc += h[a, c] * ph_t[c, b]
+            m[a, b] = acc
+            s[a, b] = n[a, b] + acc
+    return scale_score(nu, s, m, out)
+
+
+@jit
 def correct(kind: int, x: FloatArray, k: FloatArray, nu: FloatArray) -> None:
     """Apply d = K nu (K (4, 3)) to x: IEKF ``p += R_hat d_p``, EKF ``p += d_p``; theta too."""
     d0 = k[0, 0] * nu[0] + k[0, 1] * nu[1] + k[0, 2] * nu[2]
@@ -765,3 +828,5 @@ def warm_up() -> None:
     schedule_lookup(tab, np.ones(5), 0, TABLE_ENTRY, out)
     schedule_gain(tab, np.ones(5), np.zeros(CACHE_SIZE))
     scheduled_update(x, POSITION, np.ones(3), np.eye(3), 0.0, out[:21], nu)
+    scale_score_at(IEKF_KIND, x, p, RANGE_BEARING, False, np.array([1.0, 0.0, 0.0]), np.eye(3),
+                   np.empty(2))

@@ -126,6 +126,11 @@ def test_fast_and_stepwise_replays_count_the_same_sightings():
     order_f, order_s = np.argsort(fast.nis_stamps_ns), np.argsort(step.nis_stamps_ns)
     assert fast.nis_stamps_ns[order_f].tolist() == step.nis_stamps_ns[order_s].tolist()
     np.testing.assert_allclose(fast.all_nis[order_f], step.all_nis[order_s], rtol=1e-9)
+    # and the same P-scale scores (the live path's and engine.run's), one per sighting
+    assert fast.all_score.shape == (fast.all_nis.size, 2)
+    assert np.all(np.isfinite(fast.all_score)) and np.all(fast.all_score[:, 1] > 0.0)
+    np.testing.assert_allclose(fast.all_score[order_f], step.all_score[order_s], rtol=1e-9,
+                               atol=1e-12)
 
 
 def _eval(*args: str) -> dict:

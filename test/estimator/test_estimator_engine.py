@@ -4,9 +4,10 @@ The reference (:func:`reference`) is the time line of estimator.engine's docstri
 in Python over a RelativeFilter (its predict and update, one step at a time), the dropout
 model of estimator.dropout (numpy ``substeps``), the odometry period's running mean and the
 first estimate from core.models. :func:`engine_run` feeds the same inputs to engine.run, the
-loop every offline path uses. Both must agree on every state, covariance, outcome, gain and
-NIS, through own and reciprocal sightings, gated outliers, restarts, zero-length steps,
-dropouts and every process-noise mode.
+loop every offline path uses. Both must agree on every state, covariance, outcome, gain,
+NIS and score of the scale of H P H^T (the reference's from the numpy linearization of
+filters.iekf and filters.ekf at the prior), through own and reciprocal sightings, gated
+outliers, restarts, zero-length steps, dropouts and every process-noise mode.
 """
 from __future__ import annotations
 
@@ -21,11 +22,12 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 from relloc_ros.core import models
-from relloc_ros.core.config import EstimatorConfig, MeasurementModel
+from relloc_ros.core.config import EstimatorConfig, FilterKind, MeasurementModel, \
+    RangeBearingForm
 from relloc_ros.core.errors import MeasurementError
 from relloc_ros.estimator import dropout, engine
 from relloc_ros.estimator.timeline import make_filter
-from relloc_ros.filters import kernels
+from relloc_ros.filters import ekf, iekf, kernels
 
 FloatArray = npt.NDArray[np.float64]
 ODO, OWN, RECIPROCAL = 0, 1, 2
@@ -151,38 +153,59 @@ class Reference:
         p0[3, 3] = self.c.init_heading_variance
         return np.array([*p, heading]), p0
 
+    def scale_score(self, model: MeasurementModel, z: FloatArray) -> FloatArray:
+        """Return the score and information of the scale of H P H^T at the filter's state.
+
+        With the filter's own (nu, H, N) from the numpy linearization (iekf.linearize,
+        ekf.linearize): M = H P H^T, S = M + N, g = (nu^T S^-1 M S^-1 nu - tr(S^-1 M)) / 2,
+        I = tr(S^-1 M S^-1 M) / 2.
+        """
+        noise = (self.c.position_noise_matrix() if model is MeasurementModel.POSITION
+                 else self.c.range_bearing_noise_matrix())
+        x, p = self.f.state, self.f.error_covariance
+        if self.c.filter is FilterKind.EKF:
+            nu, h, n = ekf.linearize(x, model, z, noise)
+        else:
+            nu, h, n = iekf.linearize(x, model, z, noise,
+                                      self.c.range_bearing_form is RangeBearingForm.DIRECT)
+        m = h @ p @ h.T
+        s = m + n
+        w, a = np.linalg.solve(s, nu), np.linalg.solve(s, m)
+        return np.array([0.5 * (w @ m @ w - np.trace(a)), 0.5 * np.trace(a @ a)])
+
     def sighting(self, stamp: int, model: MeasurementModel,
-                 z: FloatArray) -> tuple[int, float, FloatArray | None]:
+                 z: FloatArray) -> tuple[int, float, FloatArray | None, FloatArray | None]:
         own = model is not MeasurementModel.RECIPROCAL
         self.start_here(stamp)
         if not self.started:
             if not own:
-                return engine.BEFORE_START, math.nan, None
+                return engine.BEFORE_START, math.nan, None, None
             if model is MeasurementModel.RANGE_BEARING and z[0] <= 0.0:
-                return engine.INVALID, math.nan, None
+                return engine.INVALID, math.nan, None, None
             self.f.reset(*self.first(model, z, self.c.initial_state[3]))
             self.started = True
             self.time = self.start = stamp
-            return engine.INITIALIZED, math.nan, None
+            return engine.INITIALIZED, math.nan, None, None
         assert self.time is not None
         if stamp < self.time:
-            return engine.STALE, math.nan, None
+            return engine.STALE, math.nan, None, None
         self.predict_to(stamp)
         try:
+            score = self.scale_score(model, z)
             res = self.f.update(model, z)
         except MeasurementError:
-            return engine.INVALID, math.nan, None
+            return engine.INVALID, math.nan, None, None
         if res.accepted:
             if own:
                 self.gated = 0
-            return engine.ACCEPTED, res.nis, res.gain
+            return engine.ACCEPTED, res.nis, res.gain, score
         if own:
             self.gated += 1
             if self.c.reinit_after_gated and self.gated >= self.c.reinit_after_gated:
                 self.f.reset(*self.first(model, z, float(self.f.state[3])))
                 self.gated = 0
-                return engine.REINITIALIZED, res.nis, None
-        return engine.GATED, res.nis, None
+                return engine.REINITIALIZED, res.nis, None, score
+        return engine.GATED, res.nis, None, score
 
 
 def reference(config: EstimatorConfig, inp: dict[str, Any]) -> dict[str, Any]:
@@ -193,6 +216,7 @@ def reference(config: EstimatorConfig, inp: dict[str, Any]) -> dict[str, Any]:
     outcome = np.empty(n, dtype=np.int8)
     nis = np.full(n, np.nan)
     gains = np.zeros((n, 4, 3))
+    scores = np.full((n, 2), np.nan)
     for i in range(n):
         stamp = int(inp['stamps'][i])
         if inp['kinds'][i] == ODO:
@@ -201,12 +225,15 @@ def reference(config: EstimatorConfig, inp: dict[str, Any]) -> dict[str, Any]:
         else:
             model = MeasurementModel.RECIPROCAL if inp['kinds'][i] == RECIPROCAL \
                 else config.measurement_model
-            outcome[i], nis[i], gain = ref.sighting(stamp, model, inp['values'][i, :3])
+            outcome[i], nis[i], gain, score = ref.sighting(stamp, model, inp['values'][i, :3])
             if gain is not None:
                 gains[i] = gain
+            if score is not None:
+                scores[i] = score
         if ref.started:
             xs[i], ps[i] = ref.f.state, ref.f.covariance
-    return {'xs': xs, 'ps': ps, 'outcome': outcome, 'nis': nis, 'gains': gains}
+    return {'xs': xs, 'ps': ps, 'outcome': outcome, 'nis': nis, 'gains': gains,
+            'scores': scores}
 
 
 def engine_run(config: EstimatorConfig, inp: dict[str, Any]) -> dict[str, Any]:
@@ -223,17 +250,18 @@ def engine_run(config: EstimatorConfig, inp: dict[str, Any]) -> dict[str, Any]:
     stamps = inp['stamps'].copy()
     log_time, log_onset = np.empty((1, n), dtype=np.int64), np.empty((1, n), dtype=np.int64)
     log_held = np.empty((1, n, 16))
+    scores = np.empty((1, n, 2))
     engine.run(bank.fp, bank.ip, bank.fs, bank.is_, stamps, kinds, inp['robots'],
                inp['kinds'] == OWN, inp['values'][None].copy(), inp['variances'][None].copy(),
                inp['has_variance'].copy(), np.eye(3)[None], np.full(n, -1, dtype=np.int64),
                np.arange(1, n + 1, dtype=np.int64), stamps.copy(), out_stamp, out_x, out_p,
                outcome, nis, gains, log_time, log_held, log_onset,
-               np.empty((1, n), dtype=np.int8))
+               np.empty((1, n), dtype=np.int8), scores)
     none = out_stamp[0] == engine.NONE
     out_x[0, none], out_p[0, none] = np.nan, np.nan
     return {'xs': out_x[0], 'ps': out_p[0], 'outcome': outcome[0], 'nis': nis[0],
             'gains': gains[0], 'log_time': log_time[0], 'log_held': log_held[0],
-            'log_onset': log_onset[0]}
+            'log_onset': log_onset[0], 'scores': scores[0]}
 
 
 def assert_same(a: dict[str, Any], b: dict[str, Any]) -> None:
@@ -243,6 +271,9 @@ def assert_same(a: dict[str, Any], b: dict[str, Any]) -> None:
     np.testing.assert_allclose(a['ps'], b['ps'], atol=TOL, rtol=0)
     np.testing.assert_allclose(a['nis'], b['nis'], atol=TOL, rtol=1e-9)
     np.testing.assert_allclose(a['gains'], b['gains'], atol=TOL, rtol=0)
+    # the score where the NIS is (an update computed), NaN elsewhere
+    np.testing.assert_array_equal(np.isnan(a['scores'][:, 0]), np.isnan(a['nis']))
+    np.testing.assert_allclose(a['scores'], b['scores'], atol=TOL, rtol=1e-9)
 
 
 @pytest.mark.parametrize('name,form', [('iekf', 'converted'), ('iekf', 'direct'),
@@ -360,7 +391,7 @@ def test_a_bank_steps_filters_side_by_side() -> None:
                np.arange(1, n + 1, dtype=np.int64), inp['stamps'].copy(), out_stamp, out_x,
                out_p, outcome, nis, gains, np.empty((2, 0), dtype=np.int64),
                np.empty((2, 0, 16)), np.empty((2, 0), dtype=np.int64),
-               np.empty((2, n), dtype=np.int8))
+               np.empty((2, n), dtype=np.int8), np.empty((2, n, 2)))
     for f in range(2):
         ok = out_stamp[f] != engine.NONE
         np.testing.assert_array_equal(outcome[f], alone[f]['outcome'])

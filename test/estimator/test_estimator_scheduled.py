@@ -112,6 +112,24 @@ def test_the_iekf_until_the_switch_then_the_table(table_path, sim):
     np.testing.assert_allclose(sched.out_p[0, j], want, atol=1e-9, rtol=0)
 
 
+def test_sightings_on_the_table_have_no_p_scale_score(table_path, sim):
+    """The IEKF's sightings have the IEKF's scores; those taken on the table none (NaN)."""
+    events = sim_inputs(sim, IEKF.measurement_model)
+    full, sched = run(events, IEKF, sim), run(events, config(table_path), sim)
+    prep = sched.prepared
+    sights = np.flatnonzero(prep.kinds[:sched.processed] != engine.ODOMETRY_INPUT)
+    scored = np.isfinite(sched.out_score[0, sights, 0])
+    # before the switch: the IEKF's own (the same steps, the same scores)
+    first_on_table = int(np.argmin(scored[1:])) + 1
+    assert np.all(scored[1:first_on_table]) and first_on_table > 20
+    np.testing.assert_array_equal(sched.out_score[0, sights[1:first_on_table]],
+                                  full.out_score[0, sights[1:first_on_table]])
+    # on the table: the rest of this steady run, none
+    assert not np.any(scored[first_on_table:]) and sights.size - first_on_table > 300
+    assert np.all(np.isfinite(full.out_score[0, sights[1:]]))
+    assert np.all(np.isnan(sched.out_score[0, sights[0]]))  # the first: it starts the filter
+
+
 def _held_back(sched: EngineRun, sim: SimResult, after_s: float) -> tuple[float, float]:
     """Return when the observer first left the table after after_s, and when it came back."""
     mode = sched.out_mode[0]
