@@ -1,9 +1,11 @@
-"""The NIS self-check (estimator.consistency): its band, the live monitor, a recorded run.
+"""The self-check (estimator.consistency): NIS band, P-scale Z, the live monitor, a recorded run.
 
 The band is checked against chi-square quantiles; the monitor and the offline check against
-NIS drawn from chi-square (consistent), scaled up (overconfident) and down (underconfident);
-``relloc eval`` reports it for a shipped bag, and flags a filter told its sensor is four times
-better than it is.
+NIS drawn from chi-square (consistent), scaled up (overconfident) and down (underconfident).
+The P-scale score against the derivatives of the Gaussian log-likelihood, and its Z on
+innovations drawn from a consistent model (about standard normal) and from filters whose P is
+ten times too large or too small. ``relloc eval`` reports the NIS check for a shipped bag, and
+flags a filter told its sensor is four times better than it is.
 """
 from __future__ import annotations
 
@@ -21,6 +23,7 @@ from relloc_ros.estimator import consistency
 from relloc_ros.estimator.consistency import NisMonitor, self_check, Verdict
 from relloc_ros.eval.bag_eval import load_bag, tick_times
 from relloc_ros.eval.replay import replay
+from relloc_ros.filters import kernels
 from scipy import stats
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -153,6 +156,180 @@ def test_eval_reports_the_self_check(tmp_path):
     assert wrong['windows_inside'] < 0.1
 
 
+# --- the scale of P: the score test ---
+
+def _gaussian_log_likelihood(nu: np.ndarray, s: np.ndarray) -> float:
+    return float(-0.5 * (nu @ np.linalg.solve(s, nu) + np.linalg.slogdet(s)[1]))
+
+
+def _spd(rng: np.random.Generator, scale: float) -> np.ndarray:
+    a = rng.normal(size=(3, 3))
+    return scale * (a @ a.T + 0.5 * np.eye(3))
+
+
+def test_scale_score_is_the_likelihoods_derivative_in_the_scale():
+    """The score is d/da log N(nu; 0, a M + N) at a = 1; I = E[-d2/da2], the variance of g."""
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        m, n = _spd(rng, 0.3), _spd(rng, 1.0)
+        s = m + n
+        nu = rng.multivariate_normal(np.zeros(3), s)
+        out = np.empty(2)
+        assert kernels.scale_score(nu, s, m, out)
+        h = 1e-5
+        g = (_gaussian_log_likelihood(nu, s + h * m)
+             - _gaussian_log_likelihood(nu, s - h * m)) / (2 * h)
+        assert out[0] == pytest.approx(g, rel=1e-6, abs=1e-9)
+        a = np.linalg.solve(s, m)
+        assert out[1] == pytest.approx(0.5 * np.trace(a @ a), rel=1e-12)
+    # the Fisher identity, over many innovations of one (M, N)
+    m, n = _spd(rng, 0.3), _spd(rng, 1.0)
+    nus = rng.multivariate_normal(np.zeros(3), m + n, 20_000)
+    scores = np.array([_score(nu, m + n, m) for nu in nus])
+    assert abs(scores[:, 0].mean()) < 4 * scores[:, 0].std() / np.sqrt(nus.shape[0])
+    assert scores[:, 0].var() == pytest.approx(scores[0, 1], rel=0.05)
+    bad = np.empty(2)
+    assert not kernels.scale_score(np.ones(3), -np.eye(3), np.eye(3), bad)
+    assert np.all(np.isnan(bad))
+
+
+def _score(nu: np.ndarray, s: np.ndarray, m: np.ndarray) -> np.ndarray:
+    out = np.empty(2)
+    assert kernels.scale_score(nu, s, m, out)
+    return out
+
+
+def _model_run(rng: np.random.Generator, n: int, p_scale: float) -> np.ndarray:
+    """Return (n, 2) scores of a filter whose H P H^T is p_scale times the true one."""
+    out = np.empty((n, 2))
+    for k in range(n):
+        m, noise = _spd(rng, 0.2), _spd(rng, 1.0)
+        nu = rng.multivariate_normal(np.zeros(3), m + noise)  # the truth: M + N
+        out[k] = _score(nu, p_scale * m + noise, p_scale * m)  # what the filter believes
+    return out
+
+
+@pytest.mark.parametrize('seed', range(5))
+def test_pscale_z_of_a_consistent_model_is_about_standard_normal(seed):
+    scores = _model_run(np.random.default_rng(seed), 600, 1.0)
+    z = consistency.pscale_z(scores[:, 0], scores[:, 1])
+    assert z is not None and abs(z) < 3.0
+
+
+def test_pscale_z_over_seeds_is_standard_normal():
+    rng = np.random.default_rng(11)
+    zs = np.array([consistency.pscale_z(*_model_run(rng, 100, 1.0).T) for _ in range(200)])
+    assert abs(zs.mean()) < 0.25 and zs.std() == pytest.approx(1.0, abs=0.15)
+    assert np.mean(np.abs(zs) > consistency.pscale_bound()) < 0.03
+
+
+@pytest.mark.parametrize('p_scale, sign', [(10.0, -1), (0.1, 1)])
+def test_pscale_z_of_a_wrong_p_is_far_outside(p_scale, sign):
+    scores = _model_run(np.random.default_rng(3), 600, p_scale)
+    z = consistency.pscale_z(scores[:, 0], scores[:, 1])
+    assert z is not None and sign * z > 8.0
+
+
+def test_pscale_bound_and_z_edge_cases():
+    assert consistency.pscale_bound() == pytest.approx(stats.norm.ppf(0.995))
+    assert consistency.pscale_bound(0.95) == pytest.approx(1.959964, abs=1e-6)
+    with pytest.raises(ConfigError):
+        consistency.pscale_bound(1.0)
+    assert consistency.pscale_z(np.zeros(0), np.zeros(0)) is None
+    assert consistency.pscale_z(np.array([np.nan]), np.array([1.0])) is None
+    assert consistency.pscale_z(np.array([1.0, np.nan, 2.0]),
+                                np.array([4.0, 1.0, 5.0])) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize('nis, pscale, combined', [
+    (Verdict.CONSISTENT, Verdict.CONSISTENT, Verdict.CONSISTENT),
+    (Verdict.CONSISTENT, Verdict.UNDERCONFIDENT, Verdict.UNDERCONFIDENT),
+    (Verdict.UNDERCONFIDENT, Verdict.CONSISTENT, Verdict.UNDERCONFIDENT),
+    (Verdict.CONSISTENT, Verdict.OVERCONFIDENT, Verdict.OVERCONFIDENT),
+    (Verdict.UNDERCONFIDENT, Verdict.OVERCONFIDENT, Verdict.OVERCONFIDENT),
+    (Verdict.OVERCONFIDENT, Verdict.UNDERCONFIDENT, Verdict.OVERCONFIDENT),
+    (Verdict.TOO_FEW, Verdict.TOO_FEW, Verdict.TOO_FEW),
+    (Verdict.CONSISTENT, Verdict.TOO_FEW, Verdict.CONSISTENT)])
+def test_the_verdict_combines_both_checks(nis, pscale, combined):
+    assert consistency.combine(nis, pscale) is combined
+
+
+def _nis_and_scores(rng: np.random.Generator, n: int, p_scale: float) -> np.ndarray:
+    """Return (n, 3) [NIS, g, I] of a filter whose P is p_scale times too large.
+
+    The sighting noise dominates (M about a tenth of N), as at the bags' 20 Hz: the NIS of a
+    P ten times too large still lies in its band.
+    """
+    out = np.empty((n, 3))
+    for k in range(n):
+        m, noise = _spd(rng, 0.1), _spd(rng, 1.0)
+        nu = rng.multivariate_normal(np.zeros(3), m + noise)
+        s = p_scale * m + noise
+        out[k, 0] = nu @ np.linalg.solve(s, nu)
+        out[k, 1:] = _score(nu, s, p_scale * m)
+    return out
+
+
+def test_monitor_flags_a_p_too_large_that_the_nis_does_not():
+    rows = _nis_and_scores(np.random.default_rng(4), 800, 10.0)
+    monitor = NisMonitor(window=20, alarm_windows=3)
+    for nis, g, i in rows:
+        monitor.add(float(nis), float(g), float(i))
+    assert monitor.nis_verdict is Verdict.CONSISTENT  # the mean NIS stays in its band
+    assert monitor.pscale_verdict is Verdict.UNDERCONFIDENT
+    assert monitor.verdict is Verdict.UNDERCONFIDENT
+    keys = dict(monitor.values())
+    assert keys['NIS self-check'] == 'consistent'
+    assert keys['P-scale self-check'] == keys['self-check'] == 'underconfident'
+    assert float(keys['P-scale Z']) < -consistency.pscale_bound()
+    assert keys['P-scale bound'] == '-2.58..2.58 (last 1000 sightings, 99%)'
+    assert monitor.pscale_z == pytest.approx(consistency.pscale_z(rows[:, 1], rows[:, 2]))
+    right = NisMonitor(window=20, alarm_windows=3)
+    for nis, g, i in _nis_and_scores(np.random.default_rng(4), 800, 1.0):
+        right.add(float(nis), float(g), float(i))
+    assert right.verdict is Verdict.CONSISTENT and right.pscale_verdict is Verdict.CONSISTENT
+    monitor.reset()
+    assert monitor.pscale_verdict is Verdict.TOO_FEW and monitor.pscale_z is None
+
+
+def test_monitor_without_scores_keeps_the_nis_verdict():
+    monitor = NisMonitor(window=20, alarm_windows=3)
+    for nis in 0.3 * _chi2(np.random.default_rng(3), 60):
+        monitor.add(float(nis))  # no score: a sighting taken on a gain table
+    assert monitor.pscale_verdict is Verdict.TOO_FEW
+    assert monitor.verdict is Verdict.UNDERCONFIDENT is monitor.nis_verdict
+    assert dict(monitor.values())['P-scale Z'] == 'n/a'
+
+
+def test_offline_pscale_checks_are_the_monitors_over_a_sliding_window():
+    rng = np.random.default_rng(6)
+    rows = _nis_and_scores(rng, 330, 10.0)
+    scores = rows[:, 1:].copy()
+    scores[rng.uniform(size=330) < 0.2] = np.nan  # some sightings without a score
+    stamps = np.arange(330, dtype=np.int64) * 50_000_000
+    check = self_check(stamps, rows[:, 0], 20, 3, scores=scores, pscale_window=50)
+    monitor = NisMonitor(20, 3, pscale_window=50)
+    live = []
+    for (nis, _, _), (g, i) in zip(rows, scores):
+        before = monitor.windows
+        monitor.add(float(nis), float(g), float(i))
+        if monitor.windows > before:
+            live.append(monitor.pscale_z)
+    np.testing.assert_allclose(check.pscale_z, live, rtol=1e-12)
+    # the last check: the last 50 sightings with a score, not all of them
+    kept = np.flatnonzero(np.isfinite(scores[:320, 0]))[-50:]
+    assert check.pscale_z[-1] == pytest.approx(consistency.pscale_z(*scores[kept].T))
+    assert check.pscale_verdict is monitor.pscale_verdict
+    assert check.verdict is consistency.combine(check.nis_verdict, check.pscale_verdict)
+    assert check.scored == int(np.sum(np.isfinite(scores[:, 0])))
+    out = check.as_dict()
+    assert out['pscale']['window'] == 50 and len(out['per_window']) == 16
+    assert out['pscale']['verdict'] == check.pscale_verdict.value
+    # without scores the P-scale says nothing and the verdict is the NIS's
+    plain = self_check(stamps, rows[:, 0], 20, 3)
+    assert plain.pscale_verdict is Verdict.TOO_FEW and plain.verdict is plain.nis_verdict
+
+
 # --- heading observability ---
 
 def _run_live(target_twist: list[float], model: str = 'range_bearing',
@@ -224,3 +401,4 @@ def test_observability_values_and_restart():
     assert dict(obs.values())['heading observable'].startswith('no')
     obs.restart(0.5)
     assert obs.fraction is None
+
