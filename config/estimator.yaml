@@ -148,8 +148,14 @@ estimator_node:
     # (/diagnostics; relloc eval without ground truth). Allowed: 1 to 100000. Default: 20.
     nis_window: 20
     # Self-check: WARN overconfident (underconfident) when this many consecutive windows of
-    # nis_window sightings lie above (below) the band. Allowed: 1 to 1000. Default: 3.
+    # nis_window sightings lie above (below) the band, or this many consecutive checks of the
+    # P-scale Z (one per window) lie above (below) its bound. Allowed: 1 to 1000. Default: 3.
     nis_alarm_windows: 3
+    # Self-check: the P-scale Z (a score test of the scale of the covariance, which sees a
+    # process noise set too large) is taken over the last this many sightings (all of them
+    # until there are this many), against its 99% normal bound. Allowed: 1 to 1000000.
+    # Default: 1000.
+    pscale_window: 1000
     # Team mode: a teammate without a sighting that fixes it (its own, its reciprocal, or a
     # teammate's of it) for this many seconds is lost: reported (WARN) with its grown
     # covariance, and restarted from the next sighting of it; 0 never loses one. Allowed: >= 0.

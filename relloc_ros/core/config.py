@@ -133,6 +133,7 @@ class EstimatorConfig:
     schedule_threshold: float = 0.05
     nis_window: int = 20
     nis_alarm_windows: int = 3
+    pscale_window: int = 1000
     target_lost_timeout: float = 30.0
 
     def __post_init__(self) -> None:
@@ -201,7 +202,8 @@ class EstimatorConfig:
         if self.schedule_threshold > 1.0:
             raise ConfigError('schedule_threshold: must be in (0, 1], got '
                               f'{self.schedule_threshold}')
-        for name, top in (('nis_window', 100_000), ('nis_alarm_windows', 1000)):
+        for name, top in (('nis_window', 100_000), ('nis_alarm_windows', 1000),
+                          ('pscale_window', 1_000_000)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or \
                     not 1 <= value <= top:
@@ -424,7 +426,14 @@ FIELD_DOCS: dict[str, FieldDoc] = {
         '1 to 100000'),
     'nis_alarm_windows': FieldDoc(
         'Self-check: WARN overconfident (underconfident) when this many consecutive windows '
-        'of nis_window sightings lie above (below) the band.', (1, 1000), '1 to 1000'),
+        'of nis_window sightings lie above (below) the band, or this many consecutive checks '
+        'of the P-scale Z (one per window) lie above (below) its bound.', (1, 1000),
+        '1 to 1000'),
+    'pscale_window': FieldDoc(
+        'Self-check: the P-scale Z (a score test of the scale of the covariance, which sees '
+        'a process noise set too large) is taken over the last this many sightings (all of '
+        'them until there are this many), against its 99% normal bound.', (1, 1_000_000),
+        '1 to 1000000'),
     'target_lost_timeout': FieldDoc(
         'Team mode: a teammate without a sighting that fixes it (its own, its reciprocal, or '
         "a teammate's of it) for this many seconds is lost: reported (WARN) with its grown "

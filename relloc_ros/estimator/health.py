@@ -26,11 +26,12 @@ Levels (:class:`Level`, the DiagnosticStatus byte values), thresholds
            or not symmetric positive definite
     WARN   one odometry stream missing for ``sensor_timeout``; no sighting for
            ``SIGHTING_TIMEOUT_FACTOR`` x ``sensor_timeout``; a refusal (any counter other
-           than :data:`NOT_REFUSALS`) since the previous report; the NIS self-check over- or
-           underconfident (estimator.consistency.NisMonitor: every sighting whose innovation
-           was computed). Whether the heading is observable is a value (``heading
-           observable``, consistency.HeadingObservability), not a level: a target standing
-           still is no fault
+           than :data:`NOT_REFUSALS`) since the previous report; the self-check over- or
+           underconfident (estimator.consistency.NisMonitor: the NIS of every sighting whose
+           innovation was computed, and the P-scale Z of their scores, either one). Whether
+           the heading is observable is a value (``heading observable``,
+           consistency.HeadingObservability), not a level: a target standing still is no
+           fault
     OK     otherwise
 Rates are arrivals per second over the last :data:`RATE_WINDOW_S` seconds (node clock). A
 tick is missed when its gap to the previous tick exceeds :data:`MISSED_TICK_FACTOR` timer
@@ -213,7 +214,8 @@ class HealthMonitor(InputLog):
         self._sim_time = sim_time
         self.missed_ticks = 0
         self.last_nis: float | None = None
-        self.nis = consistency.NisMonitor(config.nis_window, config.nis_alarm_windows)
+        self.nis = consistency.NisMonitor(config.nis_window, config.nis_alarm_windows,
+                                          pscale_window=config.pscale_window)
         self._last_wall_ns: int | None = None  # of the clock ticks are timed on
         self._reported_refusals = 0
 
@@ -223,10 +225,18 @@ class HealthMonitor(InputLog):
         self.last_nis = None
         self.nis.reset()
 
-    def sighting_nis(self, nis: float) -> None:
-        """Count the NIS of a sighting whose innovation was computed (accepted or gated)."""
+    def sighting_nis(self, nis: float, score: float = math.nan,
+                     information: float = math.nan) -> None:
+        """Count a sighting whose innovation was computed (accepted or gated).
+
+        Args:
+            nis: its NIS.
+            score: its score of the scale of H P H^T (timeline.SightingOutcome.scale_score),
+                NaN when it has none.
+            information: that score's Fisher information.
+        """
         self.last_nis = finite_or_none(nis)
-        self.nis.add(nis)
+        self.nis.add(nis, score, information)
 
     def screen(self, topic: str, key: bytes, stamp_ns: int, now_ns: int,
                frame_id: str | None = None) -> str | None:
@@ -311,12 +321,7 @@ class HealthMonitor(InputLog):
             warnings.append(f'no sighting for {sighting_gap:.1f} s')
         if new_refusals > 0:
             warnings.append(f'{new_refusals} input(s) refused')
-        verdict = self.nis.verdict
-        if verdict in (consistency.Verdict.OVERCONFIDENT, consistency.Verdict.UNDERCONFIDENT):
-            side = 'above' if verdict is consistency.Verdict.OVERCONFIDENT else 'below'
-            warnings.append(f'{verdict.value}: the mean NIS of the last '
-                            f'{self.nis.alarm_windows} windows of {self.nis.window} sightings '
-                            f'{side} its 99% band')
+        warnings += self._self_check_warnings()
         level = Level.ERROR if errors else Level.WARN if warnings else Level.OK
         message = '; '.join(errors + warnings) or 'OK'
 
@@ -341,6 +346,26 @@ class HealthMonitor(InputLog):
             values.extend(heading.values())
         values.append(('missed ticks', str(self.missed_ticks)))
         return HealthReport(level, message, tuple(values))
+
+    def _self_check_warnings(self) -> list[str]:
+        """Return the self-check's warning (consistency.combine), with what it rests on."""
+        nis = self.nis
+        verdict = nis.verdict
+        if verdict not in (consistency.Verdict.OVERCONFIDENT,
+                           consistency.Verdict.UNDERCONFIDENT):
+            return []
+        over = verdict is consistency.Verdict.OVERCONFIDENT
+        reasons = []
+        if nis.nis_verdict is verdict:
+            reasons.append(f'the mean NIS of the last {nis.alarm_windows} windows of '
+                           f'{nis.window} sightings {"above" if over else "below"} its '
+                           f'{100 * nis.level:g}% band')
+        if nis.pscale_verdict is verdict:
+            reasons.append(f'the P-scale Z (last {nis.pscale_window} sightings) '
+                           f'{"above" if over else "below"} '
+                           f'{"" if over else "-"}{nis.pscale_bound:.2f} at the last '
+                           f'{nis.alarm_windows} checks')
+        return [f'{verdict.value}: {" and ".join(reasons)}']
 
     def _received(self, stream: str) -> int:
         if stream == SIGHTINGS:

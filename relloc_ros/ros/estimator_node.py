@@ -342,7 +342,8 @@ class LiveEstimator:
         """Process the inputs stamped up to until_ns, publish the estimate at now."""
         for out in self.estimator.advance(until_ns):
             if out.result is not None:
-                self.health.sighting_nis(out.result.nis)
+                self.health.sighting_nis(out.result.nis, out.scale_score,
+                                         out.scale_information)
             if out.status is SightingStatus.INITIALIZED:
                 self._node.get_logger().info('initialized from the first sighting')
                 self._apply_pose()

@@ -111,7 +111,7 @@ def test_offline_check_with_too_few_sightings():
     assert check.verdict is Verdict.TOO_FEW and check.means.size == 1
 
 
-@pytest.mark.parametrize('name', ['nis_window', 'nis_alarm_windows'])
+@pytest.mark.parametrize('name', ['nis_window', 'nis_alarm_windows', 'pscale_window'])
 @pytest.mark.parametrize('value', [0, -1, 2.5, True, 'ten'])
 def test_config_refuses_bad_windows(name, value):
     with pytest.raises(ConfigError, match=name):

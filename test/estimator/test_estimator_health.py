@@ -193,3 +193,27 @@ def test_self_check_and_heading_observability_in_the_report() -> None:
     report = m.report(now, {}, cov, heading)
     assert report.level is Level.OK  # a value, not a fault: a target may stand still
     assert dict(report.values)['heading observable'].startswith('no ')
+
+
+def test_a_p_scale_alarm_warns_with_its_reason() -> None:
+    """NIS inside its band, scores of a P too large: WARN underconfident, the P-scale said so."""
+    m = monitor(nis_window=10, nis_alarm_windows=2, pscale_window=500)
+    now = T0 + 10 * S
+    feed_all(m, now)
+    cov = np.diag([0.1, 0.2, 0.3, 0.4])
+    for _ in range(40):  # NIS at its mean; every score as negative as a P 10x too large's
+        m.sighting_nis(3.0, -0.5, 0.3)
+    level, message, kv = values(m, now, {}, cov)
+    assert level is Level.WARN
+    assert message == ('underconfident: the P-scale Z (last 500 sightings) below -2.58 at the '
+                       'last 2 checks')
+    assert kv['NIS self-check'] == 'consistent'
+    assert kv['P-scale self-check'] == kv['self-check'] == 'underconfident'
+    assert float(kv['P-scale Z']) == pytest.approx(-0.5 * 40 / math.sqrt(0.3 * 40), abs=0.01)
+    for nis in 6.0 * np.random.default_rng(1).chisquare(3, 20):  # the NIS too, above
+        m.sighting_nis(float(nis), 5.0, 0.3)
+    level, message, kv = values(m, now, {}, cov)
+    assert message.startswith('overconfident: the mean NIS of the last 2 windows')
+    assert kv['self-check'] == 'overconfident'
+    m.restart(now)
+    assert values(m, now, {}, cov)[2]['P-scale self-check'] == 'too few sightings'
