@@ -289,11 +289,18 @@ def _self_check_text(label: str, check: dict[str, object]) -> str:
     band = check['band']
     mean = check['nis_mean']
     inside = check['windows_inside']
-    assert isinstance(band, list)
-    return (f'self-check {label}: {check["verdict"]} (NIS over {check["windows"]} windows of '
-            f'{check["window"]} sightings, 99% band {band[0]:.2f}..{band[1]:.2f}'
+    pscale = check['pscale']
+    assert isinstance(band, list) and isinstance(pscale, dict)
+    z_all, p_inside = pscale['z_all'], pscale['checks_inside']
+    return (f'self-check {label}: {check["verdict"]} (NIS {check["nis_verdict"]} over '
+            f'{check["windows"]} windows of {check["window"]} sightings, 99% band '
+            f'{band[0]:.2f}..{band[1]:.2f}'
             + ('' if inside is None else f', {100 * float(inside):.0f}% inside')
             + ('' if mean is None else f'; mean of all {check["sightings"]}: {mean:.2f}')
+            + f'. P-scale {pscale["verdict"]}: Z over the last (up to) {pscale["window"]} '
+            f'sightings against +-{pscale["bound"]:.2f}'
+            + ('' if p_inside is None else f', {100 * float(p_inside):.0f}% of the checks inside')
+            + ('' if z_all is None else f'; Z of all {pscale["scored"]}: {z_all:.2f}')
             + ')')
 
 

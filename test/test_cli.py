@@ -93,7 +93,9 @@ def test_eval_table(capsys):
     lines = capsys.readouterr().out.splitlines()
     assert lines[1].split()[:3] == ['filter', 'pos', 'RMSE']
     assert [line.split()[0] for line in lines[3:]] == ['iekf', 'self-check']
-    assert lines[4].startswith('self-check iekf: consistent (NIS over 29 windows of 20 sightings')
+    assert lines[4].startswith('self-check iekf: consistent (NIS consistent over 29 windows of '
+                               '20 sightings')
+    assert 'P-scale consistent: Z over the last (up to) 1000 sightings' in lines[4]
 
 
 def test_params_file_with_the_defaults_gives_the_default_figures(default_result, capsys):

@@ -358,18 +358,22 @@ def score_rows(rows: ScoredRows) -> dict[str, Any]:
 
 def run_self_check(trace: Trace, config: EstimatorConfig, window: Window = Window(),
                    start_ns: int = 0) -> consistency.SelfCheck:
-    """Return the NIS self-check of a run (estimator.consistency), over the scoring window.
+    """Return the self-check of a run (estimator.consistency), over the scoring window.
 
     Every sighting whose innovation was computed counts (accepted and gated, local and
     reciprocal), in windows of ``config.nis_window`` sightings, with the node's alarm rule
-    (``config.nis_alarm_windows``).
+    (``config.nis_alarm_windows``): the NIS, and the P-scale Z of their scores over the last
+    ``config.pscale_window`` of them.
     """
     stamps = (trace.nis_stamps_ns if trace.nis_stamps_ns is not None
               else np.zeros(0, dtype=np.int64))
     nis = trace.all_nis if trace.all_nis is not None else np.zeros(0)
+    scores = (trace.all_score if trace.all_score is not None
+              else np.full((nis.size, 2), np.nan))
     keep = window.mask(stamps, start_ns)
     return consistency.self_check(stamps[keep], nis[keep], config.nis_window,
-                                  config.nis_alarm_windows)
+                                  config.nis_alarm_windows, scores=scores[keep],
+                                  pscale_window=config.pscale_window)
 
 
 def evaluate(path: str | os.PathLike[str], configs: dict[str, EstimatorConfig],

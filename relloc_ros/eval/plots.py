@@ -200,7 +200,11 @@ def plot_gain_table(table: Any, path: str, speeds: tuple[float, ...] = (0.25, 0.
 
 
 def plot_self_check(checks: Mapping[str, SelfCheck], path: str, title: str = '') -> None:
-    """Write one PNG: each filter's windowed mean NIS against its 99% chi-square band.
+    """Write one PNG: each filter's self-check, NIS above and the scale of P below.
+
+    Top: the windowed mean NIS against its 99% chi-square band. Bottom: the P-scale Z checked
+    at the end of each window (over the last pscale_window sightings) against its 99% normal
+    bound.
 
     Args:
         checks: label -> the self-check of that filter's run (estimator.consistency).
@@ -208,25 +212,34 @@ def plot_self_check(checks: Mapping[str, SelfCheck], path: str, title: str = '')
         title: figure title.
     """
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(11, 4.5))
+    fig, (ax, az) = plt.subplots(2, 1, figsize=(11, 7.5), sharex=True)
     colors = plt.rcParams['axes.prop_cycle'].by_key()['color']
     t0 = min((int(c.start_ns[0]) for c in checks.values() if c.start_ns.size), default=0)
     for k, (label, c) in enumerate(checks.items()):
         if not c.means.size:
             continue
+        color = colors[k % len(colors)]
         mid = 0.5 * (c.start_ns + c.end_ns)
-        ax.plot((mid - t0) * 1e-9, c.means, 'o-', color=colors[k % len(colors)], ms=3,
-                label=f'{label}: {c.verdict.value}')
+        ax.plot((mid - t0) * 1e-9, c.means, 'o-', color=color, ms=3,
+                label=f'{label}: NIS {c.nis_verdict.value}')
+        az.plot((c.end_ns - t0) * 1e-9, c.pscale_z, 'o-', color=color, ms=3,
+                label=f'{label}: P-scale {c.pscale_verdict.value} (self-check '
+                      f'{c.verdict.value})')
     for k, c in enumerate(checks.values()):  # the bands (the same when the windows are)
         ax.axhspan(c.band[0], c.band[1], color='0.85', alpha=0.5, zorder=0,
                    label=f'99% band, {c.window} sightings' if k == 0 else None)
+        az.axhspan(-c.pscale_bound, c.pscale_bound, color='0.85', alpha=0.5, zorder=0,
+                   label=f'99% bound, last {c.pscale_window} sightings' if k == 0 else None)
     ax.axhline(3.0, color='0.4', ls=':', lw=1.0, label='expected (3 dof)')
+    az.axhline(0.0, color='0.4', ls=':', lw=1.0)
     ax.set_yscale('log')
-    ax.set_xlabel('time (s)')
+    az.set_xlabel('time (s)')
     ax.set_ylabel('mean NIS per window')
-    ax.legend(fontsize='small')
-    ax.grid(True, which='both', alpha=0.3)
-    ax.set_title(title or 'self-check: NIS against its chi-square band')
+    az.set_ylabel('P-scale Z (< 0: P too large)')
+    for a in (ax, az):
+        a.legend(fontsize='small')
+        a.grid(True, which='both', alpha=0.3)
+    ax.set_title(title or 'self-check: NIS against its chi-square band, the scale of P')
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)

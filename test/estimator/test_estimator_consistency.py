@@ -4,8 +4,10 @@ The band is checked against chi-square quantiles; the monitor and the offline ch
 NIS drawn from chi-square (consistent), scaled up (overconfident) and down (underconfident).
 The P-scale score against the derivatives of the Gaussian log-likelihood, and its Z on
 innovations drawn from a consistent model (about standard normal) and from filters whose P is
-ten times too large or too small. ``relloc eval`` reports the NIS check for a shipped bag, and
-flags a filter told its sensor is four times better than it is.
+ten times too large or too small. ``relloc eval`` reports both for the shipped bags, and flags
+a filter told its sensor is four times better than it is (overconfident) and one told a
+process noise ten times larger than the bag's (underconfident: the NIS alone does not see it);
+so do simulated runs.
 """
 from __future__ import annotations
 
@@ -21,13 +23,18 @@ from relloc_ros.core.config import EstimatorConfig
 from relloc_ros.core.errors import ConfigError
 from relloc_ros.estimator import consistency
 from relloc_ros.estimator.consistency import NisMonitor, self_check, Verdict
-from relloc_ros.eval.bag_eval import load_bag, tick_times
-from relloc_ros.eval.replay import replay
+from relloc_ros.eval.bag_eval import load_bag, run_self_check, tick_times
+from relloc_ros.eval.replay import replay, replay_many, sim_inputs
 from relloc_ros.filters import kernels
 from scipy import stats
 
 ROOT = Path(__file__).resolve().parents[2]
 PERMANENT = ROOT / 'bags' / 'permanent'
+NON_PERMANENT = ROOT / 'bags' / 'non_permanent'
+#: The bags' (and the simulator's) sensor noise, told four times too small.
+SENSOR_UNDER_STATED = {'measurement_noise': [0.0025, 0.000625, 0.000625]}
+#: Their process noise (the paper's Q), told ten times too large.
+PROCESS_OVER_STATED = {'process_noise': [0.05, 0.0001, 0.0001, 0.2]}
 
 
 def test_band_is_the_chi_square_quantiles_of_the_window_mean():
@@ -136,11 +143,18 @@ def test_fast_and_stepwise_replays_count_the_same_sightings():
                                atol=1e-12)
 
 
-def _eval(*args: str) -> dict:
+def _eval(*args: str, bag: Path = PERMANENT) -> dict:
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
-        assert cli.main(['eval', str(PERMANENT), '--json', *args]) == 0
+        assert cli.main(['eval', str(bag), '--json', *args]) == 0
     return json.loads(out.getvalue())
+
+
+def _params(tmp_path: Path, changes: dict[str, list[float]]) -> str:
+    params = tmp_path / 'params.yaml'
+    params.write_text('estimator_node:\n  ros__parameters:\n'
+                      + ''.join(f'    {k}: {v}\n' for k, v in changes.items()))
+    return str(params)
 
 
 def test_eval_reports_the_self_check(tmp_path):
@@ -148,12 +162,47 @@ def test_eval_reports_the_self_check(tmp_path):
     assert right['verdict'] == 'consistent'
     assert right['sightings'] == 599 and right['windows'] == 29
     assert right['nis_mean_band'][0] < right['nis_mean'] < right['nis_mean_band'][1]
-    params = tmp_path / 'params.yaml'
-    params.write_text('estimator_node:\n  ros__parameters:\n'
-                      '    measurement_noise: [0.0025, 0.000625, 0.000625]\n')
-    wrong = _eval('--filter', 'iekf', '--params-file', str(params))['iekf']['self_check']
-    assert wrong['verdict'] == 'overconfident'
+    assert right['pscale']['verdict'] == 'consistent' and right['pscale']['scored'] == 599
+    assert abs(right['pscale']['z_all']) < 1.0 and right['pscale']['checks_inside'] == 1.0
+    assert len(right['per_window']) == 29 and right['per_window'][-1]['pscale_z'] is not None
+    params = _params(tmp_path, SENSOR_UNDER_STATED)
+    wrong = _eval('--filter', 'iekf', '--params-file', params)['iekf']['self_check']
+    assert wrong['verdict'] == 'overconfident' and wrong['nis_verdict'] == 'overconfident'
     assert wrong['windows_inside'] < 0.1
+    assert wrong['pscale']['verdict'] == 'overconfident' and wrong['pscale']['z_all'] > 20.0
+
+
+@pytest.mark.parametrize('bag', [PERMANENT, NON_PERMANENT], ids=['permanent', 'non_permanent'])
+def test_eval_flags_a_process_noise_over_stated(tmp_path, bag):
+    """Told ten times the bag's process noise: the NIS stays inside its band, the Z does not.
+
+    The sighting noise dominates S at 20 Hz, so the mean NIS moves little; the P-scale Z over
+    the run's 599 sightings falls below -2.58 (-3.2 to -3.6 on these bags).
+    """
+    params = _params(tmp_path, PROCESS_OVER_STATED)
+    result = _eval('--filter', 'all', '--params-file', params, bag=bag)
+    for label in ('iekf', 'ekf'):
+        check = result[label]['self_check']
+        assert check['nis_verdict'] == 'consistent', check  # what the NIS alone said
+        assert check['pscale']['verdict'] == 'underconfident', check['pscale']
+        assert check['verdict'] == 'underconfident'
+        assert check['pscale']['z_all'] < -3.0
+    right = _eval('--filter', 'all', bag=bag)
+    for label in ('iekf', 'ekf'):
+        assert right[label]['self_check']['verdict'] == 'consistent'
+        assert abs(right[label]['self_check']['pscale']['z_all']) < 1.0
+
+
+def test_eval_prints_the_p_scale_check(tmp_path):
+    out = io.StringIO()
+    params = _params(tmp_path, PROCESS_OVER_STATED)
+    with contextlib.redirect_stdout(out):
+        assert cli.main(['eval', str(PERMANENT), '--filter', 'iekf', '--params-file',
+                         params]) == 0
+    line = next(t for t in out.getvalue().splitlines() if t.startswith('self-check iekf'))
+    assert line.startswith('self-check iekf: underconfident (NIS consistent over 29 windows')
+    assert 'P-scale underconfident: Z over the last (up to) 1000 sightings against +-2.58' \
+        in line and 'Z of all 599: -3.30' in line
 
 
 # --- the scale of P: the score test ---
@@ -402,3 +451,34 @@ def test_observability_values_and_restart():
     obs.restart(0.5)
     assert obs.fraction is None
 
+
+def test_simulated_runs_flag_both_wrong_noises():
+    """Twenty simulated runs of 300 s, sightings at 2 Hz, the simulator's noise as the bags'.
+
+    Told the right noise, the runs are consistent (a few may be flagged: the test is at 99%
+    per check); told a sensor four times better, all overconfident; told ten times the process
+    noise, all underconfident by the P-scale Z (median about -9), which the NIS alone flags
+    in hardly any.
+    """
+    from relloc_ros.sim import SimConfig, simulate, VelocitySchedule
+    sched = VelocitySchedule.by_name('permanent', 300.0)
+    sim_config = SimConfig(duration_s=300.0, odom_rate_hz=50.0, sighting_rate_hz=2.0)
+    cases = {'right': {}, 'sensor': SENSOR_UNDER_STATED, 'process': PROCESS_OVER_STATED}
+    configs = [EstimatorConfig.from_mapping(c) for c in cases.values()]
+    verdicts: dict[str, list[Verdict]] = {c: [] for c in cases}
+    nis_alone: dict[str, list[Verdict]] = {c: [] for c in cases}
+    zs: dict[str, list[float]] = {c: [] for c in cases}
+    for run in range(20):
+        sim = simulate(sched, sim_config, np.random.default_rng([7, run]))
+        traces = replay_many(sim_inputs(sim, configs[0].measurement_model), configs,
+                             sim.truth_stamps_ns)
+        for case, cfg, trace in zip(cases, configs, traces):
+            check = run_self_check(trace, cfg)
+            verdicts[case].append(check.verdict)
+            nis_alone[case].append(check.nis_verdict)
+            zs[case].append(check.pscale_all)
+    assert sum(v is Verdict.CONSISTENT for v in verdicts['right']) >= 18, verdicts['right']
+    assert all(v is Verdict.OVERCONFIDENT for v in verdicts['sensor'])
+    assert all(v is Verdict.UNDERCONFIDENT for v in verdicts['process']), zs['process']
+    assert sum(v is Verdict.UNDERCONFIDENT for v in nis_alone['process']) <= 4
+    assert np.median(zs['process']) < -7.0 and abs(np.median(zs['right'])) < 1.0
