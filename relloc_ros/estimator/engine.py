@@ -1102,12 +1102,14 @@ def run(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamps: Int
                     if code == ACCEPTED or code == RECOVERED:
                         out_gain[f, i] = k
                     out_score[f, i, 0] = out_score[f, i, 1] = math.nan
-                    if full and (code == ACCEPTED or code == GATED or code == REINITIALIZED):
+                    if full and (code == ACCEPTED or code == GATED or code == REINITIALIZED
+                                 or code == RECOVERED):
                         predict_to(fpf, ipf, prior_f, prior_i, stamps[i])
-                        kernels.scale_score_at(ipf[I_KIND], prior_f[X:X + 4],
-                                               prior_f[P:P + 16].reshape((4, 4)), kinds[i],
-                                               ipf[I_DIRECT] != 0, values[v, i, :3], nz,
-                                               out_score[f, i])
+                        at = RIVAL if code == RECOVERED else X  # (the filter that took it)
+                        kernels.scale_score_at(ipf[I_KIND], prior_f[at:at + 4],
+                                               prior_f[at + 4:at + 20].reshape((4, 4)),
+                                               kinds[i], ipf[I_DIRECT] != 0, values[v, i, :3],
+                                               nz, out_score[f, i])
                 if logged:
                     _log_step(fpf, ipf, fsf, isf, log_time[f, i:i + 1], log_held[f, i],
                               log_onset[f, i:i + 1])

@@ -647,11 +647,12 @@ class RelativeEstimator(TimeLine):
         if code in (engine.ACCEPTED, engine.GATED, engine.REINITIALIZED, engine.RECOVERED):
             # (kernels.update writes K only when it accepts: zeros otherwise)
             result = UpdateResult(code in engine.UPDATED, nu, s, float(nis), k)
-            if prior is not None and code != engine.RECOVERED:  # (as engine.run does)
+            if prior is not None:  # (as engine.run does, at the prior of the one that took it)
                 fs, is_ = prior
                 engine.predict_to(self._fp, self._ip, fs, is_, stamp)
-                kernels.scale_score_at(int(self._ip[engine.I_KIND]), fs[engine.X:engine.X + 4],
-                                       fs[engine.P:engine.P + 16].reshape((4, 4)),
+                at = engine.RIVAL if code == engine.RECOVERED else engine.X
+                kernels.scale_score_at(int(self._ip[engine.I_KIND]), fs[at:at + 4],
+                                       fs[at + 4:at + 20].reshape((4, 4)),
                                        engine.MODEL_CODES[model], bool(self._ip[engine.I_DIRECT]),
                                        z, noise, score)
         return SightingOutcome(stamp, _STATUS[code], result, model, float(score[0]),

@@ -7,7 +7,9 @@ Each pair (observer L, target I) is replayed through the node's code path
 Columns, per pair and as medians over the pairs
     after-sighting position / heading error: RMS over the samples within AFTER_SIGHTING_S
         after one of L's sightings of I (what a user sees right after an observation);
-    all-time position / heading error: RMS over every sample with ground truth;
+    all-time position / heading error: RMS over every sample with ground truth; and the
+        mean position error over them (``pos all mean``: less sensitive to the long dead-
+        reckoned stretches, and the statistic some published figures use);
     NEES: of (x, y, heading), dof 3 (the data are planar: z is not scored), mean over the
         after-sighting samples, and the fraction of them inside the 95% chi-square bound;
     used / rejected: L's sightings of I that were applied / refused (gate, stale, invalid);
@@ -98,7 +100,8 @@ def score_errors(stamps_ns: IntArray, err: FloatArray, covariance: FloatArray,
     q95 = metrics.chi2_quantile(0.95, len(NEES_DIMS))
     return {
         'pos_after_m': _rms(pos[after]), 'head_after_deg': math.degrees(_rms(head[after])),
-        'pos_all_m': _rms(pos), 'head_all_deg': math.degrees(_rms(head)),
+        'pos_all_m': _rms(pos), 'pos_all_mean_m': float(np.mean(pos)) if pos.size else math.nan,
+        'head_all_deg': math.degrees(_rms(head)),
         'nees_after': float(np.mean(nees[after])) if np.any(after) else math.nan,
         'in95_after': float(np.mean(nees[after] <= q95)) if np.any(after) else math.nan,
         'samples_after': int(after.sum()),
@@ -121,8 +124,9 @@ def pair_figures(data: PairData, trace: Trace) -> tuple[dict[str, float], RunTra
     return figures, scored
 
 
-COLUMNS = ('pos_after_m', 'head_after_deg', 'pos_all_m', 'head_all_deg', 'nees_after',
-           'in95_after', 'used', 'rejected', 'reciprocal_used', 'reciprocal_rejected')
+COLUMNS = ('pos_after_m', 'head_after_deg', 'pos_all_m', 'pos_all_mean_m', 'head_all_deg',
+           'nees_after', 'in95_after', 'used', 'rejected', 'reciprocal_used',
+           'reciprocal_rejected')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -167,14 +171,15 @@ def run_report(dataset: Dataset, configs: Mapping[str, EstimatorConfig],
     return Report(rows, medians, extremes)
 
 
-_HEAD = ('pair', 'pos after m', 'head after deg', 'pos all m', 'head all deg', 'NEES after',
-         'in 95%', 'used', 'rejected', 'recip used', 'recip rejected')
+_HEAD = ('pair', 'pos after m', 'head after deg', 'pos all m', 'pos all mean m', 'head all deg',
+         'NEES after', 'in 95%', 'used', 'rejected', 'recip used', 'recip rejected')
 
 
 def _cells(values: Mapping[str, float]) -> list[str]:
     return [f'{values["pos_after_m"]:.3f}', f'{values["head_after_deg"]:.1f}',
-            f'{values["pos_all_m"]:.3f}', f'{values["head_all_deg"]:.1f}',
-            f'{values["nees_after"]:.2f}', f'{100 * values["in95_after"]:.0f}%',
+            f'{values["pos_all_m"]:.3f}', f'{values["pos_all_mean_m"]:.3f}',
+            f'{values["head_all_deg"]:.1f}', f'{values["nees_after"]:.2f}',
+            f'{100 * values["in95_after"]:.0f}%',
             f'{values["used"]:.0f}', f'{values["rejected"]:.0f}',
             f'{values["reciprocal_used"]:.0f}', f'{values["reciprocal_rejected"]:.0f}']
 

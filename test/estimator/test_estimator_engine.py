@@ -159,8 +159,11 @@ class Reference:
         p0[3, 3] = self.c.init_heading_variance
         return np.array([*p, heading]), p0
 
-    def scale_score(self, model: MeasurementModel, z: FloatArray) -> FloatArray:
-        """Return the score and information of the scale of H P H^T at the filter's state.
+    def scale_score(self, model: MeasurementModel, z: FloatArray,
+                    f: Any = None) -> FloatArray:
+        """Return the score and information of the scale of H P H^T at a filter's state.
+
+        The filter f, by default the estimator's.
 
         With the filter's own (nu, H, N) from the numpy linearization (iekf.linearize,
         ekf.linearize): M = H P H^T, S = M + N, g = (nu^T S^-1 M S^-1 nu - tr(S^-1 M)) / 2,
@@ -168,7 +171,8 @@ class Reference:
         """
         noise = (self.c.position_noise_matrix() if model is MeasurementModel.POSITION
                  else self.c.range_bearing_noise_matrix())
-        x, p = self.f.state, self.f.error_covariance
+        f = self.f if f is None else f
+        x, p = f.state, f.error_covariance
         if self.c.filter is FilterKind.EKF:
             nu, h, n = ekf.linearize(x, model, z, noise)
         else:
@@ -200,6 +204,7 @@ class Reference:
         if self.rival is not None:
             rival = copy.copy(self.rival)
             try:
+                rival_score = self.scale_score(model, z, rival)
                 rival_res = rival.update(model, z)
             except MeasurementError:
                 rival_res = None
@@ -211,7 +216,7 @@ class Reference:
         if rival_res is not None and rival_res.accepted:
             if not res.accepted:  # a misidentification: back to the rival, updated
                 self.f, self.rival, self.gated = rival, None, 0
-                return engine.RECOVERED, rival_res.nis, rival_res.gain, None
+                return engine.RECOVERED, rival_res.nis, rival_res.gain, rival_score
             self.rival = None
         elif rival is not None and res.accepted:
             self.rival_run += 1

@@ -589,7 +589,7 @@ def test_d6_report(tmp_path, tolerances):
     with open(out / 'report.csv', newline='') as f:
         table = list(csv.reader(f))
     assert table[0] == ['configuration', 'observer', 'target', *COLUMNS]
-    assert len(COLUMNS) == 10
+    assert len(COLUMNS) == 11
     rows = table[1:]
     assert len(rows) == 20
     assert {(int(r[1]), int(r[2])) for r in rows} == \
@@ -599,10 +599,11 @@ def test_d6_report(tmp_path, tolerances):
     medians = {c: statistics.median(values[c]) for c in COLUMNS}
     for name, bounds in tolerances['report_medians'].items():
         _within(name, medians[name], bounds)
-    # The printed medians are those of the CSV (as formatted: 3, 1, 3, 1, 2 decimals, %, ints).
+    # The printed medians are those of the CSV (as formatted: 3, 1, 3, 3, 1, 2 decimals, %,
+    # ints).
     cells = _printed_medians(stdout)
     assert len(cells) == len(COLUMNS)
-    for c, cell, scale in zip(COLUMNS, cells, (1, 1, 1, 1, 1, 100, 1, 1, 1, 1)):
+    for c, cell, scale in zip(COLUMNS, cells, (1, 1, 1, 1, 1, 1, 100, 1, 1, 1, 1)):
         printed = float(cell.rstrip('%'))
         decimals = len(cell.rstrip('%').partition('.')[2])
         assert abs(printed - scale * medians[c]) <= 0.5 * 10.0 ** -decimals + 1e-9, (c, cell)
