@@ -36,6 +36,16 @@ _NO_VARIANCE = np.zeros(4)
 STARTS = (team_engine.INITIALIZED, team_engine.RESTARTED, team_engine.REINITIALIZED)
 
 
+#: Settings of the pairwise estimator that the team's joint filter does not apply, with the
+#: value that means "off".
+PAIRWISE_ONLY = (('heading_hypotheses', 1), ('misidentification_check', False))
+
+
+def ignored_settings(config: EstimatorConfig) -> tuple[str, ...]:
+    """Return the pairwise-only settings config turns on, which team mode ignores."""
+    return tuple(name for name, off in PAIRWISE_ONLY if getattr(config, name) != off)
+
+
 def check_team(names: Sequence[str], local: str) -> tuple[str, ...]:
     """Return the team's names after checking them with the local robot's.
 

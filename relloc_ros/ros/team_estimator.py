@@ -45,7 +45,7 @@ from relloc_ros.core.config import EstimatorConfig
 from relloc_ros.core.errors import ConfigError
 from relloc_ros.core.team import odom_topic, sighting_topic, topic as team_topic
 from relloc_ros.dataio import conversions
-from relloc_ros.estimator import health, team_engine
+from relloc_ros.estimator import health, team, team_engine
 from relloc_ros.estimator.team import STARTS, TeamEstimator
 from relloc_ros.ros import inputs
 from relloc_ros.ros.params import ParameterError, with_qos_overrides
@@ -131,10 +131,13 @@ class TeamLive:
     def describe(self) -> str:
         """Return the line the node logs at its start."""
         est = self.estimator
+        ignored = team.ignored_settings(self.config)
         return (f'team mode: {est.local} tracks {", ".join(est.targets)} with one '
                 f'{self.config.filter.value} filter, {self.config.frequency:g} Hz, topics '
                 f'{team_topic(self._prefix, "<robot>", "odom")} and '
-                f'{team_topic(self._prefix, "<robot>", "sightings", "<robot>")}')
+                f'{team_topic(self._prefix, "<robot>", "sightings", "<robot>")}'
+                + (f'; ignored in team mode (pairwise only): {", ".join(ignored)}'
+                   if ignored else ''))
 
     @property
     def running(self) -> bool:

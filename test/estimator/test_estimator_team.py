@@ -196,3 +196,12 @@ def test_bad_teams_are_refused() -> None:
         check_team(['a', 'b/c'], 'a')
     with pytest.raises(ConfigError, match='valid robot name'):
         check_team(['a', '2b'], 'a')
+
+
+def test_pairwise_only_settings_are_named_when_set() -> None:
+    """Team mode logs, at its start, the pairwise-only settings it does not apply."""
+    from relloc_ros.estimator.team import ignored_settings
+    assert ignored_settings(EstimatorConfig()) == ()
+    assert ignored_settings(EstimatorConfig(heading_hypotheses=12,
+                                            misidentification_check=True)) == \
+        ('heading_hypotheses', 'misidentification_check')
