@@ -71,14 +71,14 @@ def _mc_filters(names: Sequence[str], model: str, gain_table: str = '', hypothes
         for label in labels:
             if model == 'position' and label == 'iekf-direct':
                 continue  # identical to 'iekf' without range-bearing sightings
-            extra: dict[str, object] = {'gain_table': gain_table} \
-                if label == 'iekf-scheduled' else {}
-            if heading_variance is not None:
-                extra.update(initial_covariance=[1.0, 1.0, 1.0, heading_variance],
-                             init_heading_variance=heading_variance)
+            extra = {'gain_table': gain_table} if label == 'iekf-scheduled' else {}
             cfg = EstimatorConfig.from_mapping(
                 {**MC_FILTERS[label], 'measurement_model': model, 'process_noise_mode': 'fixed',
                  **extra})
+            if heading_variance is not None:
+                cfg = cfg.replace(
+                    initial_covariance=(*cfg.initial_covariance[:3], heading_variance),
+                    init_heading_variance=heading_variance)
             out.append((label, cfg))
             if hypotheses > 1:
                 out.append((f'{label} x{hypotheses}', cfg.replace(heading_hypotheses=hypotheses)))
@@ -102,6 +102,14 @@ def _study_table(filters: list[tuple[str, EstimatorConfig]], sim_config: SimConf
     return out
 
 
+def _start_cells(row: dict[str, object]) -> tuple[str, str]:
+    """Return the start's two cells of a row ('-' where the study did not compute them)."""
+    rmse, converge = row['start_heading_rmse_deg'], row['converge_time_s']
+    if rmse is None or converge is None:
+        return '-', '-'
+    return f'{rmse:.2f}', f'{converge:.2f}'
+
+
 def _format_table(rows: list[dict[str, object]]) -> str:
     from relloc_ros.eval.tables import text_table
     head = ('filter', 'pos RMSE m', 'head RMSE deg', 'NEES mean', 'NEES band 95%',
@@ -114,7 +122,7 @@ def _format_table(rows: list[dict[str, object]]) -> str:
                       f'{r["heading_rmse_deg"]:.3f}', f'{r["nees_mean"]:.3f}',
                       f'[{band[0]:.2f}, {band[1]:.2f}]', f'{r["runs_in_95"]:.2f}',
                       f'{r["gain_spread"]:.2e}', f'{r["converged"]}/{r["runs"]}',
-                      f'{r["start_heading_rmse_deg"]:.2f}', f'{r["converge_time_s"]:.2f}'))
+                      *_start_cells(r)))
     return text_table(head, lines)
 
 
@@ -131,7 +139,8 @@ def cmd_mc(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix='relloc-mc-') as tmp:
         filters = _study_table(filters, sim_config, Path(tmp))
         study = run_study(filters, schedule, sim_config, args.runs, args.init, args.seed,
-                          progress=progress)
+                          progress=progress,
+                          start_figures=args.start_figures or args.heading_hypotheses > 1)
     rows = [s.as_dict() for s in study.summaries]
     if args.json:
         print(json.dumps({'scenario': args.scenario, 'model': args.model, 'runs': args.runs,
@@ -861,6 +870,10 @@ def build_parser() -> argparse.ArgumentParser:
     mc.add_argument('--initial-heading-variance', type=_positive_float, metavar='RAD2',
                     help='the start heading variance (rad^2; initial_covariance[3] and '
                          'init_heading_variance; 3.29 = pi^2/3 is a uniform heading)')
+    mc.add_argument('--start-figures', action='store_true',
+                    help="also each filter's heading RMSE over the first 10 s and time to "
+                         'converge (always with --heading-hypotheses; they cost a pass over '
+                         'every run)')
     mc.set_defaults(func=cmd_mc)
 
     rs = sub.add_parser(

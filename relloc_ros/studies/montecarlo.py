@@ -18,8 +18,8 @@ from relloc_ros.core.config import EstimatorConfig, FilterKind
 from relloc_ros.eval.replay import replay, RunTrace, sim_inputs
 from relloc_ros.sim import SimConfig, SimResult, simulate, simulate_runs, VelocitySchedule
 from relloc_ros.studies import batch_mc
-from relloc_ros.studies.summary import (FilterSummary, INIT_MODES, start_figures, start_state,
-                                        summarize)
+from relloc_ros.studies.summary import FilterSummary, INIT_MODES, start_state, summarize
+from relloc_ros.studies.summary import start_figures as summary_start_figures
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -64,7 +64,7 @@ def run_study(filters: Sequence[tuple[str, EstimatorConfig]], schedule: Velocity
               sim_config: SimConfig, runs: int, init: str = 'random', seed: int = 0,
               keep_sims: int = 1,
               progress: Callable[[int, int], None] | None = None,
-              batch: bool = True) -> StudyResult:
+              batch: bool = True, start_figures: bool = False) -> StudyResult:
     """Run every filter over the same seeded runs.
 
     Each filter goes through the batch path (studies.batch_mc: all runs at once, the same numbers
@@ -84,6 +84,9 @@ def run_study(filters: Sequence[tuple[str, EstimatorConfig]], schedule: Velocity
         progress: called with (done, total) after each run is simulated (and run by the
             per-run filters).
         batch: try the batch path.
+        start_figures: also the start's figures (summary.start_figures) of every filter. They
+            are read from the runs' traces, which the batch path otherwise never computes:
+            for 1000 runs of two batched filters that is 14 s instead of 5 s.
     """
     if runs < 1:
         raise ValueError('runs must be >= 1')
@@ -147,8 +150,8 @@ def run_study(filters: Sequence[tuple[str, EstimatorConfig]], schedule: Velocity
     for label, trs in per_run.items():
         traces[label] = trs
         summaries[label] = summarize(label, trs, sim_config.duration_s, sim_config.start_ns)
-    for label, summary in summaries.items():
-        rmse, converge = start_figures(traces[label], sim_config.start_ns)
+    for label, summary in summaries.items() if start_figures else ():
+        rmse, converge = summary_start_figures(traces[label], sim_config.start_ns)
         summaries[label] = dataclasses.replace(summary, start_heading_rmse_deg=rmse,
                                                converge_time_s=converge)
     return StudyResult([summaries[label] for label, _ in filters],

@@ -10,10 +10,11 @@ Summary columns (per filter, over the runs)
     gain spread: median over runs of the largest (max - min) of a gain entry over the last 5 s.
     converged: runs whose position RMSE over the last 5 s is below CONVERGED_POSITION_M and
         heading RMSE below CONVERGED_HEADING_RAD.
-    The start (:func:`start_figures`, every filter of a study): heading RMSE over the first
-        START_WINDOW_S of every run, and the time to converge, the median over runs of the
-        first time (s from the run's start) from which the heading error stays below
-        CONVERGED_HEADING_RAD for SETTLED_S (a run that never does counts its whole length).
+    The start (:func:`start_figures`, every filter of a study that asks for them): heading
+        RMSE over the first START_WINDOW_S of every run, and the time to converge, the median
+        over runs of the first time (s from the run's start) from which the heading error
+        stays below CONVERGED_HEADING_RAD for SETTLED_S (a run that never does counts its
+        whole length).
     The scheduled observer only (RunTrace.mode given): scheduled fraction, the share of the
         second half's samples on the table's gains; first switch, the median time (s from
         the run's start) of each run's first switch to the table; switches back, the mean

@@ -160,7 +160,7 @@ def test_bank_beats_the_single_filter_from_random_headings() -> None:
                           heading_variance=math.pi ** 2 / 3)
     study = run_study(filters, VelocitySchedule.permanent(),
                       SimConfig(duration_s=30.0, sighting_rate_hz=2.0), 40, 'random', 0,
-                      keep_sims=0)
+                      keep_sims=0, start_figures=True)
     by = {s.label: s for s in study.summaries}
     for name in ('iekf', 'ekf'):
         single, banked = by[name], by[f'{name} x12']
