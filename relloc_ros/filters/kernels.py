@@ -456,6 +456,17 @@ def scale_score(nu: FloatArray, s: FloatArray, m: FloatArray, out: FloatArray) -
 
 
 @jit
+def p_ht(p: FloatArray, h: FloatArray, out: FloatArray) -> None:
+    """Write P H^T (P (4, 4), H (3, 4)) into out (4, 3)."""
+    for a in range(4):
+        for b in range(3):
+            acc = 0.0
+            for c in range(4):
+                acc += p[a, c] * h[b, c]
+            out[a, b] = acc
+
+
+@jit
 def scale_score_at(kind: int, x: FloatArray, p: FloatArray, model: int, direct: bool,
                    z: FloatArray, noise: FloatArray, out: FloatArray) -> bool:
     """Write :func:`scale_score` of one sighting at the prior (x, P) it updates, into out (2,).
@@ -470,12 +481,7 @@ def scale_score_at(kind: int, x: FloatArray, p: FloatArray, model: int, direct: 
         out[0] = out[1] = math.nan
         return False
     ph_t, m, s = np.empty((4, 3)), np.empty((3, 3)), np.empty((3, 3))
-    for a in range(4):
-        for b in range(3):
-            acc = 0.0
-            for c in range(4):
-                acc += p[a, c] * h[b, c]
-            ph_t[a, b] = acc
+    p_ht(p, h, ph_t)
     for a in range(3):
         for b in range(3):
             acc = 0.0
@@ -521,12 +527,7 @@ def update(kind: int, x: FloatArray, p: FloatArray, model: int, direct: bool, z:
         return UNDEFINED, math.nan
     # (1) S = H P H^T + N
     ph_t = np.empty((4, 3))
-    for a in range(4):
-        for b in range(3):
-            acc = 0.0
-            for c in range(4):
-                acc += p[a, c] * h[b, c]
-            ph_t[a, b] = acc
+    p_ht(p, h, ph_t)
     for a in range(3):
         for b in range(3):
             acc = n[a, b]

@@ -252,6 +252,14 @@ def reciprocal_case(seed: int, outliers: float = 0.3) -> tuple[InputEvents, IntA
     return merged, np.arange(sim.truth_stamps_ns[0], sim.truth_stamps_ns[-1], 11_000_000)
 
 
+def reciprocal_config(name: str, reinit: int, **more: object) -> EstimatorConfig:
+    """Return the configuration the reciprocal case is run with: gate 9, twist noise."""
+    return EstimatorConfig(filter=name, use_reciprocal=True, gate_threshold=9.0,
+                           reinit_after_gated=reinit, process_noise_mode='odometry',
+                           local_twist_variance=(0.01, 0.001, 0.0, 0.01),
+                           target_twist_variance=(0.01, 0.001, 0.0, 0.01), **more)
+
+
 @pytest.mark.parametrize('name,form', [('iekf', 'converted'), ('iekf', 'direct'),
                                        ('ekf', 'converted')])
 @pytest.mark.parametrize('reinit', [0, 2])
@@ -259,11 +267,7 @@ def test_fast_replay_equals_stepwise_with_reciprocal_gating_and_reinit(name: str
                                                                        reinit: int) -> None:
     """Reciprocal sightings, outliers gated, restarts after two gated sightings in a row."""
     events, samples = reciprocal_case(seed=7)
-    cfg = EstimatorConfig(filter=name, range_bearing_form=form, use_reciprocal=True,
-                          gate_threshold=9.0, reinit_after_gated=reinit,
-                          process_noise_mode='odometry',
-                          local_twist_variance=(0.01, 0.001, 0.0, 0.01),
-                          target_twist_variance=(0.01, 0.001, 0.0, 0.01))
+    cfg = reciprocal_config(name, reinit, range_bearing_form=form)
     fast = replay_fast(events, cfg, samples)
     assert fast is not None
     assert_same(replay_stepwise(events, cfg, samples), fast)
@@ -276,12 +280,8 @@ def test_fast_replay_equals_stepwise_with_reciprocal_gating_and_reinit(name: str
 def test_fast_replay_equals_stepwise_with_a_heading_bank(name: str, reinit: int) -> None:
     """Reciprocal sightings, gating, restarts undone: both paths run the same bank (1e-9)."""
     events, samples = reciprocal_case(seed=7)
-    cfg = EstimatorConfig(filter=name, use_reciprocal=True, gate_threshold=9.0,
-                          reinit_after_gated=reinit, heading_hypotheses=8,
-                          misidentification_check=reinit > 0,
-                          process_noise_mode='odometry',
-                          local_twist_variance=(0.01, 0.001, 0.0, 0.01),
-                          target_twist_variance=(0.01, 0.001, 0.0, 0.01))
+    cfg = reciprocal_config(name, reinit, heading_hypotheses=8,
+                            misidentification_check=reinit > 0)
     fast = replay_fast(events, cfg, samples)
     assert fast is not None
     assert_same(replay_stepwise(events, cfg, samples), fast)
@@ -314,10 +314,7 @@ def test_sighting_delay_replays_as_sightings_stamped_earlier(name: str, delay_ms
     events, samples = reciprocal_case(seed=3)
     events = InputEvents(events.arrival_ns - ahead_ms * 1_000_000, events.kinds, events.robots,
                          events.stamps_ns, events.values, events.variances, events.model)
-    plain = EstimatorConfig(filter=name, use_reciprocal=True, gate_threshold=9.0,
-                            reinit_after_gated=2, process_noise_mode='odometry',
-                            local_twist_variance=(0.01, 0.001, 0.0, 0.01),
-                            target_twist_variance=(0.01, 0.001, 0.0, 0.01))
+    plain = reciprocal_config(name, 2)
     cfg = plain.replace(sighting_delay=delay_ms * 1e-3)
     live = replay_stepwise(events, cfg, samples)
     fast = replay_fast(events, cfg, samples)

@@ -28,8 +28,12 @@ PSCALE_RUN = sim_replica.sim_parameters(duration=60.0, sighting_rate=5.0, odom_r
                                         seed=2, clock_speed=4.0, wait_for_subscribers=2)
 
 
+def _statuses(arrays: list, node: str) -> list[DiagnosticStatus]:
+    return [s for a in arrays for s in a.status if s.name.startswith(f'{node}:')]
+
+
 def _last(arrays: list, node: str) -> DiagnosticStatus:
-    statuses = [s for a in arrays for s in a.status if s.name.startswith(f'{node}:')]
+    statuses = _statuses(arrays, node)
     assert statuses, f'no /diagnostics status of {node}'
     return statuses[-1]
 
@@ -70,7 +74,7 @@ def test_diagnostics_flag_overconfidence_and_an_unobservable_heading(ros_client,
 
 def _flowing(arrays: list, node: str) -> bool:
     """Whether the node's last status shows every input stream at its rate (5 s of its clock)."""
-    statuses = [st for a in arrays for st in a.status if st.name.startswith(f'{node}:')]
+    statuses = _statuses(arrays, node)
     if not statuses:
         return False
     kv = {k.key: float(k.value) for k in statuses[-1].values if k.key.endswith('rate (Hz)')}
