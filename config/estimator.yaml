@@ -179,3 +179,10 @@ estimator_node:
     # holds once it alone has taken reinit_after_gated sightings, or both agree. Pairwise
     # estimator only. Default: false.
     misidentification_check: false
+    # Team mode: after a teammate's sighting (of this robot, or of another teammate) moves the
+    # estimate, carry the covariance to the new estimate along a rotation of the whole team
+    # about this robot, which such a sighting cannot see: that rotation keeps the variance it
+    # had instead of gaining information the sighting does not carry. false keeps each block in
+    # its own coordinates, as the pair filter does (with one teammate team mode is then the pair
+    # filter). Team mode only. Default: true.
+    team_covariance_transport: true

@@ -41,6 +41,11 @@ Benchmarks (``--only NAME``)
                      odometry + 20 x 5 Hz sightings for 20 s (smoke: 3 robots, 20 Hz, 2 Hz,
                      2 s), beside a bare subscriber to the same topics: CPU (target <= 1.25x
                      bare), messages received (no loss).
+    heading_bank     the cost of ``heading_hypotheses: 12`` (the fast replay, range-bearing
+                     sightings at 5 Hz, 100 Hz odometry, 30 s; smoke 10 s) beside one hypothesis
+                     on the same inputs, interleaved: a driving target, where the data pick a
+                     heading and the bank closes, and a target standing still, where it stays
+                     open (ratio: bank / single).
     startup          whole processes, median of 7 (smoke 2): ``relloc --help`` (target
                      <= 0.3 s), ``relloc eval`` on a 5-minute 102 k-message bag (target
                      <= 1.5 s), estimator_node from exec until its inputs are matched (target
@@ -1228,6 +1233,41 @@ def bench_team(smoke: bool, workdir: Path) -> list[Row]:
     return rows
 
 
+def bench_heading_bank(smoke: bool, workdir: Path) -> list[Row]:
+    """Time a run's replay with a bank of 12 heading hypotheses beside one (module docstring)."""
+    del workdir
+    from relloc_ros.eval.replay import replay_fast, sim_inputs
+    from relloc_ros.sim import SimConfig, simulate, VelocitySchedule
+    duration = 10.0 if smoke else 30.0
+    repeats = 2 if smoke else 5
+    single = EstimatorConfig()
+    bank = single.replace(heading_hypotheses=12)
+    rows = []
+    for case, schedule in (('driving target (the bank closes)', VelocitySchedule.permanent()),
+                           ('target standing still (the bank stays open)',
+                            VelocitySchedule.from_rows([[0.0] * 9]))):
+        sim = simulate(schedule, SimConfig(duration_s=duration, sighting_rate_hz=5.0),
+                       np.random.default_rng(3))
+        events = sim_inputs(sim, MeasurementModel.RANGE_BEARING)
+        samples = sim.truth_stamps_ns[::2]
+
+        def run(config: EstimatorConfig) -> Any:
+            trace = replay_fast(events, config, samples)
+            if trace is None:
+                raise BenchmarkCheckError(f'{case}: the fast replay declined the configuration')
+            return trace
+
+        sigma_end = math.degrees(math.sqrt(run(bank).covariance[-1, 3, 3]))
+        t_bank, t_single = _side_by_side(lambda: run(bank), lambda: run(single), repeats)
+        rows.append(Row('heading_bank', f'{case}, {duration:.0f} s', t_bank * 1e3, 'ms',
+                        t_single * 1e3, 'one hypothesis', t_bank / t_single, 'bank/single',
+                        note=f'{events.stamps_ns.size} inputs, {samples.size} samples; '
+                             f"the bank's heading sigma at the end {sigma_end:.1f} deg",
+                        details={'inputs': int(events.stamps_ns.size), 'repeats': repeats,
+                                 'heading_sigma_end_deg': sigma_end}))
+    return rows
+
+
 BENCHMARKS: dict[str, Callable[[bool, Path], list[Row]]] = {
     'filter_step': bench_filter_step,
     'batch_mc': bench_batch_mc,
@@ -1237,6 +1277,7 @@ BENCHMARKS: dict[str, Callable[[bool, Path], list[Row]]] = {
     'node': bench_node,
     'startup': bench_startup,
     'team': bench_team,
+    'heading_bank': bench_heading_bank,
 }
 #: What ``relloc bench --only`` takes.
 BENCHMARK_NAMES = tuple(BENCHMARKS)

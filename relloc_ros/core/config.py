@@ -140,6 +140,7 @@ class EstimatorConfig:
     target_lost_timeout: float = 30.0
     heading_hypotheses: int = 1
     misidentification_check: bool = False
+    team_covariance_transport: bool = True
 
     def __post_init__(self) -> None:
         """Coerce and validate every field; raise ConfigError naming the first bad one."""
@@ -197,6 +198,9 @@ class EstimatorConfig:
         if not isinstance(self.misidentification_check, bool):
             raise ConfigError('misidentification_check: must be true or false, got '
                               f'{self.misidentification_check!r}')
+        if not isinstance(self.team_covariance_transport, bool):
+            raise ConfigError('team_covariance_transport: must be true or false, got '
+                              f'{self.team_covariance_transport!r}')
         if not isinstance(self.init_from_first_sighting, bool):
             raise ConfigError('init_from_first_sighting: must be true or false, got '
                               f'{self.init_from_first_sighting!r}')
@@ -468,6 +472,13 @@ FIELD_DOCS: dict[str, FieldDoc] = {
         'and not with the restart: the gated run was something else read as the target. The '
         'restart holds once it alone has taken reinit_after_gated sightings, or both agree. '
         'Pairwise estimator only.'),
+    'team_covariance_transport': FieldDoc(
+        "Team mode: after a teammate's sighting (of this robot, or of another teammate) moves "
+        'the estimate, carry the covariance to the new estimate along a rotation of the whole '
+        'team about this robot, which such a sighting cannot see: that rotation keeps the '
+        'variance it had instead of gaining information the sighting does not carry. false '
+        'keeps each block in its own coordinates, as the pair filter does (with one teammate '
+        'team mode is then the pair filter). Team mode only.'),
 }
 
 # (name, length, non-negative, strictly positive)

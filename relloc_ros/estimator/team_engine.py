@@ -116,6 +116,8 @@ HEADING_UNKNOWN_VARIANCE = 0.5 ** 2
 #: start ``p_j = p_k + R(theta_k) y`` is linearized in theta_k, and with a heading known to a
 #: few tens of degrees that linearization (and the covariance it gives) is wrong by metres.
 START_HEADING_VARIANCE = 0.15 ** 2
+#: The settings' integers: the engine's (engine.settings), then team mode's own.
+I_TRANSPORT = engine.SETTING_INTS
 
 
 # --- the layout of the rows -------------------------------------------------------------------
@@ -203,6 +205,7 @@ def team_settings(config: EstimatorConfig) -> tuple[FloatArray, IntArray, int]:
         raise ConfigError('filter: iekf_scheduled tracks one target; team mode runs iekf or '
                           'ekf')
     fp, ip = engine.settings(config)
+    ip = np.append(ip, np.int64(config.team_covariance_transport))
     return fp, ip, int(round(config.target_lost_timeout * 1e9))
 
 
@@ -524,6 +527,73 @@ def odometry(fp: FloatArray, ip: IntArray, n: int, fs: FloatArray, is_: IntArray
         fs[_var_at(n) + i] = var
         fs[_density_at(n) + i] = var * fs[pr] + fp[F_NOISE_GAIN + side + c] * abs(twist[c])
     return outcome
+
+
+@jit
+def transport(kind: int, n: int, is_: IntArray, x_old: FloatArray, x: FloatArray,
+              p: FloatArray) -> None:
+    """Carry P from the estimate x_old to x along the rotation of the team about L, in place.
+
+    A sighting by a teammate (of L, or of another teammate) is the same for every rotation of
+    the whole team about L: ``p_j -> R(d) p_j, theta_j -> theta_j + d`` for every j. In L's
+    frame that orbit's direction at the estimate is ``(S(e3) p_j, 1)`` block by block, which
+    moves with the estimate; in the error ``xi_j = [e_p - S(e3) p_hat_j e_theta, e_theta]``
+    (``e`` the local-frame error; the error ``x x_hat^-1`` of the right-invariant filter, to
+    first order) it is ``(0, 1)`` wherever the estimate is. The update keeps the information
+    along the orbit at x_old (its H annihilates it); keeping xi's covariance while the
+    estimate moves to x keeps it along the orbit at x too. With ``xi = M(p_hat) e``,
+    ``M(p) = [[I, -S(e3) p], [0, 1]]``, the local error's covariance goes through
+    ``A = M(p_j)^-1 M(p_old_j) = [[I, S(e3) (p_j - p_old_j)], [0, 1]]``; the IEKF's block
+    (``e = T(theta) xi_iekf``, T = diag(R(theta), 1)) through ``T(theta_j)^T A T(theta_old_j)``.
+    Then ``P <- G P G^T`` with G = blockdiag(G_j) (identity for blocks not started).
+    """
+    g = np.zeros((n, 4, 4))
+    for j in range(n):
+        gj = g[j]
+        for a in range(4):
+            gj[a, a] = 1.0
+        if not _started(n, is_, j):
+            continue
+        dx, dy = x[4 * j] - x_old[4 * j], x[4 * j + 1] - x_old[4 * j + 1]
+        if kind == kernels.IEKF_KIND:
+            # R(theta)^T R(theta_old) = R(theta_old - theta); the heading column R(theta)^T S dp
+            c, s = math.cos(x[4 * j + 3]), math.sin(x[4 * j + 3])
+            d = x_old[4 * j + 3] - x[4 * j + 3]
+            cd, sd = math.cos(d), math.sin(d)
+            gj[0, 0], gj[0, 1], gj[1, 0], gj[1, 1] = cd, -sd, sd, cd
+            gj[0, 3] = c * -dy + s * dx
+            gj[1, 3] = -s * -dy + c * dx
+        else:
+            gj[0, 3], gj[1, 3] = -dy, dx
+    m = 4 * n
+    row = np.empty(4)
+    for j in range(n):  # P <- G P (block rows)
+        if not _started(n, is_, j):
+            continue
+        for b in range(m):
+            for a in range(4):
+                acc = 0.0
+                for c in range(4):
+                    acc += g[j, a, c] * p[4 * j + c, b]
+                row[a] = acc
+            for a in range(4):
+                p[4 * j + a, b] = row[a]
+    for j in range(n):  # P <- P G^T (block columns)
+        if not _started(n, is_, j):
+            continue
+        for b in range(m):
+            for a in range(4):
+                acc = 0.0
+                for c in range(4):
+                    acc += p[b, 4 * j + c] * g[j, a, c]
+                row[a] = acc
+            for a in range(4):
+                p[b, 4 * j + a] = row[a]
+    for a in range(m):
+        for b in range(a + 1, m):
+            v = 0.5 * (p[a, b] + p[b, a])
+            p[a, b] = v
+            p[b, a] = v
 
 
 @jit
@@ -866,8 +936,11 @@ def sighting(fp: FloatArray, ip: IntArray, n: int, lost_ns: int, fs: FloatArray,
     elif not teammate_linearize(kind, n, x, observer, target, bool(ip[I_DIRECT]), z, noise,
                                 nu, h, big_n):
         return INVALID, math.nan
+    x_old = x.copy()
     outcome, nis = joint_update(kind, n, is_, x, p, h, big_n, nu, fp[F_GATE], s, k)
     fx = _fix_at(n)
+    if outcome == kernels.ACCEPTED and not own and ip[I_TRANSPORT]:
+        transport(kind, n, is_, x_old, x, p)
     if outcome == kernels.ACCEPTED:
         is_[fx + j] = stamp
         if not own and target != LOCAL:

@@ -59,6 +59,20 @@ The update is kalman.kalman_update on the whole state (the Joseph form over 4n),
 correction ``d = K nu`` (4n,) moves each block as its filter moves one target
 (filters.iekf.correct, filters.ekf.correct).
 
+Transport after a teammate's sighting (:func:`transport_matrix`)
+    A sighting by a teammate (T -> L or K -> T) is the same for every rotation of the whole team
+    about L (``p_j -> R(d) p_j``, ``theta_j -> theta_j + d`` for all j): its H annihilates that
+    orbit's direction at the estimate, ``(S(e3) p_hat_j, 1)`` per block in L's frame, so the
+    update keeps the information along it there. The correction moves the estimate, and the
+    direction with it; left in the blocks' own coordinates, P's weak direction stays where the
+    orbit was, and repeated small corrections read information on the rotation that no such
+    sighting carries. In the error ``xi_j = [e_p - S(e3) p_hat_j e_theta, e_theta]`` (e the
+    local-frame error) the orbit is ``(0, 1)`` at every estimate, so P is carried to the new
+    estimate keeping xi's covariance: ``P <- G P G^T``, ``G = blockdiag(G_j)``, EKF
+    ``G_j = A_j = [[I3, S(e3) dp_j], [0, 1]]`` with ``dp_j = p_hat_j,new - p_hat_j,old``, IEKF
+    ``G_j = T_j,new^T A_j T_j,old`` (``T = diag(R(theta_hat), 1)``). L's own sightings see the
+    rotation and are left as they are.
+
 These are the reference in numpy of the team filter.
 """
 from __future__ import annotations
@@ -293,10 +307,25 @@ def correct(kind: Kind, xs: FloatArray, d: FloatArray) -> FloatArray:
     return np.concatenate([fix(x[j], d[4 * j:4 * j + 4]) for j in range(x.shape[0])])
 
 
+def transport_matrix(kind: Kind, xs_old: FloatArray, xs_new: FloatArray) -> FloatArray:
+    """Return G (4n, 4n) carrying P from xs_old to xs_new (module docstring, Transport)."""
+    old, new = _states(xs_old), _states(xs_new)
+    n = old.shape[0]
+    g = np.eye(4 * n)
+    for j in range(n):
+        a = np.eye(4)
+        a[:3, 3] = S_E3 @ (new[j, :3] - old[j, :3])
+        if kind is Kind.IEKF:
+            a = heading_frame(float(new[j, 3])).T @ a @ heading_frame(float(old[j, 3]))
+        g[4 * j:4 * j + 4, 4 * j:4 * j + 4] = a
+    return g
+
+
 def update(kind: Kind, xs: FloatArray, p: FloatArray, observer: int, target: int,
            z: FloatArray, noise: FloatArray, gate: float,
            model: MeasurementModel = MeasurementModel.RANGE_BEARING,
-           direct: bool = True) -> tuple[FloatArray, FloatArray, UpdateResult]:
+           direct: bool = True,
+           transport: bool = True) -> tuple[FloatArray, FloatArray, UpdateResult]:
     """Fuse one sighting of the team into the joint estimate; the inputs are not modified.
 
     Args:
@@ -310,6 +339,8 @@ def update(kind: Kind, xs: FloatArray, p: FloatArray, observer: int, target: int
         gate: reject when NIS > gate; gate <= 0 accepts every sighting.
         model: L's own sightings: POSITION or RANGE_BEARING.
         direct: range-bearing linearized directly, else converted (see :func:`linearize`).
+        transport: after a teammate's sighting (observer not L), carry P to the corrected
+            estimate (:func:`transport_matrix`).
 
     Returns:
         (X, P, result): unchanged copies when the gate rejects; result.gain is (4n, 3).
@@ -324,7 +355,12 @@ def update(kind: Kind, xs: FloatArray, p: FloatArray, observer: int, target: int
     d, p_next, result = kalman_update(np.asarray(p, dtype=np.float64), nu, H, big_n, gate)
     if not result.accepted:
         return _states(xs).reshape(-1).copy(), p_next, result
-    return correct(kind, xs, d), p_next, result
+    x_next = correct(kind, xs, d)
+    if transport and observer != LOCAL:
+        g = transport_matrix(kind, xs, x_next)
+        p_next = g @ p_next @ g.T
+        p_next = 0.5 * (p_next + p_next.T)
+    return x_next, p_next, result
 
 
 def local_covariance(kind: Kind, xs: FloatArray, p: FloatArray) -> FloatArray:

@@ -8,8 +8,8 @@ Columns, per pair and as medians over the pairs
     after-sighting position / heading error: RMS over the samples within AFTER_SIGHTING_S
         after one of L's sightings of I (what a user sees right after an observation);
     all-time position / heading error: RMS over every sample with ground truth; and the
-        mean position error over them (``pos all mean``: less sensitive to the long dead-
-        reckoned stretches, and the statistic some published figures use);
+        mean absolute errors over them (``pos all mean``, ``head all mean``: less sensitive
+        to the long dead-reckoned stretches, and the statistic some published figures use);
     NEES: of (x, y, heading), dof 3 (the data are planar: z is not scored), mean over the
         after-sighting samples, and the fraction of them inside the 95% chi-square bound;
     used / rejected: L's sightings of I that were applied / refused (gate, stale, invalid);
@@ -102,6 +102,7 @@ def score_errors(stamps_ns: IntArray, err: FloatArray, covariance: FloatArray,
         'pos_after_m': _rms(pos[after]), 'head_after_deg': math.degrees(_rms(head[after])),
         'pos_all_m': _rms(pos), 'pos_all_mean_m': float(np.mean(pos)) if pos.size else math.nan,
         'head_all_deg': math.degrees(_rms(head)),
+        'head_all_mean_deg': math.degrees(float(np.mean(head))) if head.size else math.nan,
         'nees_after': float(np.mean(nees[after])) if np.any(after) else math.nan,
         'in95_after': float(np.mean(nees[after] <= q95)) if np.any(after) else math.nan,
         'samples_after': int(after.sum()),
@@ -125,7 +126,7 @@ def pair_figures(data: PairData, trace: Trace) -> tuple[dict[str, float], RunTra
 
 
 COLUMNS = ('pos_after_m', 'head_after_deg', 'pos_all_m', 'pos_all_mean_m', 'head_all_deg',
-           'nees_after', 'in95_after', 'used', 'rejected', 'reciprocal_used',
+           'head_all_mean_deg', 'nees_after', 'in95_after', 'used', 'rejected', 'reciprocal_used',
            'reciprocal_rejected')
 
 
@@ -171,14 +172,16 @@ def run_report(dataset: Dataset, configs: Mapping[str, EstimatorConfig],
     return Report(rows, medians, extremes)
 
 
-_HEAD = ('pair', 'pos after m', 'head after deg', 'pos all m', 'pos all mean m', 'head all deg',
-         'NEES after', 'in 95%', 'used', 'rejected', 'recip used', 'recip rejected')
+_HEAD = ('pair', 'pos after m', 'head after deg', 'pos all m', 'pos all mean m',
+         'head all deg', 'head all mean deg', 'NEES after', 'in 95%', 'used', 'rejected',
+         'recip used', 'recip rejected')
 
 
 def _cells(values: Mapping[str, float]) -> list[str]:
     return [f'{values["pos_after_m"]:.3f}', f'{values["head_after_deg"]:.1f}',
             f'{values["pos_all_m"]:.3f}', f'{values["pos_all_mean_m"]:.3f}',
-            f'{values["head_all_deg"]:.1f}', f'{values["nees_after"]:.2f}',
+            f'{values["head_all_deg"]:.1f}', f'{values["head_all_mean_deg"]:.1f}',
+            f'{values["nees_after"]:.2f}',
             f'{100 * values["in95_after"]:.0f}%',
             f'{values["used"]:.0f}', f'{values["rejected"]:.0f}',
             f'{values["reciprocal_used"]:.0f}', f'{values["reciprocal_rejected"]:.0f}']
@@ -228,8 +231,8 @@ def write_report(report: Report, out_dir: str | os.PathLike[str], title: str,
 
 
 #: Columns of the team report (the pair report's, without the sighting counts).
-TEAM_COLUMNS = ('pos_after_m', 'head_after_deg', 'pos_all_m', 'head_all_deg', 'nees_after',
-                'in95_after')
+TEAM_COLUMNS = ('pos_after_m', 'head_after_deg', 'pos_all_m', 'pos_all_mean_m', 'head_all_deg',
+                'head_all_mean_deg', 'nees_after', 'in95_after')
 
 
 def run_team_report(dataset: Dataset, config: EstimatorConfig,
@@ -270,12 +273,13 @@ def run_team_report(dataset: Dataset, config: EstimatorConfig,
 def team_markdown(team_report: Mapping[str, Any], pairwise: Report, label: str,
                   title: str) -> str:
     """Format the team report beside the pairwise one's medians (markdown)."""
-    head = ('', 'pos after m', 'head after deg', 'pos all m', 'head all deg', 'NEES after',
-            'in 95%')
+    head = ('', 'pos after m', 'head after deg', 'pos all m', 'pos all mean m', 'head all deg',
+            'head all mean deg', 'NEES after', 'in 95%')
 
     def cells(v: Mapping[str, float]) -> str:
         return (f'{v["pos_after_m"]:.3f} | {v["head_after_deg"]:.1f} | {v["pos_all_m"]:.3f} | '
-                f'{v["head_all_deg"]:.1f} | {v["nees_after"]:.2f} | '
+                f'{v["pos_all_mean_m"]:.3f} | {v["head_all_deg"]:.1f} | '
+                f'{v["head_all_mean_deg"]:.1f} | {v["nees_after"]:.2f} | '
                 f'{100 * v["in95_after"]:.0f}%')
     out = [f'# {title}', '', '## Medians over the 20 ordered pairs', '',
            '| ' + ' | '.join(head) + ' |', '|---' * len(head) + '|',

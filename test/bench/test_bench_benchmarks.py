@@ -174,3 +174,15 @@ def test_the_team_node_rows_count_every_team_topic(smoke: dict[str, Any]) -> Non
         published = {k: v[0] for k, v in counts.items()}
         assert published['odometry'] >= robots * odom_rate * duration * 0.5
         assert published['sightings'] >= robots * (robots - 1) * sighting_rate * duration * 0.5
+
+
+def test_the_heading_bank_rows_time_a_closing_and_an_open_bank(smoke: dict[str, Any]) -> None:
+    """The bank against one hypothesis on the same inputs; it closes on a driving target."""
+    closes, stays = [r for r in smoke['rows'] if r['benchmark'] == 'heading_bank']
+    assert closes['case'].startswith('driving target') and stays['case'].startswith('target st')
+    for row in (closes, stays):
+        assert row['unit'] == 'ms' and row['ratio_label'] == 'bank/single'
+        assert row['ratio'] == pytest.approx(row['figure'] / row['baseline'])
+        assert row['details']['inputs'] > 1000
+    assert closes['details']['heading_sigma_end_deg'] < 20.0
+    assert stays['details']['heading_sigma_end_deg'] > 60.0

@@ -1,10 +1,12 @@
 """Team mode's compiled rules (estimator.team_engine) against the single-pair engine and numpy.
 
-With one teammate the team engine must be the single-pair engine (estimator.engine) to 1e-9 on
-whole runs: own and reciprocal sightings, gated outliers and restarts, dropouts, every
-process-noise mode. With several, its prediction and updates must be the numpy joint filter's
-(filters.joint), the cross-covariances included, and a teammate started through another one
-must carry the covariance first-order propagation gives it.
+With one teammate and team_covariance_transport off the team engine must be the single-pair
+engine (estimator.engine) to 1e-9 on whole runs: own and reciprocal sightings, gated outliers
+and restarts, dropouts, every process-noise mode. With several, its prediction and updates must
+be the numpy joint filter's (filters.joint), the cross-covariances included, with and without
+the transport; the transport must keep the variance of the team's rotation about L through a
+teammate's sighting (which cannot see it); and a teammate started through another one must
+carry the covariance first-order propagation gives it.
 """
 from __future__ import annotations
 
@@ -66,6 +68,7 @@ def test_one_teammate_is_the_single_pair_engine(name: str, form: str, model: str
                                                 mode: str) -> None:
     cfg = EstimatorConfig(filter=name, range_bearing_form=form, measurement_model=model,
                           process_noise_mode=mode, gate_threshold=16.0,
+                          team_covariance_transport=False,
                           initial_state=(1.0, 0.0, 0.0, 0.4), init_heading_variance=0.01,
                           local_twist_variance=(1e-3, 1e-3, 0.0, 1e-3),
                           target_twist_noise_gain=(1e-3, 0.0, 0.0, 1e-3))
@@ -79,7 +82,7 @@ def test_one_teammate_is_the_single_pair_engine(name: str, form: str, model: str
 @pytest.mark.parametrize('name', ['iekf', 'ekf'])
 def test_one_teammate_restarts_as_the_single_pair_engine(name: str) -> None:
     cfg = EstimatorConfig(filter=name, gate_threshold=16.0, reinit_after_gated=2,
-                          init_heading_variance=0.01)
+                          init_heading_variance=0.01, team_covariance_transport=False)
     inp = make_inputs(cfg.measurement_model, seed=3, outliers=0.5)
     single, team = engine_run(cfg, inp), team_run(cfg, inp)
     assert_same(single, team)
@@ -90,6 +93,7 @@ def test_one_teammate_restarts_as_the_single_pair_engine(name: str) -> None:
 @pytest.mark.parametrize('mode', ['fixed', 'odometry'])
 def test_one_teammate_through_a_dropout(name: str, mode: str) -> None:
     cfg = EstimatorConfig(filter=name, process_noise_mode=mode, sensor_timeout=0.1,
+                          team_covariance_transport=False,
                           dropout_twist_variance=(0.3, 0.1, 0.0, 0.2),
                           init_from_first_sighting=False,
                           initial_covariance=(1.0, 1.0, 1.0, 0.01))
@@ -171,8 +175,11 @@ def test_joint_prediction_is_the_numpy_filter(name: str) -> None:
 @pytest.mark.parametrize('name,form', [('iekf', 'converted'), ('iekf', 'direct'),
                                        ('ekf', 'converted')])
 @pytest.mark.parametrize('pair', [(te.LOCAL, 1), (1, te.LOCAL), (0, 2), (2, 0)])
-def test_joint_update_is_the_numpy_filter(name: str, form: str, pair: tuple[int, int]) -> None:
-    cfg = EstimatorConfig(filter=name, range_bearing_form=form)
+@pytest.mark.parametrize('carry', [True, False])
+def test_joint_update_is_the_numpy_filter(name: str, form: str, pair: tuple[int, int],
+                                          carry: bool) -> None:
+    cfg = EstimatorConfig(filter=name, range_bearing_form=form,
+                          team_covariance_transport=carry)
     rng = np.random.default_rng(5)
     xs = np.array([2.0, 1.0, 0.1, 0.3, -1.0, 3.0, 0.0, -2.0, 4.0, -2.0, 0.2, 1.0])
     p = _random_spd(rng, 12) * 0.1
@@ -186,11 +193,76 @@ def test_joint_update_is_the_numpy_filter(name: str, form: str, pair: tuple[int,
                             kernels.RANGE_BEARING, observer, target, z, noise, nu, s, k)
     kind = joint.Kind.IEKF if name == 'iekf' else joint.Kind.EKF
     x_ref, p_ref, res = joint.update(kind, xs, p, observer, target, z, noise, 0.0,
-                                     direct=form == 'direct')
+                                     direct=form == 'direct', transport=carry)
     assert code == te.ACCEPTED
     assert nis == pytest.approx(res.nis, rel=1e-10)
     np.testing.assert_allclose(f.state(), x_ref, atol=1e-12)
     np.testing.assert_allclose(f.error_covariance(), p_ref, atol=1e-12)
+
+
+def _rotation_variance(kind: joint.Kind, xs: FloatArray, p: FloatArray) -> float:
+    """Variance of d where the error is d times the team's rotation about L (local frame)."""
+    x = xs.reshape(-1, 4)
+    v = np.concatenate([[-xj[1], xj[0], 0.0, 1.0] for xj in x])  # (S(e3) p_j, 1)
+    p_l = joint.local_covariance(kind, xs, p)
+    return float(1.0 / (v @ np.linalg.solve(p_l, v)))
+
+
+@pytest.mark.parametrize('name', ['iekf', 'ekf'])
+@pytest.mark.parametrize('pair', [(1, te.LOCAL), (0, 2), (2, 0)])
+def test_a_teammates_sighting_keeps_the_rotation_about_l_as_uncertain(
+        name: str, pair: tuple[int, int]) -> None:
+    """The team turned about L looks the same to a teammate's sighting: its variance stays.
+
+    Without the transport the corrected estimate's rotation looks better known than before (the
+    information the covariance gained along the old estimate's orbit); with it, the variance
+    along the new estimate's orbit is the old one's to 1e-9. L's own sighting sees the rotation
+    and is not carried.
+    """
+    kind = joint.Kind.IEKF if name == 'iekf' else joint.Kind.EKF
+    rng = np.random.default_rng(7)
+    xs = np.array([2.0, 1.0, 0.0, 0.3, -1.0, 3.0, 0.0, -2.0, 4.0, -2.0, 0.0, 1.0])
+    # tight relative positions, a loose common rotation: what many teammate sightings leave
+    v = np.concatenate([[-xs[4 * j + 1], xs[4 * j], 0.0, 1.0] for j in range(3)])
+    p_l = _random_spd(rng, 12) * 0.01 + 0.05 * np.outer(v, v)
+    t = np.zeros((12, 12))
+    for j in range(3):
+        t[4 * j:4 * j + 4, 4 * j:4 * j + 4] = np.eye(4) if name == 'ekf' else \
+            np.block([[models_rot(xs[4 * j + 3]), np.zeros((2, 2))],
+                      [np.zeros((2, 2)), np.eye(2)]])
+    p = t.T @ p_l @ t
+    before = _rotation_variance(kind, xs, p)
+    observer, target = pair
+    q = joint.relative_position(xs, observer, target)
+    z = models.range_bearing(q) + np.array([0.3, 0.1, 0.0])
+    noise = EstimatorConfig().range_bearing_noise_matrix()
+    cfg = EstimatorConfig(filter=name)
+    direct = cfg.range_bearing_form.value == 'direct'
+    moved, plain, _ = joint.update(kind, xs, p, observer, target, z, noise, 0.0,
+                                   direct=direct, transport=False)
+    _, carried, _ = joint.update(kind, xs, p, observer, target, z, noise, 0.0, direct=direct)
+    assert np.abs(moved - xs).max() > 0.01
+    assert _rotation_variance(kind, moved, plain) < 0.9 * before
+    assert _rotation_variance(kind, moved, carried) == pytest.approx(before, rel=1e-9)
+    # the engine carries it the same way
+    f = _started_filter(cfg, xs, p)
+    nu, s, k = np.empty(3), np.empty((3, 3)), np.zeros((12, 3))
+    te.sighting(f.fp, f.ip, f.n, 0, f.fs, f.is_, 1_000_000_000, kernels.RANGE_BEARING,
+                observer, target, z, noise, nu, s, k)
+    np.testing.assert_allclose(f.error_covariance(), carried, atol=1e-12)
+    # L's own sighting: no transport
+    own_z = models.range_bearing(joint.relative_position(xs, te.LOCAL, 1))
+    _, own_plain, _ = joint.update(kind, xs, p, te.LOCAL, 1, own_z, noise, 0.0,
+                                   direct=direct, transport=False)
+    _, own_carried, _ = joint.update(kind, xs, p, te.LOCAL, 1, own_z, noise, 0.0,
+                                     direct=direct)
+    np.testing.assert_array_equal(own_plain, own_carried)
+
+
+def models_rot(theta: float) -> FloatArray:
+    """R(theta), 2 x 2."""
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s], [s, c]])
 
 
 @pytest.mark.parametrize('name', ['iekf', 'ekf'])

@@ -1,13 +1,15 @@
 """The joint filter of team mode (filters.joint) against the single-pair filters and the truth.
 
 - with one target, every step equals the single-pair IEKF and EKF (filters.iekf, filters.ekf)
-  to 1e-9: predictions in each noise mode, with dropout, and every sighting;
+  to 1e-9: predictions in each noise mode, with dropout, and every sighting (without the
+  transport after a teammate's sighting, which the pair filter does not have);
 - the sighting Jacobians, direct, reciprocal and between two teammates, against finite
   differences of the measurement through each filter's error;
 - the process noise's coupling through the local robot's odometry against a Monte Carlo of
   the noisy twists;
-- a team of three targets, sighted by the local robot and by each other, is consistent: its
-  NEES lies in the chi-square band, including a target the local robot never sees itself.
+- a team of three targets, sighted by the local robot and by each other, is consistent (with
+  the transport, as the team estimator runs): its NEES lies in the chi-square band,
+  including a target the local robot never sees itself.
 """
 from __future__ import annotations
 
@@ -102,7 +104,7 @@ def test_one_target_updates_as_the_single_filter(kind, model, direct):
         got_x, got_p, got = joint.update(
             kind, x, p, observer, target, z, noise, 0.0,
             MeasurementModel.RANGE_BEARING if model is MeasurementModel.RECIPROCAL else model,
-            direct)
+            direct, transport=False)
         np.testing.assert_allclose(got_x, want_x, rtol=0, atol=1e-9)
         np.testing.assert_allclose(got_p, want_p, rtol=0, atol=1e-9)
         assert got.nis == pytest.approx(want.nis, rel=1e-9)
@@ -130,7 +132,8 @@ def test_one_target_sequence_equals_the_single_filter(kind):
             z = (models.range_bearing(models.reciprocal_position(x))
                  + rng.normal(size=3) * 0.03)
             x, p, _ = _single(kind).update(x, p, MeasurementModel.RECIPROCAL, z, RB_NOISE, 16.0)
-            xj, pj, _ = joint.update(kind, xj, pj, 0, LOCAL, z, RB_NOISE, 16.0)
+            xj, pj, _ = joint.update(kind, xj, pj, 0, LOCAL, z, RB_NOISE, 16.0,
+                                     transport=False)
     np.testing.assert_allclose(xj, x, rtol=0, atol=1e-9)
     np.testing.assert_allclose(pj, p, rtol=0, atol=1e-9)
 

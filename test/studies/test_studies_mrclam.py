@@ -589,7 +589,7 @@ def test_d6_report(tmp_path, tolerances):
     with open(out / 'report.csv', newline='') as f:
         table = list(csv.reader(f))
     assert table[0] == ['configuration', 'observer', 'target', *COLUMNS]
-    assert len(COLUMNS) == 11
+    assert len(COLUMNS) == 12
     rows = table[1:]
     assert len(rows) == 20
     assert {(int(r[1]), int(r[2])) for r in rows} == \
@@ -599,11 +599,11 @@ def test_d6_report(tmp_path, tolerances):
     medians = {c: statistics.median(values[c]) for c in COLUMNS}
     for name, bounds in tolerances['report_medians'].items():
         _within(name, medians[name], bounds)
-    # The printed medians are those of the CSV (as formatted: 3, 1, 3, 3, 1, 2 decimals, %,
+    # The printed medians are those of the CSV (as formatted: 3, 1, 3, 3, 1, 1, 2 decimals, %,
     # ints).
     cells = _printed_medians(stdout)
     assert len(cells) == len(COLUMNS)
-    for c, cell, scale in zip(COLUMNS, cells, (1, 1, 1, 1, 1, 1, 100, 1, 1, 1, 1)):
+    for c, cell, scale in zip(COLUMNS, cells, (1, 1, 1, 1, 1, 1, 1, 100, 1, 1, 1, 1)):
         printed = float(cell.rstrip('%'))
         decimals = len(cell.rstrip('%').partition('.')[2])
         assert abs(printed - scale * medians[c]) <= 0.5 * 10.0 ** -decimals + 1e-9, (c, cell)
@@ -615,7 +615,31 @@ def test_report_without_ground_truth(no_truth, tmp_path):
                  'no ground truth')
 
 
-# --- 4. the after-sighting window ---
+# --- 4. the after-sighting window, and the figures of one pair ---
+
+def test_score_errors_by_hand():
+    """RMS and mean over all samples, RMS and NEES over those within 1 s after a sighting."""
+    from relloc_ros.studies.mrclam_report import score_errors
+    stamps = np.array([0, 500, 1_500, 2_000], dtype=np.int64) * 1_000_000
+    err = np.array([[3.0, 4.0, 9.0, 0.1], [0.0, 0.0, 0.0, -0.3], [1.0, 0.0, 0.0, 0.0],
+                    [0.0, 2.0, 0.0, 0.2]])
+    cov = np.tile(np.eye(4), (4, 1, 1))
+    f = score_errors(stamps, err, cov, np.array([0, 1_900], dtype=np.int64) * 1_000_000)
+    pos, head = np.array([5.0, 0.0, 1.0, 2.0]), np.array([0.1, 0.3, 0.0, 0.2])
+    assert f['pos_all_m'] == pytest.approx(math.sqrt(30.0 / 4))
+    assert f['pos_all_mean_m'] == pytest.approx(2.0)
+    assert f['head_all_deg'] == pytest.approx(math.degrees(math.sqrt(np.mean(head ** 2))))
+    assert f['head_all_mean_deg'] == pytest.approx(math.degrees(0.15))
+    # samples 0, 1 (within 1 s of the sighting at 0) and 3 (0.1 s after the one at 1.9 s)
+    after = [0, 1, 3]
+    assert f['samples_after'] == 3
+    assert f['pos_after_m'] == pytest.approx(math.sqrt(np.mean(pos[after] ** 2)))
+    assert f['head_after_deg'] == pytest.approx(math.degrees(math.sqrt(np.mean(head[after] ** 2))))
+    # NEES of (x, y, heading) with unit covariance: the z error is not scored
+    nees = pos ** 2 + head ** 2
+    assert f['nees_after'] == pytest.approx(np.mean(nees[after]))
+    assert f['in95_after'] == pytest.approx(2 / 3)  # 25.01 is outside chi2(3) 95% = 7.81
+
 
 def test_after_sighting_mask():
     ms = 1_000_000
