@@ -194,16 +194,19 @@ def topic_hz(topic: str, window: int, count: int | None = None, duration: float 
         topic: the topic name.
         window: how many of the latest intervals the statistics cover.
         count: stop after this many messages (None: not).
-        duration: stop this many seconds after subscribing (None: not).
-        timeout: how long to wait for the topic to appear in the graph (s).
+        duration: stop this many seconds after the first message (None: not): the time
+            the subscription takes to match its publisher (seconds on a loaded machine) is
+            not taken from the measurement.
+        timeout: how long to wait for the topic to appear in the graph (s), and, with
+            duration, for its first message after subscribing.
         as_json: each report as one JSON line instead.
 
     Stopped by ``count`` or ``duration``, it reports once more if messages came after the last
     report, so the last line covers every message.
 
     Raises:
-        TopicError: no such topic, an uninstalled type, or (with count or duration) fewer than
-            two messages.
+        TopicError: no such topic, an uninstalled type, (with count or duration) fewer than
+            two messages, or (with duration) no message within timeout of subscribing.
     """
     import rclpy
     from rclpy.qos import qos_profile_sensor_data
@@ -219,19 +222,26 @@ def topic_hz(topic: str, window: int, count: int | None = None, duration: float 
             print(json.dumps({'topic': name, **stats.as_dict()}) if as_json else stats.text(),
                   flush=True)
 
+        first_at: list[float] = []
+
         def on_message(data: bytes) -> None:
+            if not first_at:
+                first_at.append(time.monotonic())
             rates.add(clock.now().nanoseconds)
             stats = rates.report()
             if stats is not None:
                 show(stats)
         node.create_subscription(_message_class(msgtype, name), name, on_message,
                                  qos_profile_sensor_data, raw=True)
-        end = None if duration is None else time.monotonic() + duration
+        subscribed = time.monotonic()
         while not stopped():
             if count is not None and rates.messages >= count:
                 break
-            if end is not None and time.monotonic() >= end:
+            now = time.monotonic()
+            if duration is not None and first_at and now >= first_at[0] + duration:
                 break
+            if duration is not None and not first_at and now >= subscribed + timeout:
+                raise TopicError(f'no message on {name} within {timeout:g} s of subscribing')
             rclpy.spin_once(node, timeout_sec=_TICK_S)
         bounded = count is not None or duration is not None
         if bounded and not stopped():

@@ -185,7 +185,8 @@ line: 7
 def test_hz_measures_the_odometry_rate(graph):
     # The last report covers the last 40 intervals (2 s) of 4 s: the first samples after the
     # match can arrive late, at once (the interval sum of 3 s from the start came out 10% short
-    # in a CI run: 22.05 Hz).
+    # in a CI run: 22.05 Hz). The 4 s count from the first message: counted from subscribing,
+    # a match that took 2.8 s on a loaded machine left 24 intervals.
     as_json, text = graph.run(['hz', '/local/odom', '--duration', '4', '--window', '40',
                                '--json'],
                               ['hz', '/target/odom', '--count', '50'])
@@ -212,7 +213,9 @@ def test_hz_measures_the_odometry_rate(graph):
 def test_a_missing_topic_exits_1_with_a_message(graph):
     procs = graph.run(['echo', '/no_such_topic', '--timeout', '1'],
                       ['hz', 'no_such_topic', '--timeout', '1'],
-                      ['echo', '/relative_pose', '--field', 'pose.nope', '--timeout', '10'])
+                      ['echo', '/relative_pose', '--field', 'pose.nope', '--timeout', '10'],
+                      # in the graph (the estimator subscribes to it), but nobody publishes
+                      ['hz', '/estimator_node/set_pose', '--duration', '1', '--timeout', '10'])
     for proc in procs[:2]:
         assert proc.returncode == 1, proc.report()
         assert 'topic /no_such_topic not found: not in the ROS graph after 1 s' in stderr(proc)
@@ -220,6 +223,10 @@ def test_a_missing_topic_exits_1_with_a_message(graph):
     bad_field = procs[2]
     assert bad_field.returncode == 1, bad_field.report()
     assert "invalid field 'pose.nope': pose has no field 'nope'" in stderr(bad_field)
+    silent = procs[3]
+    assert silent.returncode == 1, silent.report()
+    assert 'no message on /estimator_node/set_pose within 10 s of subscribing' in stderr(silent)
+    assert 'Traceback' not in stderr(silent) and stdout(silent) == ''
 
 
 @pytest.mark.ros
