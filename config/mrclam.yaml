@@ -34,8 +34,9 @@
     # Team mode: a teammate unseen for 300 s is reported lost and restarted at its next
     # sighting. Between one robot's sightings of another there are gaps of 100-400 s here, and
     # a teammate dead-reckoned over them is still worth updating: with the default 30 s the
-    # team's medians over all time were 0.544 m and 19.0 degrees on Dataset 6 (tuned on),
-    # 0.594 m and 15.7 on Dataset 7; with 300 s 0.400 m and 11.4, 0.502 m and 15.4.
+    # team's medians over all time (RMS, before team_covariance_transport) were 0.544 m and 19.0
+    # degrees on Dataset 6 (tuned on), 0.594 m and 15.7 on Dataset 7; with 300 s 0.400 m and
+    # 11.4, 0.502 m and 15.4.
     target_lost_timeout: 300.0
     # Start and restart as 12 heading hypotheses (a Gaussian sum; pairwise only). On Dataset 6
     # (tuned on) the medians went from 13.7 to 13.1 degrees right after a sighting and from

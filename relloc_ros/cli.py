@@ -567,14 +567,21 @@ def cmd_mrclam_report(args: argparse.Namespace) -> int:
         # the team's gate and restarts beside the file's (config/team.yaml's), unless set there
         team_config = configs[label].replace(**{k: v for k, v in TEAM_DEFAULTS.items()
                                                 if k not in params})
+        # the configured filter, and the other of the two team mode runs beside it
+        other = 'ekf' if team_config.filter.value != 'ekf' else 'iekf'
+        team_configs = {label: team_config, f'{label}, {other}': team_config.replace(
+            filter=other)}
         start = time.perf_counter()
-        team_report = run_team_report(dataset, team_config,
-                                      progress=_Progress('mrclam-report --team',
-                                                         sys.stderr.isatty()))
-        text = team_markdown(team_report, report, label, f'{title} --team')
+        progress = _Progress('mrclam-report --team', sys.stderr.isatty())
+        team_reports = {}
+        for k, (name, config) in enumerate(team_configs.items()):
+            team_reports[name] = run_team_report(
+                dataset, config, progress=lambda done, total, k=k: progress(
+                    k * total + done, len(team_configs) * total))
+        text = team_markdown(team_reports, report, label, f'{title} --team')
         print(text if args.full else '\n## '.join(text.split('\n## ')[:2]))
-        print(f'team: 5 observers in {time.perf_counter() - start:.1f} s; pairwise: 20 pairs '
-              f'in {seconds:.1f} s')
+        print(f'team: 5 observers x {len(team_configs)} filters in '
+              f'{time.perf_counter() - start:.1f} s; pairwise: 20 pairs in {seconds:.1f} s')
         if args.out:
             out = Path(args.out)
             out.mkdir(parents=True, exist_ok=True)
@@ -753,7 +760,7 @@ def _add_topic_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     th.add_argument('--count', type=_positive_int, metavar='N',
                     help='stop after N messages (and report them)')
     th.add_argument('--duration', type=_positive_float, metavar='S',
-                    help='stop after S seconds (and report them)')
+                    help='stop S seconds after the first message (and report them)')
     th.add_argument('--timeout', type=_positive_float, default=DEFAULT_TIMEOUT_S, metavar='S',
                     help=f'wait at most S s for the topic to appear (default '
                     f'{DEFAULT_TIMEOUT_S:g})')

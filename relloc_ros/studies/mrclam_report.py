@@ -270,9 +270,9 @@ def run_team_report(dataset: Dataset, config: EstimatorConfig,
     return {'rows': rows, 'medians': medians}
 
 
-def team_markdown(team_report: Mapping[str, Any], pairwise: Report, label: str,
+def team_markdown(team_reports: Mapping[str, Mapping[str, Any]], pairwise: Report, label: str,
                   title: str) -> str:
-    """Format the team report beside the pairwise one's medians (markdown)."""
+    """Format team reports (label -> :func:`run_team_report`) beside the pairwise medians."""
     head = ('', 'pos after m', 'head after deg', 'pos all m', 'pos all mean m', 'head all deg',
             'head all mean deg', 'NEES after', 'in 95%')
 
@@ -283,10 +283,10 @@ def team_markdown(team_report: Mapping[str, Any], pairwise: Report, label: str,
                 f'{100 * v["in95_after"]:.0f}%')
     out = [f'# {title}', '', '## Medians over the 20 ordered pairs', '',
            '| ' + ' | '.join(head) + ' |', '|---' * len(head) + '|',
-           f'| pairwise ({label}) | {cells(pairwise.medians[label])} |',
-           f'| team ({label}) | {cells(team_report["medians"])} |', '',
-           '## Team, per pair', '', '| pair | ' + ' | '.join(head[1:]) + ' |',
-           '|---' * len(head) + '|']
-    for (a, b), r in team_report['rows'].items():
-        out.append(f'| {a}->{b} | {cells(r)} |')
+           f'| pairwise ({label}) | {cells(pairwise.medians[label])} |']
+    out += [f'| team ({name}) | {cells(r["medians"])} |' for name, r in team_reports.items()]
+    for name, r in team_reports.items():
+        out += ['', f'## Team ({name}), per pair', '', '| pair | ' + ' | '.join(head[1:]) + ' |',
+                '|---' * len(head) + '|']
+        out += [f'| {a}->{b} | {cells(v)} |' for (a, b), v in r['rows'].items()]
     return '\n'.join(out) + '\n'

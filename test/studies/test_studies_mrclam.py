@@ -696,5 +696,9 @@ def test_cli_mrclam_report_team(carved, tmp_path):
     out = tmp_path / 'report'
     code, stdout, _ = _main('mrclam-report', carved, '--team', '--out', out)
     assert code == 0
-    assert '| pairwise (default (mrclam.yaml)) |' in stdout and '| team (' in stdout
-    assert (out / 'team_report.md').read_text().count('->') == 20
+    assert '| pairwise (default (mrclam.yaml)) |' in stdout
+    # the configured filter (iekf) and the other one, each with its 20 pairs
+    assert '| team (default (mrclam.yaml)) |' in stdout
+    assert '| team (default (mrclam.yaml), ekf) |' in stdout
+    text = (out / 'team_report.md').read_text()
+    assert text.count('->') == 40 and text.count('## Team (') == 2
