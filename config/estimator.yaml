@@ -110,6 +110,12 @@ estimator_node:
     # init_heading_variance) after this many consecutive gated sightings: the filter is lost. 0
     # never restarts. Allowed: 0 to 1000. Default: 0.
     reinit_after_gated: 0
+    # With reinit_after_gated: one gated own sighting restarts at once when the position sigma
+    # of the estimate (m, the square root of its x and y variances summed) is at least this: a
+    # filter that unsure which still refuses the sighting does not know where the target is
+    # (after a long dead-reckoned gap, where a linearized update cannot bring it back). 0: only
+    # reinit_after_gated gated sightings in a row restart. Allowed: >= 0. Default: 0.0.
+    lost_position_sigma: 0.0
     # Odometry noise that grows with motion: each twist component (vx, vy, vz, wz) adds gain x
     # |component| to its noise density, i.e. variance per metre travelled (m^2/m) or per radian
     # turned (rad^2/rad); used in odometry mode. Allowed: 4 values >= 0. Default: [0.0, 0.0,

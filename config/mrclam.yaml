@@ -31,6 +31,12 @@
     use_reciprocal: true
     # Restart from the sighting after 3 consecutive gated ones (the filter is lost).
     reinit_after_gated: 3
+    # ... and at once when the estimate's position sigma is 1.75 m or more: after a gap of
+    # minutes the first sightings can fall outside a wide but wrong estimate, and three gated
+    # ones in a row kept it (Dataset 6, 4->5 at 691 s: sigma 2.0 m, 2.6 m off; the pair's error
+    # within 1 s after a sighting went from 0.326 m to below 0.3 m, the medians unchanged; 1.5 m
+    # restarted 4->2 on a misread at 0.99 m).
+    lost_position_sigma: 1.75
     # Team mode: a teammate unseen for 300 s is reported lost and restarted at its next
     # sighting. Between one robot's sightings of another there are gaps of 100-400 s here, and
     # a teammate dead-reckoned over them is still worth updating: with the default 30 s the

@@ -536,6 +536,7 @@ MRCLAM_VARIANTS: dict[str, dict[str, object]] = {
     'no odometry calibration': {'odometry_delay': 0.0, 'odometry_scale': [1.0, 1.0]},
     'one heading hypothesis': {'heading_hypotheses': 1},
     'no misidentification check': {'misidentification_check': False},
+    'no restart when lost': {'lost_position_sigma': 0.0},
 }
 
 

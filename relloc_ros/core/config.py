@@ -129,6 +129,7 @@ class EstimatorConfig:
     history_length: float = 2.0
     max_time_jump: float = 10.0
     reinit_after_gated: int = 0
+    lost_position_sigma: float = 0.0
     frame_id_policy: FrameIdPolicy = FrameIdPolicy.WARN
     future_tolerance: float = 0.5
     publish_on_sighting: bool = False
@@ -166,6 +167,9 @@ class EstimatorConfig:
             coerce(self, name, _number(name, getattr(self, name), positive=True))
         coerce(self, 'history_length', _number('history_length', self.history_length,
                                                non_negative=True))
+        coerce(self, 'lost_position_sigma', _number('lost_position_sigma',
+                                                    self.lost_position_sigma,
+                                                    non_negative=True))
         coerce(self, 'target_lost_timeout', _number('target_lost_timeout',
                                                     self.target_lost_timeout,
                                                     non_negative=True))
@@ -379,6 +383,13 @@ FIELD_DOCS: dict[str, FieldDoc] = {
         'Restart from the sighting (position from it, heading kept with variance '
         'init_heading_variance) after this many consecutive gated sightings: the filter is '
         'lost. 0 never restarts.', (0, 1000), '0 to 1000'),
+    'lost_position_sigma': FieldDoc(
+        'With reinit_after_gated: one gated own sighting restarts at once when the position '
+        'sigma of the estimate (m, the square root of its x and y variances summed) is at least '
+        'this: a filter that unsure which still refuses the sighting does not know where the '
+        'target is (after a long dead-reckoned gap, where a linearized update cannot bring it '
+        'back). 0: only reinit_after_gated gated sightings in a row restart.', (0.0, 1e3),
+        '>= 0'),
     'max_speed': FieldDoc('Odometry with a speed above this (m/s) is refused as absurd.',
                           (1e-3, 1e6), '> 0'),
     'max_yaw_rate': FieldDoc('Odometry with |yaw rate| above this (rad/s) is refused.',

@@ -121,9 +121,9 @@ STATE_FLOATS = BANK
 STATE_INTS = 14
 # --- the settings row: floats (then, for the scheduled observer, its table) -------------------
 (F_Q, F_Q_FLOOR, F_FALLBACK, F_NOISE_GAIN, F_DROPOUT, F_R_POSITION, F_R_RANGE_BEARING, F_GATE,
- F_INITIAL_STATE, F_INITIAL_COVARIANCE, F_HEADING_VARIANCE, F_THRESHOLD) = (
-    0, 16, 32, 40, 48, 52, 61, 70, 71, 75, 79, 80)
-SETTING_FLOATS = 81
+ F_INITIAL_STATE, F_INITIAL_COVARIANCE, F_HEADING_VARIANCE, F_THRESHOLD, F_LOST) = (
+    0, 16, 32, 40, 48, 52, 61, 70, 71, 75, 79, 80, 81)
+SETTING_FLOATS = 82
 F_TABLE = SETTING_FLOATS
 # --- the settings row: integers ---------------------------------------------------------------
 (I_KIND, I_DIRECT, I_MODE, I_REINIT, I_FROM_SIGHTING, I_TIMEOUT, I_SCHEDULE,
@@ -181,6 +181,7 @@ def settings(config: EstimatorConfig) -> tuple[FloatArray, IntArray]:
     fp[F_INITIAL_STATE:F_INITIAL_STATE + 4] = config.initial_state
     fp[F_INITIAL_COVARIANCE:F_INITIAL_COVARIANCE + 4] = config.initial_covariance
     fp[F_HEADING_VARIANCE] = config.init_heading_variance
+    fp[F_LOST] = config.lost_position_sigma ** 2
     ip = np.zeros(SETTING_INTS, dtype=np.int64)
     ip[I_KIND] = _KINDS[config.filter]
     ip[I_DIRECT] = int(config.range_bearing_form is RangeBearingForm.DIRECT)
@@ -934,10 +935,11 @@ def sighting(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamp:
     if own:
         is_[GATED_RUN] += 1
         limit = ip[I_REINIT]
-        if limit > 0 and is_[GATED_RUN] >= limit:
-            # Lost: the sightings keep disagreeing with a confident estimate. Restart from
-            # them (with misidentification_check, keep the estimate they replace, the first
-            # when restarts follow one another, as a rival until the sightings decide).
+        if limit > 0 and (is_[GATED_RUN] >= limit or lost(fp, p)):
+            # Lost: the sightings keep disagreeing with a confident estimate, or one disagrees
+            # with an estimate that hardly knows where the target is. Restart from them (with
+            # misidentification_check, keep the estimate they replace, the first when restarts
+            # follow one another, as a rival until the sightings decide).
             if ip[I_MISIDENTIFICATION] and not is_[HAS_RIVAL]:
                 fs[RIVAL:RIVAL + 20] = fs[X:X + 20]
                 is_[HAS_RIVAL] = 1
@@ -951,6 +953,17 @@ def sighting(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamp:
             open_bank(ip, fs, is_)
             return REINITIALIZED, nis
     return GATED, nis
+
+
+@jit
+def lost(fp: FloatArray, p: FloatArray) -> bool:
+    """Tell whether a gated own sighting finds the estimate (P (4, 4)) lost outright.
+
+    With lost_position_sigma set: its x and y variances sum to at least the sigma's square
+    (P's position block in either filter's coordinates: the IEKF's is the local one rotated,
+    with the same trace).
+    """
+    return bool(fp[F_LOST] > 0.0 and p[0, 0] + p[1, 1] >= fp[F_LOST])
 
 
 @jit

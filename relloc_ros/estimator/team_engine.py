@@ -969,7 +969,8 @@ def sighting(fp: FloatArray, ip: IntArray, n: int, lost_ns: int, fs: FloatArray,
     if own:
         g = _gated_at(n) + j
         is_[g] += 1
-        if ip[I_REINIT] > 0 and is_[g] >= ip[I_REINIT]:
+        if ip[I_REINIT] > 0 and (is_[g] >= ip[I_REINIT] or
+                                 engine.lost(fp, p[4 * j:4 * j + 4, 4 * j:4 * j + 4])):
             _restart_own(fp, ip, n, fs, is_, j, model, z, noise, x[4 * j + 3], stamp)
             return REINITIALIZED, nis
     return GATED, nis

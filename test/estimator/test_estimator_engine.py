@@ -228,7 +228,9 @@ class Reference:
             return engine.ACCEPTED, res.nis, res.gain, score
         if own:
             self.gated += 1
-            if self.c.reinit_after_gated and self.gated >= self.c.reinit_after_gated:
+            p = self.f.error_covariance
+            lost = 0.0 < self.c.lost_position_sigma ** 2 <= p[0, 0] + p[1, 1]
+            if self.c.reinit_after_gated and (self.gated >= self.c.reinit_after_gated or lost):
                 if self.c.misidentification_check and self.rival is None:
                     self.rival, self.rival_run = copy.copy(self.f), 0
                 self.f.reset(*self.first(model, z, float(self.f.state[3])))
@@ -339,6 +341,26 @@ def test_engine_restarts_after_gated_sightings(name: str) -> None:
     ref, fast = reference(cfg, inp), engine_run(cfg, inp)
     assert_same(ref, fast)
     assert np.any(fast['outcome'] == engine.RECOVERED)
+
+
+@pytest.mark.parametrize('name', ['iekf', 'ekf'])
+def test_engine_restarts_a_lost_estimate_at_its_first_gated_sighting(name: str) -> None:
+    """lost_position_sigma: a gated own sighting restarts at once where P is that wide."""
+    base = EstimatorConfig(filter=name, gate_threshold=16.0, reinit_after_gated=3)
+    inp = make_inputs(base.measurement_model, seed=3, outliers=0.5)
+    own = inp['kinds'] == OWN
+    runs = {}
+    for sigma in (0.0, 1e3, 1e-3):
+        cfg = base.replace(lost_position_sigma=sigma)
+        ref, fast = reference(cfg, inp), engine_run(cfg, inp)
+        assert_same(ref, fast)
+        runs[sigma] = fast
+    # a sigma no estimate reaches changes nothing; without it some gated ones wait for a run
+    assert_same(runs[0.0], runs[1e3])
+    assert np.any(runs[0.0]['outcome'][own] == engine.GATED)
+    # one every estimate reaches: each gated own sighting restarts, none waits
+    assert np.any(runs[1e-3]['outcome'][own] == engine.REINITIALIZED)
+    assert not np.any(runs[1e-3]['outcome'][own] == engine.GATED)
 
 
 @pytest.mark.parametrize('name', ['iekf', 'ekf'])

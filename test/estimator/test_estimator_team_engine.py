@@ -80,9 +80,11 @@ def test_one_teammate_is_the_single_pair_engine(name: str, form: str, model: str
 
 
 @pytest.mark.parametrize('name', ['iekf', 'ekf'])
-def test_one_teammate_restarts_as_the_single_pair_engine(name: str) -> None:
+@pytest.mark.parametrize('lost', [0.0, 1e-3])
+def test_one_teammate_restarts_as_the_single_pair_engine(name: str, lost: float) -> None:
     cfg = EstimatorConfig(filter=name, gate_threshold=16.0, reinit_after_gated=2,
-                          init_heading_variance=0.01, team_covariance_transport=False)
+                          init_heading_variance=0.01, team_covariance_transport=False,
+                          lost_position_sigma=lost)
     inp = make_inputs(cfg.measurement_model, seed=3, outliers=0.5)
     single, team = engine_run(cfg, inp), team_run(cfg, inp)
     assert_same(single, team)
