@@ -1146,16 +1146,17 @@ def team_inputs(targets: int, duration_s: float,
 
 
 def feed_team(names: tuple[str, ...], inputs: Sequence[tuple[int, int, str, str, Any]],
-              pairwise: bool) -> float:
+              pairwise: bool, transport: bool = True) -> float:
     """Feed robot1's estimator(s) the inputs one by one, advancing to each; return s.
 
     ``pairwise``: one single-target estimator per teammate (its robot's odometry, robot1's and
     the reciprocal sightings), the package's default without team mode; else the team
-    estimator (estimator.team).
+    estimator (estimator.team), with team_covariance_transport as ``transport``.
     """
     from relloc_ros.estimator.team import TeamEstimator
     from relloc_ros.estimator.timeline import RelativeEstimator, Robot
-    config = EstimatorConfig(use_reciprocal=True, gate_threshold=16.27)
+    config = EstimatorConfig(use_reciprocal=True, gate_threshold=16.27,
+                             team_covariance_transport=transport)
     local = names[0]
     start = time.perf_counter()
     if not pairwise:
@@ -1210,6 +1211,17 @@ def bench_team(smoke: bool, workdir: Path) -> list[Row]:
                          'pairwise_us_per_input': pair_us, 'slope_us': slope,
                          'intercept_us': intercept, 'r2': r2,
                          'quadratic': quad})]
+    # the transport after a teammate's sighting (here the reciprocal ones): its cost
+    names, feed = feeds[counts[-1]]
+    with_t, without_t = _side_by_side(lambda: feed_team(names, feed, False),
+                                      lambda: feed_team(names, feed, False, transport=False),
+                                      2 if smoke else 3)
+    rows.append(Row('team', f"the transport after a teammate's sighting, {counts[-1]} "
+                    'teammates', with_t / len(feed) * 1e6, 'us/input',
+                    without_t / len(feed) * 1e6, 'team_covariance_transport: false',
+                    with_t / without_t, 'with/without',
+                    note='one team filter fed the same inputs with and without it, interleaved',
+                    details={'teammates': counts[-1], 'inputs': len(feed)}))
     from relloc_ros.dataio.teambag import sim_recording, write_team_bag
     from relloc_ros.eval.team_eval import evaluate_team, TEAM_DEFAULTS
     from relloc_ros.sim.team import simulate_team, TeamSimConfig

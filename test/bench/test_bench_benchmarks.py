@@ -186,3 +186,11 @@ def test_the_heading_bank_rows_time_a_closing_and_an_open_bank(smoke: dict[str, 
         assert row['details']['inputs'] > 1000
     assert closes['details']['heading_sigma_end_deg'] < 20.0
     assert stays['details']['heading_sigma_end_deg'] > 60.0
+
+
+def test_the_team_rows_time_the_transport_beside_its_absence(smoke: dict[str, Any]) -> None:
+    carried, = [r for r in smoke['rows'] if r['benchmark'] == 'team'
+                and r['case'].startswith('the transport')]
+    assert carried['unit'] == 'us/input' and carried['ratio_label'] == 'with/without'
+    assert carried['ratio'] == pytest.approx(carried['figure'] / carried['baseline'])
+    assert carried['details']['teammates'] == 4 and carried['details']['inputs'] > 100
