@@ -19,7 +19,7 @@ A bank of F filters
         density) | period (2, each robot's running odometry period, s) | sighting period (the
         local sightings' running mean, s) | where (5, the table point of the scheduled
         observer's last gain) | the gain cache (kernels.CACHE_SIZE, kernels.schedule_gain) |
-        the rival (20: x and P of the estimate a restart replaced, misidentification_check) |
+        the rival (ESTIMATE: x and P of the estimate a restart replaced, misidentification_check) |
         with heading_hypotheses k > 1, the heading bank (1 + k COMPONENT: the hypotheses'
         starting heading variance, then per hypothesis x, P and its log-weight)
     is_: time (ns, NONE before the first) | start (ns) | last odometry stamp per robot (2) |
@@ -106,13 +106,17 @@ NONE = np.iinfo(np.int64).min
 # --- the state row: floats --------------------------------------------------------------------
 X, P, GAIN, U, VAR, DENSITY, PERIOD, SIGHT_PERIOD, WHERE, CACHE = (0, 4, 20, 32, 40, 48, 56, 58,
                                                                    59, 64)
-#: The estimate a restart replaced (x 4, P 16), kept as a rival until the sightings decide.
+#: The floats of an estimate, laid out as the row begins: x (4, at X) | P (16, at P).
+ESTIMATE = 20
+#: The estimate a restart replaced, kept as a rival until the sightings decide.
 RIVAL = CACHE + kernels.CACHE_SIZE
 #: The heading bank's part of the row (heading_hypotheses > 1 only): the hypotheses' starting
 #: heading variance, then COMPONENT floats per hypothesis.
-BANK = RIVAL + 20
-#: The floats of one hypothesis: x (4) | P (16, error coordinates) | its log-weight.
-COMPONENT = 21
+BANK = RIVAL + ESTIMATE
+#: The floats of one hypothesis: its estimate (ESTIMATE, error coordinates) | its log-weight
+#: (at LOGW).
+LOGW = ESTIMATE
+COMPONENT = ESTIMATE + 1
 #: The state row's floats without a heading bank (:func:`state_floats`).
 STATE_FLOATS = BANK
 # --- the state row: integers ------------------------------------------------------------------
@@ -431,14 +435,14 @@ def predict_to(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, t: i
     elif is_[HYPOTHESES]:
         for c in range(is_[HYPOTHESES]):
             b = _slot(c)
-            predict_span(fp, ip, fs, is_, fs[b:b + 4], fs[b + 4:b + 20].reshape((4, 4)),
+            predict_span(fp, ip, fs, is_, fs[b:b + 4], fs[b + P:b + P + 16].reshape((4, 4)),
                          is_[TIME], t)
         _publish(ip, fs, is_)
     else:
         predict_span(fp, ip, fs, is_, fs[X:X + 4], fs[P:P + 16].reshape((4, 4)), is_[TIME], t)
     if is_[HAS_RIVAL]:
         predict_span(fp, ip, fs, is_, fs[RIVAL:RIVAL + 4],
-                     fs[RIVAL + 4:RIVAL + 20].reshape((4, 4)), is_[TIME], t)
+                     fs[RIVAL + P:RIVAL + P + 16].reshape((4, 4)), is_[TIME], t)
     is_[TIME] = t
 
 
@@ -487,8 +491,8 @@ def open_bank(ip: IntArray, fs: FloatArray, is_: IntArray) -> None:
         for i in range(4):
             xc[i] = x[i] + g[i] * off
         b = _slot(c)
-        store_estimate(kind, fs[b:b + 4], fs[b + 4:b + 20].reshape((4, 4)), xc, pc)
-        fs[b + 20] = -0.5 * off * off / var0
+        store_estimate(kind, fs[b:b + 4], fs[b + P:b + P + 16].reshape((4, 4)), xc, pc)
+        fs[b + LOGW] = -0.5 * off * off / var0
     is_[HYPOTHESES] = k
     _reweigh(ip, fs, is_)
 
@@ -507,7 +511,7 @@ def _moments(ip: IntArray, fs: FloatArray, n: int, about: int, mean: bool, x_out
     w = np.empty(n)
     total = 0.0
     for c in range(n):
-        w[c] = math.exp(fs[_slot(c) + 20])
+        w[c] = math.exp(fs[_slot(c) + LOGW])
         total += w[c]
     ref = _slot(about)
     for i in range(4):
@@ -527,7 +531,7 @@ def _moments(ip: IntArray, fs: FloatArray, n: int, about: int, mean: bool, x_out
     d = np.empty(4)
     for c in range(n):
         b = _slot(c)
-        local_covariance(kind, fs[b:b + 4], fs[b + 4:b + 20].reshape((4, 4)), pl)
+        local_covariance(kind, fs[b:b + 4], fs[b + P:b + P + 16].reshape((4, 4)), pl)
         for i in range(3):
             d[i] = fs[b + i] - x_out[i]
         d[3] = kernels.wrap(fs[b + 3] - x_out[3])
@@ -541,7 +545,7 @@ def _best(fs: FloatArray, n: int) -> int:
     """Return the heaviest of the bank's first n hypotheses."""
     best = 0
     for c in range(1, n):
-        if fs[_slot(c) + 20] > fs[_slot(best) + 20]:
+        if fs[_slot(c) + LOGW] > fs[_slot(best) + LOGW]:
             best = c
     return best
 
@@ -568,21 +572,21 @@ def _reweigh(ip: IntArray, fs: FloatArray, is_: IntArray) -> None:
     for rnd in range(2):
         top = -math.inf
         for c in range(n):
-            top = max(top, fs[_slot(c) + 20])
+            top = max(top, fs[_slot(c) + LOGW])
         total = 0.0
         for c in range(n):
-            total += math.exp(fs[_slot(c) + 20] - top)
+            total += math.exp(fs[_slot(c) + LOGW] - top)
         norm = top + math.log(total)
         kept = 0
         for c in range(n):
             b = _slot(c)
-            lw = fs[b + 20] - norm
+            lw = fs[b + LOGW] - norm
             if rnd == 0 and math.exp(lw) < PRUNE_WEIGHT:
                 continue
             d = _slot(kept)
             if d != b:
                 fs[d:d + COMPONENT] = fs[b:b + COMPONENT]
-            fs[d + 20] = lw
+            fs[d + LOGW] = lw
             kept += 1
         n = kept
     is_[HYPOTHESES] = n
@@ -627,7 +631,7 @@ def bank_update(ip: IntArray, fs: FloatArray, is_: IntArray, model: int, z: Floa
     low = math.inf
     for c in range(n):
         b = _slot(c)
-        got, value = kernels.update(kind, fs[b:b + 4], fs[b + 4:b + 20].reshape((4, 4)), model,
+        got, value = kernels.update(kind, fs[b:b + 4], fs[b + P:b + P + 16].reshape((4, 4)), model,
                                     direct, z, noise, gate, nus[c], ss[c], ks[c])
         code[c], nis[c] = got, value
         if code[c] == kernels.ACCEPTED or code[c] == kernels.GATED:
@@ -642,10 +646,10 @@ def bank_update(ip: IntArray, fs: FloatArray, is_: IntArray, model: int, z: Floa
     if accepted:
         for c in range(n):
             b = _slot(c)
-            fs[b + 20] += ll[c] if math.isfinite(ll[c]) else low
+            fs[b + LOGW] += ll[c] if math.isfinite(ll[c]) else low
     for c in range(n):
         if code[c] == (kernels.ACCEPTED if accepted else kernels.GATED) and (
-                pick < 0 or fs[_slot(c) + 20] > fs[_slot(pick) + 20]):
+                pick < 0 or fs[_slot(c) + LOGW] > fs[_slot(pick) + LOGW]):
             pick = c
     if pick < 0:
         return kernels.SINGULAR, math.nan
@@ -891,7 +895,7 @@ def sighting(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamp:
     scratch = np.zeros(44) if rival else np.zeros(0)
     rival_code, rival_nis = kernels.SINGULAR, math.nan
     if rival:
-        scratch[:20] = fs[RIVAL:RIVAL + 20]
+        scratch[:ESTIMATE] = fs[RIVAL:RIVAL + ESTIMATE]
         rival_code, rival_nis = kernels.update(
             kind, scratch[:4], scratch[4:20].reshape((4, 4)), model, bool(ip[I_DIRECT]), z,
             noise, fp[F_GATE], scratch[20:23], scratch[23:32].reshape((3, 3)),
@@ -906,7 +910,7 @@ def sighting(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamp:
         if rival_code == kernels.ACCEPTED and outcome == kernels.GATED:
             # the sightings that made the restart were not the target (a misidentification):
             # back to the estimate they replaced, which takes this sighting
-            fs[X:X + 20] = scratch[:20]
+            fs[X:X + ESTIMATE] = scratch[:ESTIMATE]
             nu[:] = scratch[20:23]
             s[:, :] = scratch[23:32].reshape((3, 3))
             k[:, :] = scratch[32:44].reshape((4, 3))
@@ -941,7 +945,7 @@ def sighting(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamp:
             # misidentification_check, keep the estimate they replace, the first when restarts
             # follow one another, as a rival until the sightings decide).
             if ip[I_MISIDENTIFICATION] and not is_[HAS_RIVAL]:
-                fs[RIVAL:RIVAL + 20] = fs[X:X + 20]
+                fs[RIVAL:RIVAL + ESTIMATE] = fs[X:X + ESTIMATE]
                 is_[HAS_RIVAL] = 1
                 is_[RIVAL_RUN] = 0
             x0, p0 = np.empty(4), np.empty((4, 4))
@@ -1120,7 +1124,7 @@ def run(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamps: Int
                         predict_to(fpf, ipf, prior_f, prior_i, stamps[i])
                         at = RIVAL if code == RECOVERED else X  # (the filter that took it)
                         kernels.scale_score_at(ipf[I_KIND], prior_f[at:at + 4],
-                                               prior_f[at + 4:at + 20].reshape((4, 4)),
+                                               prior_f[at + P:at + P + 16].reshape((4, 4)),
                                                kinds[i], ipf[I_DIRECT] != 0, values[v, i, :3],
                                                nz, out_score[f, i])
                 if logged:

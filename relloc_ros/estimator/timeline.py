@@ -652,7 +652,7 @@ class RelativeEstimator(TimeLine):
                 engine.predict_to(self._fp, self._ip, fs, is_, stamp)
                 at = engine.RIVAL if code == engine.RECOVERED else engine.X
                 kernels.scale_score_at(int(self._ip[engine.I_KIND]), fs[at:at + 4],
-                                       fs[at + 4:at + 20].reshape((4, 4)),
+                                       fs[at + engine.P:at + engine.P + 16].reshape((4, 4)),
                                        engine.MODEL_CODES[model], bool(self._ip[engine.I_DIRECT]),
                                        z, noise, score)
         return SightingOutcome(stamp, _STATUS[code], result, model, float(score[0]),
