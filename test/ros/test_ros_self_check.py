@@ -1,16 +1,21 @@
 """The node's self-check in /diagnostics: NIS against its band, the scale of P, the heading.
 
-One simulated run, a target that does not move (its heading cannot be observed), two
+One simulated run, a target that does not move (its heading cannot be observed), three
 estimators on it: one told the sensor noise as the simulator draws it, one told a noise four
-times smaller. The first stays consistent (OK), the second reports WARN overconfident; both
-say the heading is not observable. Another run, of a moving target with the simulator's
-process noise, 60 s of sim time at four times the wall clock: one estimator told that process
-noise, one told ten times more. The NIS of both stays inside its band; the second's P-scale Z
+times smaller, one started with 12 heading hypotheses. The first stays consistent (OK), the
+second reports WARN overconfident; both say the heading is not observable. The third keeps its
+hypotheses open (no heading can be picked), says so in /diagnostics, and publishes a heading
+variance that covers them; the single filters report nothing of the kind. Another run, of a
+moving target with the simulator's process noise, 60 s of sim time at four times the wall
+clock: one estimator told that process noise, one told ten times more. The NIS of both stays inside its band; the second's P-scale Z
 falls below its bound, and it reports WARN underconfident.
 """
 from __future__ import annotations
 
+import math
+
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseWithCovarianceStamped
 import pytest
 import sim_replica
 from std_srvs.srv import Trigger
@@ -39,13 +44,18 @@ def _last(arrays: list, node: str) -> DiagnosticStatus:
 
 
 @pytest.mark.ros
-def test_diagnostics_flag_overconfidence_and_an_unobservable_heading(ros_client, ros_process):
+def test_diagnostics_flag_overconfidence_an_unobservable_heading_and_an_open_bank(
+        ros_client, ros_process):
     diagnostics = ros_client.collect(DiagnosticArray, '/diagnostics')
+    poses = ros_client.collect(PoseWithCovarianceStamped, '/bank/relative_pose')
     right = ros_process('estimator_node', '-r', '__node:=right', '-r',
                         'relative_pose:=right/relative_pose', name='right')
     wrong = ros_process('estimator_node', '-r', '__node:=wrong', '-r',
                         'relative_pose:=wrong/relative_pose', '-p',
                         f'measurement_noise:={UNDER_STATED}', name='wrong')
+    bank = ros_process('estimator_node', '-r', '__node:=bank', '-r',
+                       'relative_pose:=bank/relative_pose', '-p', 'heading_hypotheses:=12',
+                       name='bank')
     sim = ros_process('sim_node', '-p', f'duration:={DURATION_S}', '-p', 'scenario:=custom',
                       '-p', f'schedule:={SCHEDULE}', '-p', 'process_noise:=[0.0, 0.0, 0.0, 0.0]',
                       '-p', 'wait_for_subscribers:=2')
@@ -53,7 +63,7 @@ def test_diagnostics_flag_overconfidence_and_an_unobservable_heading(ros_client,
                           'the end of the simulated run')
     during = list(diagnostics)  # (afterwards the odometry stops: ERROR)
     assert sim.returncode == 0
-    for proc in (right, wrong):
+    for proc in (right, wrong, bank):
         assert proc.stop() == 0
         assert 'Traceback' not in proc.output()
     good, bad = _last(during, 'right'), _last(during, 'wrong')
@@ -70,6 +80,13 @@ def test_diagnostics_flag_overconfidence_and_an_unobservable_heading(ros_client,
     assert bad_kv['P-scale self-check'] == bad_kv['self-check'] == 'overconfident', bad_kv
     for kv in (good_kv, bad_kv):
         assert kv['heading observable'].startswith('no '), kv['heading observable']
+    # the heading bank stays open, says so, and publishes a variance that covers it
+    opened = {v.key: v.value for v in _last(during, 'bank').values}['heading hypotheses']
+    assert opened.endswith(tuple(f'weighs {w / 100:.2f}' for w in range(1, 100))), opened
+    assert int(opened.split()[0]) >= 2, opened  # not closed: no heading has been picked
+    assert 'heading hypotheses' not in good_kv and 'heading hypotheses' not in bad_kv
+    assert poses, 'no estimate from the bank'
+    assert math.sqrt(poses[-1].pose.covariance[35]) > math.radians(60)
 
 
 def _flowing(arrays: list, node: str) -> bool:
