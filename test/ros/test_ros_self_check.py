@@ -7,8 +7,9 @@ second reports WARN overconfident; both say the heading is not observable. The t
 hypotheses open (no heading can be picked), says so in /diagnostics, and publishes a heading
 variance that covers them; the single filters report nothing of the kind. Another run, of a
 moving target with the simulator's process noise, 60 s of sim time at four times the wall
-clock: one estimator told that process noise, one told ten times more. The NIS of both stays inside its band; the second's P-scale Z
-falls below its bound, and it reports WARN underconfident.
+clock: one estimator told that process noise, one told ten times more. The NIS of both stays
+inside its band; the second's P-scale Z falls below its bound, and it reports WARN
+underconfident.
 """
 from __future__ import annotations
 
