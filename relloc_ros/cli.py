@@ -568,10 +568,15 @@ def cmd_mrclam_report(args: argparse.Namespace) -> int:
         # the team's gate and restarts beside the file's (config/team.yaml's), unless set there
         team_config = configs[label].replace(**{k: v for k, v in TEAM_DEFAULTS.items()
                                                 if k not in params})
-        # the configured filter, and the other of the two team mode runs beside it
+        # the configured filter; the IEKF with the other range-bearing form (the EKF has one);
+        # and the other filter
+        team_configs = {label: team_config}
+        if team_config.filter.value == 'iekf':
+            form = 'converted' if team_config.range_bearing_form.value == 'direct' else 'direct'
+            team_configs[f'{label}, {form} range-bearing'] = team_config.replace(
+                range_bearing_form=form)
         other = 'ekf' if team_config.filter.value != 'ekf' else 'iekf'
-        team_configs = {label: team_config, f'{label}, {other}': team_config.replace(
-            filter=other)}
+        team_configs[f'{label}, {other}'] = team_config.replace(filter=other)
         start = time.perf_counter()
         progress = _Progress('mrclam-report --team', sys.stderr.isatty())
         team_reports = {}

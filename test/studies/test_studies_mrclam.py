@@ -697,8 +697,8 @@ def test_cli_mrclam_report_team(carved, tmp_path):
     code, stdout, _ = _main('mrclam-report', carved, '--team', '--out', out)
     assert code == 0
     assert '| pairwise (default (mrclam.yaml)) |' in stdout
-    # the configured filter (iekf) and the other one, each with its 20 pairs
-    assert '| team (default (mrclam.yaml)) |' in stdout
-    assert '| team (default (mrclam.yaml), ekf) |' in stdout
+    # the configured filter (iekf, converted), the iekf direct and the ekf, each with 20 pairs
+    for run in ('', ', direct range-bearing', ', ekf'):
+        assert f'| team (default (mrclam.yaml){run}) |' in stdout
     text = (out / 'team_report.md').read_text()
-    assert text.count('->') == 40 and text.count('## Team (') == 2
+    assert text.count('->') == 60 and text.count('## Team (') == 3
