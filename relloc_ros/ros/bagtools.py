@@ -46,6 +46,12 @@ RECORD_DEPTH = 5000
 RECHECK_PERIOD_S = 0.1
 #: Most messages a recorder callback takes from its queue after its own.
 TAKE_PER_CALLBACK = 100
+#: Seconds a taken-over subscription lives on after the new one has matched every publisher.
+#: A reliable writer whose first sends did not reach it (a loaded machine) sends them again at
+#: its next heartbeat, Fast DDS's every 3 s by default: destroyed sooner, the old subscription
+#: lost everything it had not yet received (a CI run recorded none of the 16 messages sent to
+#: it before a take-over).
+TAKEOVER_GRACE_S = 5.0
 #: Longest wait (s) of one pass of the recorder's executor.
 SPIN_TIMEOUT_S = 0.05
 
@@ -293,6 +299,8 @@ class _Topic:
         self.matched = -1
         self.count = 0
         self.duplicates = 0
+        #: When the new subscription of a take-over had matched every publisher (monotonic s).
+        self.all_matched_at: float | None = None
 
 
 class _Recorder:
@@ -340,11 +348,16 @@ class _Recorder:
                 topic.overlap = set()
                 self._subscribe(topic, qos)
             if len(topic.subs) == 2 and topic.subs[1].get_publisher_count() >= len(offers):
-                # The new subscription matches every publisher: the old one goes, with what
-                # waits in its queue (taken while both are there, so that the new one's
-                # copies of these are known as copies).
-                self._take(topic, topic.subs[0], RECORD_DEPTH)
-                self._node.destroy_subscription(topic.subs.pop(0))
+                # The new subscription matches every publisher: TAKEOVER_GRACE_S later the old
+                # one goes, with what waits in its queue (taken while both are there, so that
+                # the new one's copies of these are known as copies).
+                now = time.monotonic()
+                if topic.all_matched_at is None:
+                    topic.all_matched_at = now
+                if now - topic.all_matched_at >= TAKEOVER_GRACE_S:
+                    self._take(topic, topic.subs[0], RECORD_DEPTH)
+                    self._node.destroy_subscription(topic.subs.pop(0))
+                    topic.all_matched_at = None
             if topic.subs:
                 matched = topic.subs[-1].get_publisher_count()
                 if matched != topic.matched:

@@ -146,6 +146,8 @@ def test_late_publishers_are_matched_and_a_take_over_loses_and_repeats_nothing(
         publish(latched, 1)
         publish(best_effort, 1)
         ros_client.spin_for(0.01)
+    # (the taken-over reliable subscription lives TAKEOVER_GRACE_S on: every reliable message
+    # has reached the recorder once this returns, also where the first sends were lost)
     assert latched.wait_for_all_acked()
     ros_client.spin_for(0.5)  # the best-effort ones, which nothing acknowledges
     assert recorder.stop() == 0, recorder.report()
