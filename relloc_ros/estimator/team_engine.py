@@ -530,6 +530,23 @@ def odometry(fp: FloatArray, ip: IntArray, n: int, fs: FloatArray, is_: IntArray
 
 
 @jit
+def _block_rows(n: int, is_: IntArray, g: FloatArray, p: FloatArray) -> None:
+    """P <- G P in place for G = blockdiag(g_j) (n, 4, 4), the identity where not started."""
+    row = np.empty(4)
+    for j in range(n):
+        if not _started(n, is_, j):
+            continue
+        for b in range(4 * n):
+            for a in range(4):
+                acc = 0.0
+                for c in range(4):
+                    acc += g[j, a, c] * p[4 * j + c, b]
+                row[a] = acc
+            for a in range(4):
+                p[4 * j + a, b] = row[a]
+
+
+@jit
 def transport(kind: int, n: int, is_: IntArray, x_old: FloatArray, x: FloatArray,
               p: FloatArray) -> None:
     """Carry P from the estimate x_old to x along the rotation of the team about L, in place.
@@ -565,30 +582,11 @@ def transport(kind: int, n: int, is_: IntArray, x_old: FloatArray, x: FloatArray
             gj[1, 3] = -s * -dy + c * dx
         else:
             gj[0, 3], gj[1, 3] = -dy, dx
+    # G P G^T = G (G P)^T with P symmetric: the block rows twice, transposed between
+    _block_rows(n, is_, g, p)
+    p[:, :] = p.T.copy()
+    _block_rows(n, is_, g, p)
     m = 4 * n
-    row = np.empty(4)
-    for j in range(n):  # P <- G P (block rows)
-        if not _started(n, is_, j):
-            continue
-        for b in range(m):
-            for a in range(4):
-                acc = 0.0
-                for c in range(4):
-                    acc += g[j, a, c] * p[4 * j + c, b]
-                row[a] = acc
-            for a in range(4):
-                p[4 * j + a, b] = row[a]
-    for j in range(n):  # P <- P G^T (block columns)
-        if not _started(n, is_, j):
-            continue
-        for b in range(m):
-            for a in range(4):
-                acc = 0.0
-                for c in range(4):
-                    acc += p[b, 4 * j + c] * g[j, a, c]
-                row[a] = acc
-            for a in range(4):
-                p[b, 4 * j + a] = row[a]
     for a in range(m):
         for b in range(a + 1, m):
             v = 0.5 * (p[a, b] + p[b, a])
