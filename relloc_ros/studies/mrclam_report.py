@@ -177,14 +177,19 @@ _HEAD = ('pair', 'pos after m', 'head after deg', 'pos all m', 'pos all mean m',
          'recip used', 'recip rejected')
 
 
-def _cells(values: Mapping[str, float]) -> list[str]:
+def _figure_cells(values: Mapping[str, float]) -> list[str]:
+    """Format the error and consistency figures (TEAM_COLUMNS), one cell each."""
     return [f'{values["pos_after_m"]:.3f}', f'{values["head_after_deg"]:.1f}',
             f'{values["pos_all_m"]:.3f}', f'{values["pos_all_mean_m"]:.3f}',
             f'{values["head_all_deg"]:.1f}', f'{values["head_all_mean_deg"]:.1f}',
             f'{values["nees_after"]:.2f}',
-            f'{100 * values["in95_after"]:.0f}%',
-            f'{values["used"]:.0f}', f'{values["rejected"]:.0f}',
-            f'{values["reciprocal_used"]:.0f}', f'{values["reciprocal_rejected"]:.0f}']
+            f'{100 * values["in95_after"]:.0f}%']
+
+
+def _cells(values: Mapping[str, float]) -> list[str]:
+    return _figure_cells(values) + [
+        f'{values["used"]:.0f}', f'{values["rejected"]:.0f}',
+        f'{values["reciprocal_used"]:.0f}', f'{values["reciprocal_rejected"]:.0f}']
 
 
 def markdown(report: Report, title: str) -> str:
@@ -273,14 +278,10 @@ def run_team_report(dataset: Dataset, config: EstimatorConfig,
 def team_markdown(team_reports: Mapping[str, Mapping[str, Any]], pairwise: Report, label: str,
                   title: str) -> str:
     """Format team reports (label -> :func:`run_team_report`) beside the pairwise medians."""
-    head = ('', 'pos after m', 'head after deg', 'pos all m', 'pos all mean m', 'head all deg',
-            'head all mean deg', 'NEES after', 'in 95%')
+    head = ('', *_HEAD[1:1 + len(TEAM_COLUMNS)])
 
     def cells(v: Mapping[str, float]) -> str:
-        return (f'{v["pos_after_m"]:.3f} | {v["head_after_deg"]:.1f} | {v["pos_all_m"]:.3f} | '
-                f'{v["pos_all_mean_m"]:.3f} | {v["head_all_deg"]:.1f} | '
-                f'{v["head_all_mean_deg"]:.1f} | {v["nees_after"]:.2f} | '
-                f'{100 * v["in95_after"]:.0f}%')
+        return ' | '.join(_figure_cells(v))
     out = [f'# {title}', '', '## Medians over the 20 ordered pairs', '',
            '| ' + ' | '.join(head) + ' |', '|---' * len(head) + '|',
            f'| pairwise ({label}) | {cells(pairwise.medians[label])} |']
