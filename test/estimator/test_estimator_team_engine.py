@@ -20,7 +20,7 @@ from relloc_ros.core.config import EstimatorConfig, MeasurementModel
 from relloc_ros.core.errors import ConfigError
 from relloc_ros.estimator import engine, team_engine as te
 from relloc_ros.filters import joint, kernels
-from relloc_ros.filters.kalman import ProcessNoise
+from relloc_ros.filters.kalman import heading_frame, ProcessNoise
 from test_estimator_engine import engine_run, make_inputs, ODO, OWN, RECIPROCAL, TOL
 
 FloatArray = npt.NDArray[np.float64]
@@ -230,8 +230,7 @@ def test_a_teammates_sighting_keeps_the_rotation_about_l_as_uncertain(
     t = np.zeros((12, 12))
     for j in range(3):
         t[4 * j:4 * j + 4, 4 * j:4 * j + 4] = np.eye(4) if name == 'ekf' else \
-            np.block([[models_rot(xs[4 * j + 3]), np.zeros((2, 2))],
-                      [np.zeros((2, 2)), np.eye(2)]])
+            heading_frame(xs[4 * j + 3])
     p = t.T @ p_l @ t
     before = _rotation_variance(kind, xs, p)
     observer, target = pair
@@ -259,12 +258,6 @@ def test_a_teammates_sighting_keeps_the_rotation_about_l_as_uncertain(
     _, own_carried, _ = joint.update(kind, xs, p, te.LOCAL, 1, own_z, noise, 0.0,
                                      direct=direct)
     np.testing.assert_array_equal(own_plain, own_carried)
-
-
-def models_rot(theta: float) -> FloatArray:
-    """R(theta), 2 x 2."""
-    c, s = np.cos(theta), np.sin(theta)
-    return np.array([[c, -s], [s, c]])
 
 
 @pytest.mark.parametrize('name', ['iekf', 'ekf'])
