@@ -934,10 +934,11 @@ def sighting(fp: FloatArray, ip: IntArray, n: int, lost_ns: int, fs: FloatArray,
     elif not teammate_linearize(kind, n, x, observer, target, bool(ip[I_DIRECT]), z, noise,
                                 nu, h, big_n):
         return INVALID, math.nan
-    x_old = x.copy()
+    carry = not own and ip[I_TRANSPORT] != 0
+    x_old = x.copy() if carry else x  # (the estimate before the update, only where carried)
     outcome, nis = joint_update(kind, n, is_, x, p, h, big_n, nu, fp[F_GATE], s, k)
     fx = _fix_at(n)
-    if outcome == kernels.ACCEPTED and not own and ip[I_TRANSPORT]:
+    if outcome == kernels.ACCEPTED and carry:
         transport(kind, n, is_, x_old, x, p)
     if outcome == kernels.ACCEPTED:
         is_[fx + j] = stamp
