@@ -185,6 +185,13 @@ estimator_node:
     # holds once it alone has taken reinit_after_gated sightings, or both agree. Pairwise
     # estimator only. Default: false.
     misidentification_check: false
+    # With heading_hypotheses > 1 and init_from_first_sighting: the target's sighting of this
+    # robot can start the filter too. It places the target on a ring around this robot (its
+    # heading unknown): one hypothesis per heading, weighed by the sightings that follow; the
+    # first of this robot's own sightings that they all refuse restarts the filter from it.
+    # false waits for an own sighting and refuses the earlier reciprocal ones. Pairwise
+    # estimator only. Default: false.
+    start_from_reciprocal: false
     # Team mode: after a teammate's sighting (of this robot, or of another teammate) moves the
     # estimate, carry the covariance to the new estimate along a rotation of the whole team
     # about this robot, which such a sighting cannot see: that rotation keeps the variance it

@@ -141,6 +141,7 @@ class EstimatorConfig:
     target_lost_timeout: float = 30.0
     heading_hypotheses: int = 1
     misidentification_check: bool = False
+    start_from_reciprocal: bool = False
     team_covariance_transport: bool = True
 
     def __post_init__(self) -> None:
@@ -202,6 +203,9 @@ class EstimatorConfig:
         if not isinstance(self.misidentification_check, bool):
             raise ConfigError('misidentification_check: must be true or false, got '
                               f'{self.misidentification_check!r}')
+        if not isinstance(self.start_from_reciprocal, bool):
+            raise ConfigError('start_from_reciprocal: must be true or false, got '
+                              f'{self.start_from_reciprocal!r}')
         if not isinstance(self.team_covariance_transport, bool):
             raise ConfigError('team_covariance_transport: must be true or false, got '
                               f'{self.team_covariance_transport!r}')
@@ -227,6 +231,12 @@ class EstimatorConfig:
                     not 1 <= value <= top:
                 raise ConfigError(f'{name}: expected an integer in 1..{top}, got {value!r}')
             coerce(self, name, int(value))
+        if self.start_from_reciprocal and (self.heading_hypotheses < 2
+                                           or not self.init_from_first_sighting):
+            raise ConfigError('start_from_reciprocal: needs heading_hypotheses of 2 or more and '
+                              'init_from_first_sighting (the start is a ring of hypotheses), got '
+                              f'heading_hypotheses {self.heading_hypotheses}, '
+                              f'init_from_first_sighting {self.init_from_first_sighting}')
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -483,6 +493,13 @@ FIELD_DOCS: dict[str, FieldDoc] = {
         'and not with the restart: the gated run was something else read as the target. The '
         'restart holds once it alone has taken reinit_after_gated sightings, or both agree. '
         'Pairwise estimator only.'),
+    'start_from_reciprocal': FieldDoc(
+        "With heading_hypotheses > 1 and init_from_first_sighting: the target's sighting of "
+        'this robot can start the filter too. It places the target on a ring around this robot '
+        '(its heading unknown): one hypothesis per heading, weighed by the sightings that follow; '
+        "the first of this robot's own sightings that they all refuse restarts the filter from "
+        'it. false waits for an own sighting and refuses the earlier reciprocal ones. Pairwise '
+        'estimator only.'),
     'team_covariance_transport': FieldDoc(
         "Team mode: after a teammate's sighting (of this robot, or of another teammate) moves "
         'the estimate, carry the covariance to the new estimate along a rotation of the whole '

@@ -42,7 +42,10 @@ The rules (the time line)
     Start: with ``init_from_first_sighting`` at the first usable own sighting (position from
         it, covariance R or J R J^T, heading ``initial_state[3]`` with
         ``init_heading_variance``); otherwise at ``initial_state`` at the first input's stamp.
-        A reciprocal sighting before the start is refused (BEFORE_START).
+        A reciprocal sighting before the start is refused (BEFORE_START), unless
+        ``start_from_reciprocal`` (with a heading bank): then it starts the filter as a ring
+        of hypotheses (:func:`open_ring`), provisional until an own sighting is accepted: the
+        first own sighting every hypothesis gates restarts the filter from it at once.
     Sightings: one older than the filter's time is STALE; else predict to it and update
         (filters.kernels.update: gate, Joseph form). ``reinit_after_gated`` own sightings gated
         in a row restart the filter from the last of them, keeping its heading estimate
@@ -122,7 +125,9 @@ STATE_FLOATS = BANK
 # --- the state row: integers ------------------------------------------------------------------
 (TIME, START, LAST_ODOM, STARTED, GATED_RUN, SEEN_PERIOD, SCHEDULED, LAST_SIGHT,
  SEEN_SIGHT, HYPOTHESES, HAS_RIVAL, RIVAL_RUN) = 0, 1, 2, 4, 5, 6, 8, 9, 10, 11, 12, 13
-STATE_INTS = 14
+#: Set while the filter started from a reciprocal sighting has taken none of its own.
+RING = 14
+STATE_INTS = 15
 # --- the settings row: floats (then, for the scheduled observer, its table) -------------------
 (F_Q, F_Q_FLOOR, F_FALLBACK, F_NOISE_GAIN, F_DROPOUT, F_R_POSITION, F_R_RANGE_BEARING, F_GATE,
  F_INITIAL_STATE, F_INITIAL_COVARIANCE, F_HEADING_VARIANCE, F_THRESHOLD, F_LOST) = (
@@ -131,8 +136,8 @@ SETTING_FLOATS = 82
 F_TABLE = SETTING_FLOATS
 # --- the settings row: integers ---------------------------------------------------------------
 (I_KIND, I_DIRECT, I_MODE, I_REINIT, I_FROM_SIGHTING, I_TIMEOUT, I_SCHEDULE,
- I_HYPOTHESES, I_MISIDENTIFICATION) = 0, 1, 2, 3, 4, 5, 6, 7, 8
-SETTING_INTS = 9
+ I_HYPOTHESES, I_MISIDENTIFICATION, I_FROM_RECIPROCAL) = 0, 1, 2, 3, 4, 5, 6, 7, 8, 9
+SETTING_INTS = 10
 #: A hypothesis whose weight falls below this is dropped from the heading bank.
 PRUNE_WEIGHT = 1e-3
 
@@ -196,6 +201,7 @@ def settings(config: EstimatorConfig) -> tuple[FloatArray, IntArray]:
     ip[I_SCHEDULE] = int(scheduled.is_scheduled(config))
     ip[I_HYPOTHESES] = config.heading_hypotheses
     ip[I_MISIDENTIFICATION] = int(config.misidentification_check)
+    ip[I_FROM_RECIPROCAL] = int(config.start_from_reciprocal and config.heading_hypotheses > 1)
     return fp, ip
 
 
@@ -493,6 +499,57 @@ def open_bank(ip: IntArray, fs: FloatArray, is_: IntArray) -> None:
         b = _slot(c)
         store_estimate(kind, fs[b:b + 4], fs[b + P:b + P + 16].reshape((4, 4)), xc, pc)
         fs[b + LOGW] = -0.5 * off * off / var0
+    is_[HYPOTHESES] = k
+    _reweigh(ip, fs, is_)
+
+
+@jit
+def open_ring(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, z: FloatArray,
+              noise: FloatArray) -> None:
+    """Start the bank from the target's sighting z of the local robot (start_from_reciprocal).
+
+    The sighting puts the local robot at q (its polar conversion, covariance R_q) in the
+    target's frame, so the target is at ``p = -R(theta) q`` for a heading theta it does not
+    tell: a ring about the local robot. Hypothesis c takes the heading ``theta_c = theta_0 +
+    delta_c`` (the offsets of :func:`open_bank`, theta_0 = initial_state's heading) with
+    variance ``sigma_c^2``, and the ring's point there, linearized along it: ``p_c = -R_c q``,
+    ``P_pp = R_c R_q R_c^T + sigma_c^2 g g^T``, ``P_p theta = sigma_c^2 g`` with ``g = dp/dtheta
+    = S(e3) p_c``. Prior weights as in :func:`open_bank`.
+    """
+    k = ip[I_HYPOTHESES]
+    kind = ip[I_KIND]
+    q = np.empty(3)
+    rq = np.empty((3, 3))
+    kernels.polar_position(z, noise, q, rq)
+    var0 = fp[F_HEADING_VARIANCE]
+    spacing = 2.0 * math.pi / k
+    var_c = min(var0, 0.25 * spacing * spacing)
+    fs[BANK] = var_c
+    rot = np.eye(3)
+    xc = np.empty(4)
+    pc = np.zeros((4, 4))
+    g = np.zeros(3)
+    for c in range(k):
+        off = kernels.wrap(c * spacing)
+        theta = kernels.wrap(fp[F_INITIAL_STATE + 3] + off)
+        ct, st = math.cos(theta), math.sin(theta)
+        rot[0, 0], rot[0, 1], rot[1, 0], rot[1, 1] = ct, -st, st, ct
+        for i in range(3):
+            xc[i] = -(rot[i, 0] * q[0] + rot[i, 1] * q[1] + rot[i, 2] * q[2])
+        xc[3] = theta
+        g[0], g[1], g[2] = -xc[1], xc[0], 0.0
+        for i in range(3):
+            for j in range(3):
+                acc = 0.0
+                for a in range(3):
+                    for b in range(3):
+                        acc += rot[i, a] * rq[a, b] * rot[j, b]
+                pc[i, j] = acc + var_c * g[i] * g[j]
+            pc[i, 3] = pc[3, i] = var_c * g[i]
+        pc[3, 3] = var_c
+        b_ = _slot(c)
+        store_estimate(kind, fs[b_:b_ + 4], fs[b_ + P:b_ + P + 16].reshape((4, 4)), xc, pc)
+        fs[b_ + LOGW] = -0.5 * off * off / var0
     is_[HYPOTHESES] = k
     _reweigh(ip, fs, is_)
 
@@ -854,8 +911,15 @@ def sighting(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamp:
     kind = ip[I_KIND]
     if not is_[STARTED]:
         if model == kernels.RECIPROCAL:
-            # Without the heading the target's sighting says nothing about p.
-            return BEFORE_START, math.nan
+            if not ip[I_FROM_RECIPROCAL] or z[0] <= 0.0:
+                # Without the heading the target's sighting says nothing about p (alone).
+                return BEFORE_START, math.nan
+            # a ring of heading hypotheses about the local robot
+            is_[STARTED] = 1
+            is_[TIME] = is_[START] = stamp
+            open_ring(fp, ip, fs, is_, z, noise)
+            is_[RING] = 1
+            return INITIALIZED, math.nan
         if model == kernels.RANGE_BEARING and z[0] <= 0.0:
             return INVALID, math.nan
         x0, p0 = np.empty(4), np.empty((4, 4))
@@ -929,6 +993,7 @@ def sighting(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamp:
         fs[GAIN:GAIN + 12] = k.ravel()
         if own:
             is_[GATED_RUN] = 0
+            is_[RING] = 0
         if schedule and not banked:
             where = np.empty(5)
             if _lookup_point(fs, model, z, where):
@@ -939,11 +1004,12 @@ def sighting(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamp:
     if own:
         is_[GATED_RUN] += 1
         limit = ip[I_REINIT]
-        if limit > 0 and (is_[GATED_RUN] >= limit or lost(fp, p)):
+        if limit > 0 and (is_[GATED_RUN] >= limit or lost(fp, p) or is_[RING]):
             # Lost: the sightings keep disagreeing with a confident estimate, or one disagrees
-            # with an estimate that hardly knows where the target is. Restart from them (with
-            # misidentification_check, keep the estimate they replace, the first when restarts
-            # follow one another, as a rival until the sightings decide).
+            # with an estimate that hardly knows where the target is, or with one that only the
+            # target's sightings made (a ring that dead reckoning took the wrong way). Restart
+            # from them (with misidentification_check, keep the estimate they replace, the
+            # first when restarts follow one another, as a rival until the sightings decide).
             if ip[I_MISIDENTIFICATION] and not is_[HAS_RIVAL]:
                 fs[RIVAL:RIVAL + ESTIMATE] = fs[X:X + ESTIMATE]
                 is_[HAS_RIVAL] = 1
@@ -954,6 +1020,7 @@ def sighting(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamp:
             is_[GATED_RUN] = 0
             is_[SCHEDULED] = 0
             is_[HYPOTHESES] = 0
+            is_[RING] = 0
             open_bank(ip, fs, is_)
             return REINITIALIZED, nis
     return GATED, nis

@@ -38,7 +38,8 @@ STARTS = (team_engine.INITIALIZED, team_engine.RESTARTED, team_engine.REINITIALI
 
 #: Settings of the pairwise estimator that the team's joint filter does not apply, with the
 #: value that means "off".
-PAIRWISE_ONLY = (('heading_hypotheses', 1), ('misidentification_check', False))
+PAIRWISE_ONLY = (('heading_hypotheses', 1), ('misidentification_check', False),
+                 ('start_from_reciprocal', False))
 
 
 def ignored_settings(config: EstimatorConfig) -> tuple[str, ...]:

@@ -224,8 +224,11 @@ def replay_stepwise(events: InputEvents, config: EstimatorConfig, sample_ns: Int
             k += 1
     return Trace(stamps[:k], xs[:k], ps[:k], rows[:k], np.array(g_stamps, dtype=np.int64),
                  np.array(gains).reshape(-1, 4, 3), np.array(nis), updates, rejected,
-                 dict(est.counters), reciprocal[SightingStatus.ACCEPTED],
-                 sum(v for s, v in reciprocal.items() if s is not SightingStatus.ACCEPTED),
+                 dict(est.counters),
+                 # a reciprocal sighting that started the filter (start_from_reciprocal) is used
+                 reciprocal[SightingStatus.ACCEPTED] + reciprocal[SightingStatus.INITIALIZED],
+                 sum(v for s, v in reciprocal.items()
+                     if s not in (SightingStatus.ACCEPTED, SightingStatus.INITIALIZED)),
                  mode[:k], np.array(nis_stamps, dtype=np.int64), np.array(all_nis),
                  np.array(all_score, dtype=np.float64).reshape(-1, 2))
 
@@ -546,8 +549,10 @@ def _trace(prep: _Prepared, m: int, out_stamp: IntArray, out_x: FloatArray, out_
     accepted = np.flatnonzero(own & updated)
     started = (done == engine.INITIALIZED) | (done == engine.REINITIALIZED)
     rejected = int(np.count_nonzero(own & ~updated & ~started))
-    recip_ok = int(np.count_nonzero(reciprocal & updated))
-    recip_not = int(np.count_nonzero(reciprocal & ~updated))
+    # a reciprocal sighting that started the filter (start_from_reciprocal) is used
+    recip_used = updated | (done == engine.INITIALIZED)
+    recip_ok = int(np.count_nonzero(reciprocal & recip_used))
+    recip_not = int(np.count_nonzero(reciprocal & ~recip_used))
     computed = np.flatnonzero(np.isfinite(nis[:m]))
     return Trace(out_stamp[rows], out_x[rows], out_p[rows], rows.astype(np.intp),
                  prep.stamps[accepted], gains[accepted], nis[accepted], int(accepted.size),

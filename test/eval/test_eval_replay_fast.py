@@ -290,6 +290,30 @@ def test_fast_replay_equals_stepwise_with_a_heading_bank(name: str, reinit: int)
         assert fast.counters.get('misidentified', 0) > 0
 
 
+@pytest.mark.parametrize('name,reinit', [('iekf', 2), ('ekf', 2), ('iekf', 0)])
+def test_fast_replay_equals_stepwise_from_a_reciprocal_start(name: str, reinit: int) -> None:
+    """The target's sightings first (own ones dropped for 3 s): a ring started from them."""
+    from relloc_ros.eval.replay import SIGHTING
+    events, samples = reciprocal_case(seed=7)
+    first = int(events.stamps_ns[events.kinds == SIGHTING].min())
+    keep = ~((events.kinds == SIGHTING) & (events.stamps_ns < first + 3 * 10 ** 9))
+    events = InputEvents(events.arrival_ns[keep], events.kinds[keep], events.robots[keep],
+                         events.stamps_ns[keep], events.values[keep], events.variances[keep],
+                         events.model)
+    cfg = reciprocal_config(name, reinit, heading_hypotheses=8, start_from_reciprocal=True,
+                            misidentification_check=reinit > 0)
+    fast = replay_fast(events, cfg, samples)
+    assert fast is not None
+    stepwise = replay_stepwise(events, cfg, samples)
+    assert_same(stepwise, fast)
+    # estimates from the ring on, before the first own sighting
+    assert int(fast.stamps_ns[0]) < first + 3 * 10 ** 9
+    assert fast.counters.get('reciprocal_before_start', 0) == 0
+    off = replay_fast(events, cfg.replace(start_from_reciprocal=False), samples)
+    assert off is not None and off.counters['reciprocal_before_start'] > 0
+    assert int(off.stamps_ns[0]) >= first + 3 * 10 ** 9
+
+
 def stamped_earlier(events: InputEvents, shift_ns: int) -> InputEvents:
     """Return the inputs with every sighting (local and reciprocal) stamped shift_ns earlier."""
     from relloc_ros.eval.replay import ODOMETRY
