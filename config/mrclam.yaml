@@ -54,3 +54,11 @@
     # check the pair 3->2's error over all time goes from 1.90 m to 1.35 m, the medians over
     # the 20 pairs unchanged.
     misidentification_check: true
+    # Start from the first sighting of either robot: robot I often sees L for seconds to minutes
+    # before L first sees I, and those sightings were refused. Started from them (a ring of the
+    # 12 hypotheses), the filter knows the heading at L's first sighting. On Dataset 6 (tuned
+    # on), scored from L's first sighting as before, the medians went from 13.1 to 10.6
+    # degrees right after a sighting and from 15.8 to 14.9 degrees over all time, position
+    # unchanged (0.440 m mean over all time); 68% of the squared heading error right after a
+    # sighting had come from samples whose heading sigma was 60 degrees or more.
+    start_from_reciprocal: true

@@ -534,9 +534,10 @@ MRCLAM_VARIANTS: dict[str, dict[str, object]] = {
     'no range calibration': {'range_correction': [0.0, 0.0], 'range_noise_model': [0.0, 0.0],
                              'measurement_noise': [0.02, 2e-4, 2e-4]},
     'no odometry calibration': {'odometry_delay': 0.0, 'odometry_scale': [1.0, 1.0]},
-    'one heading hypothesis': {'heading_hypotheses': 1},
+    'one heading hypothesis': {'heading_hypotheses': 1, 'start_from_reciprocal': False},
     'no misidentification check': {'misidentification_check': False},
     'no restart when lost': {'lost_position_sigma': 0.0},
+    'start from own sighting': {'start_from_reciprocal': False},
 }
 
 

@@ -6,8 +6,12 @@ Each pair (observer L, target I) is replayed through the node's code path
 
 Columns, per pair and as medians over the pairs
     after-sighting position / heading error: RMS over the samples within AFTER_SIGHTING_S
-        after one of L's sightings of I (what a user sees right after an observation);
-    all-time position / heading error: RMS over every sample with ground truth; and the
+        after one of L's sightings of I (what a user sees right after an observation); and the
+        median position error over them (``pos after median``: a second of metres after a
+        misread sighting weighs on the RMS of a pair, not on its median);
+    all-time position / heading error: RMS over every sample with ground truth from L's first
+        sighting of I on (where a filter without start_from_reciprocal starts: one started
+        earlier, from I's sightings of L, is scored over the same samples); and the
         mean absolute errors over them (``pos all mean``, ``head all mean``: less sensitive
         to the long dead-reckoned stretches, and the statistic some published figures use);
     NEES: of (x, y, heading), dof 3 (the data are planar: z is not scored), mean over the
@@ -99,7 +103,9 @@ def score_errors(stamps_ns: IntArray, err: FloatArray, covariance: FloatArray,
     nees = metrics.nees(err, covariance, dims=list(NEES_DIMS))
     q95 = metrics.chi2_quantile(0.95, len(NEES_DIMS))
     return {
-        'pos_after_m': _rms(pos[after]), 'head_after_deg': math.degrees(_rms(head[after])),
+        'pos_after_m': _rms(pos[after]),
+        'pos_after_median_m': float(np.median(pos[after])) if np.any(after) else math.nan,
+        'head_after_deg': math.degrees(_rms(head[after])),
         'pos_all_m': _rms(pos), 'pos_all_mean_m': float(np.mean(pos)) if pos.size else math.nan,
         'head_all_deg': math.degrees(_rms(head)),
         'head_all_mean_deg': math.degrees(float(np.mean(head))) if head.size else math.nan,
@@ -107,6 +113,16 @@ def score_errors(stamps_ns: IntArray, err: FloatArray, covariance: FloatArray,
         'in95_after': float(np.mean(nees[after] <= q95)) if np.any(after) else math.nan,
         'samples_after': int(after.sum()),
     }
+
+
+def from_first_sighting(tr: RunTrace, sighting_ns: IntArray) -> RunTrace:
+    """Keep the samples of a scored trace at or after the first of L's sightings of I."""
+    if sighting_ns.size == 0:
+        return tr
+    keep = tr.stamps_ns >= int(sighting_ns.min())
+    return dataclasses.replace(tr, stamps_ns=tr.stamps_ns[keep], estimate=tr.estimate[keep],
+                               covariance=tr.covariance[keep], truth=tr.truth[keep],
+                               mode=None if tr.mode is None else tr.mode[keep])
 
 
 def evaluate_pair(data: PairData, config: EstimatorConfig,
@@ -118,16 +134,16 @@ def evaluate_pair(data: PairData, config: EstimatorConfig,
 def pair_figures(data: PairData, trace: Trace) -> tuple[dict[str, float], RunTrace]:
     """Score one configuration's trace on one pair: its figures and the scored trace."""
     scored = scored_trace(trace, data.truth_ns, data.truth)
-    figures = score_pair(scored, data.sighting_ns)
+    figures = score_pair(from_first_sighting(scored, data.sighting_ns), data.sighting_ns)
     figures.update(used=trace.updates, rejected=trace.rejected,
                    reciprocal_used=trace.reciprocal_updates,
                    reciprocal_rejected=trace.reciprocal_rejected)
     return figures, scored
 
 
-COLUMNS = ('pos_after_m', 'head_after_deg', 'pos_all_m', 'pos_all_mean_m', 'head_all_deg',
-           'head_all_mean_deg', 'nees_after', 'in95_after', 'used', 'rejected', 'reciprocal_used',
-           'reciprocal_rejected')
+COLUMNS = ('pos_after_m', 'pos_after_median_m', 'head_after_deg', 'pos_all_m',
+           'pos_all_mean_m', 'head_all_deg', 'head_all_mean_deg', 'nees_after', 'in95_after',
+           'used', 'rejected', 'reciprocal_used', 'reciprocal_rejected')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -172,14 +188,15 @@ def run_report(dataset: Dataset, configs: Mapping[str, EstimatorConfig],
     return Report(rows, medians, extremes)
 
 
-_HEAD = ('pair', 'pos after m', 'head after deg', 'pos all m', 'pos all mean m',
-         'head all deg', 'head all mean deg', 'NEES after', 'in 95%', 'used', 'rejected',
-         'recip used', 'recip rejected')
+_HEAD = ('pair', 'pos after m', 'pos after median m', 'head after deg', 'pos all m',
+         'pos all mean m', 'head all deg', 'head all mean deg', 'NEES after', 'in 95%', 'used',
+         'rejected', 'recip used', 'recip rejected')
 
 
 def _figure_cells(values: Mapping[str, float]) -> list[str]:
     """Format the error and consistency figures (TEAM_COLUMNS), one cell each."""
-    return [f'{values["pos_after_m"]:.3f}', f'{values["head_after_deg"]:.1f}',
+    return [f'{values["pos_after_m"]:.3f}', f'{values["pos_after_median_m"]:.3f}',
+            f'{values["head_after_deg"]:.1f}',
             f'{values["pos_all_m"]:.3f}', f'{values["pos_all_mean_m"]:.3f}',
             f'{values["head_all_deg"]:.1f}', f'{values["head_all_mean_deg"]:.1f}',
             f'{values["nees_after"]:.2f}',
@@ -236,8 +253,8 @@ def write_report(report: Report, out_dir: str | os.PathLike[str], title: str,
 
 
 #: Columns of the team report (the pair report's, without the sighting counts).
-TEAM_COLUMNS = ('pos_after_m', 'head_after_deg', 'pos_all_m', 'pos_all_mean_m', 'head_all_deg',
-                'head_all_mean_deg', 'nees_after', 'in95_after')
+TEAM_COLUMNS = ('pos_after_m', 'pos_after_median_m', 'head_after_deg', 'pos_all_m',
+                'pos_all_mean_m', 'head_all_deg', 'head_all_mean_deg', 'nees_after', 'in95_after')
 
 
 def run_team_report(dataset: Dataset, config: EstimatorConfig,

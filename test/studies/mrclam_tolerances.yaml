@@ -17,11 +17,12 @@ pair_5_1:
 # The targets: pos_after <= 0.12 m, head_after <= 20 deg, NEES in [1.5, 4.5], in 95% >=
 # 0.95; the bounds below hold the project to them.
 report_medians:
-  pos_after_m: {max: 0.12}           # measured 0.0821
-  head_after_deg: {max: 20.0}        # measured 13.06
-  pos_all_m: {max: 1.0}              # measured 0.651
-  pos_all_mean_m: {max: 0.66}        # measured 0.4395
-  head_all_deg: {max: 24.0}          # measured 15.77
-  head_all_mean_deg: {max: 19.0}     # measured 12.54
-  nees_after: {min: 1.5, max: 4.5}   # measured 2.39
+  pos_after_m: {max: 0.12}           # measured 0.0797
+  pos_after_median_m: {max: 0.08}    # measured 0.0463
+  head_after_deg: {max: 16.0}        # measured 10.57 (13.06 starting from own sightings only)
+  pos_all_m: {max: 1.0}              # measured 0.641
+  pos_all_mean_m: {max: 0.66}        # measured 0.4410
+  head_all_deg: {max: 22.0}          # measured 14.92
+  head_all_mean_deg: {max: 17.0}     # measured 11.42
+  nees_after: {min: 1.5, max: 4.5}   # measured 2.33
   in95_after: {min: 0.95}            # measured 0.976

@@ -589,7 +589,7 @@ def test_d6_report(tmp_path, tolerances):
     with open(out / 'report.csv', newline='') as f:
         table = list(csv.reader(f))
     assert table[0] == ['configuration', 'observer', 'target', *COLUMNS]
-    assert len(COLUMNS) == 12
+    assert len(COLUMNS) == 13
     rows = table[1:]
     assert len(rows) == 20
     assert {(int(r[1]), int(r[2])) for r in rows} == \
@@ -599,11 +599,11 @@ def test_d6_report(tmp_path, tolerances):
     medians = {c: statistics.median(values[c]) for c in COLUMNS}
     for name, bounds in tolerances['report_medians'].items():
         _within(name, medians[name], bounds)
-    # The printed medians are those of the CSV (as formatted: 3, 1, 3, 3, 1, 1, 2 decimals, %,
-    # ints).
+    # The printed medians are those of the CSV (as formatted: 3, 3, 1, 3, 3, 1, 1, 2 decimals,
+    # %, ints).
     cells = _printed_medians(stdout)
     assert len(cells) == len(COLUMNS)
-    for c, cell, scale in zip(COLUMNS, cells, (1, 1, 1, 1, 1, 1, 1, 100, 1, 1, 1, 1)):
+    for c, cell, scale in zip(COLUMNS, cells, (1, 1, 1, 1, 1, 1, 1, 1, 100, 1, 1, 1, 1)):
         printed = float(cell.rstrip('%'))
         decimals = len(cell.rstrip('%').partition('.')[2])
         assert abs(printed - scale * medians[c]) <= 0.5 * 10.0 ** -decimals + 1e-9, (c, cell)
@@ -634,11 +634,28 @@ def test_score_errors_by_hand():
     after = [0, 1, 3]
     assert f['samples_after'] == 3
     assert f['pos_after_m'] == pytest.approx(math.sqrt(np.mean(pos[after] ** 2)))
+    assert f['pos_after_median_m'] == pytest.approx(2.0)  # of 5, 0 and 2
     assert f['head_after_deg'] == pytest.approx(math.degrees(math.sqrt(np.mean(head[after] ** 2))))
     # NEES of (x, y, heading) with unit covariance: the z error is not scored
     nees = pos ** 2 + head ** 2
     assert f['nees_after'] == pytest.approx(np.mean(nees[after]))
     assert f['in95_after'] == pytest.approx(2 / 3)  # 25.01 is outside chi2(3) 95% = 7.81
+
+
+def test_pairs_are_scored_from_the_first_own_sighting():
+    """A filter started earlier (from the target's sightings) is scored on the same samples."""
+    from relloc_ros.eval.replay import RunTrace
+    from relloc_ros.studies.mrclam_report import from_first_sighting
+    stamps = np.arange(6, dtype=np.int64) * 1_000_000_000
+    est = np.arange(24, dtype=float).reshape(6, 4)
+    tr = RunTrace(stamps, est, np.tile(np.eye(4), (6, 1, 1)), est + 1.0,
+                  np.zeros(0, dtype=np.int64), np.zeros((0, 4, 3)), np.zeros(0), 0)
+    kept = from_first_sighting(tr, np.array([4_000_000_000, 2_500_000_000], dtype=np.int64))
+    assert kept.stamps_ns.tolist() == [3_000_000_000, 4_000_000_000, 5_000_000_000]
+    np.testing.assert_array_equal(kept.estimate, est[3:])
+    np.testing.assert_array_equal(kept.truth, est[3:] + 1.0)
+    assert kept.covariance.shape == (3, 4, 4)
+    assert from_first_sighting(tr, np.zeros(0, dtype=np.int64)) is tr
 
 
 def test_after_sighting_mask():
