@@ -25,7 +25,8 @@ A bank of F filters
     is_: time (ns, NONE before the first) | start (ns) | last odometry stamp per robot (2) |
         started | gated run | period seen per robot (2) | scheduled (on the table) | last local
         sighting (ns) | sighting period seen | hypotheses open (0: no bank) | rival held |
-        sightings the restart alone took
+        sightings the restart alone took | ring (started from a reciprocal sighting, no own
+        one accepted yet)
     fp holds the table of the scheduled observer after its SETTING_FLOATS settings.
 
 The rules (the time line)

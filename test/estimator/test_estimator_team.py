@@ -205,3 +205,6 @@ def test_pairwise_only_settings_are_named_when_set() -> None:
     assert ignored_settings(EstimatorConfig(heading_hypotheses=12,
                                             misidentification_check=True)) == \
         ('heading_hypotheses', 'misidentification_check')
+    assert ignored_settings(EstimatorConfig(heading_hypotheses=12,
+                                            start_from_reciprocal=True)) == \
+        ('heading_hypotheses', 'start_from_reciprocal')
