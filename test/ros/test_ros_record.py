@@ -156,12 +156,13 @@ def test_late_publishers_are_matched_and_a_take_over_loses_and_repeats_nothing(
     # Every message published once the recorder had matched the publisher, through the
     # take-over and after it.
     assert recorded[-(sent - HISTORY):] == [float(k) for k in range(HISTORY, sent)], recorded
-    # The history published before the recorder subscribed, through transient local (a
-    # volatile subscription gets none of it). Fast DDS now and then does not deliver the first
-    # sample of a writer's history to a reader that joins late (docs/design.md, 5.6), so not
-    # all of it is required.
+    # The history published before the recorder subscribed, through transient local (the
+    # subscription's QoS is the matched line above). Fast DDS now and then does not deliver the
+    # first samples of a writer's history to a reader that joins late, and never repairs them
+    # (docs/design.md, 5.6: alone the first one or two of five in 5 of 20 runs; once in CI,
+    # under load, all five): what comes of it is its end, in order.
     before = recorded[:len(recorded) - (sent - HISTORY)]
-    assert before and set(before) <= {float(k) for k in range(HISTORY)}, recorded
+    assert before == [float(k) for k in range(HISTORY - len(before), HISTORY)], recorded
 
 
 @pytest.mark.ros
