@@ -202,7 +202,7 @@ def settings(config: EstimatorConfig) -> tuple[FloatArray, IntArray]:
     ip[I_SCHEDULE] = int(scheduled.is_scheduled(config))
     ip[I_HYPOTHESES] = config.heading_hypotheses
     ip[I_MISIDENTIFICATION] = int(config.misidentification_check)
-    ip[I_FROM_RECIPROCAL] = int(config.start_from_reciprocal and config.heading_hypotheses > 1)
+    ip[I_FROM_RECIPROCAL] = int(config.start_from_reciprocal)  # (a bank: EstimatorConfig)
     return fp, ip
 
 
@@ -462,6 +462,19 @@ def _slot(c: int) -> int:
 
 
 @jit
+def _split(fs: FloatArray, k: int, var0: float) -> tuple[float, float]:
+    """Return the k hypotheses' spacing and heading variance (stored at BANK) from var0.
+
+    ``2 pi / k`` and ``sigma_c^2 = min(var0, (pi / k)^2)``: half the spacing as standard
+    deviation, so that the truth lies within one of some hypothesis.
+    """
+    spacing = 2.0 * math.pi / k
+    var_c = min(var0, 0.25 * spacing * spacing)
+    fs[BANK] = var_c
+    return spacing, var_c
+
+
+@jit
 def open_bank(ip: IntArray, fs: FloatArray, is_: IntArray) -> None:
     """Split the filter's estimate into heading_hypotheses hypotheses; nothing when it is 1.
 
@@ -482,9 +495,7 @@ def open_bank(ip: IntArray, fs: FloatArray, is_: IntArray) -> None:
     pl = np.empty((4, 4))
     local_covariance(kind, x, fs[P:P + 16].reshape((4, 4)), pl)
     var0 = pl[3, 3]
-    spacing = 2.0 * math.pi / k
-    var_c = min(var0, 0.25 * spacing * spacing)
-    fs[BANK] = var_c
+    spacing, var_c = _split(fs, k, var0)
     g = np.empty(4)
     for i in range(4):
         g[i] = pl[i, 3] / var0
@@ -523,10 +534,9 @@ def open_ring(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, z: Fl
     rq = np.empty((3, 3))
     kernels.polar_position(z, noise, q, rq)
     var0 = fp[F_HEADING_VARIANCE]
-    spacing = 2.0 * math.pi / k
-    var_c = min(var0, 0.25 * spacing * spacing)
-    fs[BANK] = var_c
+    spacing, var_c = _split(fs, k, var0)
     rot = np.eye(3)
+    rrr = np.empty((3, 3))
     xc = np.empty(4)
     pc = np.zeros((4, 4))
     g = np.zeros(3)
@@ -539,13 +549,10 @@ def open_ring(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, z: Fl
             xc[i] = -(rot[i, 0] * q[0] + rot[i, 1] * q[1] + rot[i, 2] * q[2])
         xc[3] = theta
         g[0], g[1], g[2] = -xc[1], xc[0], 0.0
+        kernels.abat(rot, rq, rrr)
         for i in range(3):
             for j in range(3):
-                acc = 0.0
-                for a in range(3):
-                    for b in range(3):
-                        acc += rot[i, a] * rq[a, b] * rot[j, b]
-                pc[i, j] = acc + var_c * g[i] * g[j]
+                pc[i, j] = rrr[i, j] + var_c * g[i] * g[j]
             pc[i, 3] = pc[3, i] = var_c * g[i]
         pc[3, 3] = var_c
         b_ = _slot(c)
