@@ -1123,6 +1123,29 @@ def run(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamps: Int
         log_onset: IntArray, out_mode: Int8Array, out_score: FloatArray) -> None:
     """Run N inputs in order through each of F filters, with an estimate at each of S samples.
 
+    :func:`run_with_extras` with no extras: sample j is taken after the first prefix[j]
+    inputs.
+    """
+    none = np.zeros(prefix.shape[0], dtype=np.int64)
+    run_with_extras(fp, ip, fs, is_, stamps, kinds, robots, own, values, variances,
+                    has_variance, noise, noise_of, prefix, none, none,
+                    np.zeros(0, dtype=np.int64), sample_ns, out_stamp, out_x, out_p, outcome,
+                    out_nis, out_gain, log_time, log_held, log_onset, out_mode, out_score)
+
+
+@jit
+def run_with_extras(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray,
+                    stamps: IntArray, kinds: IntArray, robots: Int8Array,
+                    own: npt.NDArray[np.bool_], values: FloatArray, variances: FloatArray,
+                    has_variance: npt.NDArray[np.bool_], noise: FloatArray,
+                    noise_of: IntArray, prefix: IntArray, extra_from: IntArray,
+                    extra_to: IntArray, extra_index: IntArray, sample_ns: IntArray,
+                    out_stamp: IntArray, out_x: FloatArray, out_p: FloatArray,
+                    outcome: Int8Array, out_nis: FloatArray, out_gain: FloatArray,
+                    log_time: IntArray, log_held: FloatArray, log_onset: IntArray,
+                    out_mode: Int8Array, out_score: FloatArray) -> None:
+    """Run N inputs in order through each of F filters, with an estimate at each of S samples.
+
     Every filter sees the same inputs (stamps, kinds, robots); their values may differ per
     filter (a study's runs). Filter f's rows are fp[f], ip[f], fs[f], is_[f], updated in place.
 
@@ -1143,6 +1166,13 @@ def run(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamps: Int
             (position_noise or measurement_noise, :func:`own_noise`).
         prefix: (S,) how many inputs have been processed when sample j is taken
             (non-decreasing); inputs after prefix[-1] are not processed.
+        extra_from: (S,) where sample j's extras start in extra_index: odometry inputs
+            after the prefix that the estimator has also taken when sample j is taken (an
+            earlier input has not arrived yet: eval.replay._late_inputs). Sample j is taken
+            from a copy of the state with extra_index[extra_from[j]:extra_to[j]] applied to
+            it (their outcome written, to be overwritten when the state takes them).
+        extra_to: (S,) where they end.
+        extra_index: (E,) the extras' input indices.
         sample_ns: (S,) the sample times.
         out_stamp: (F, S) each estimate's stamp, NONE where none exists yet.
         out_x: (F, S, 4) the estimates, written where they exist.
@@ -1169,6 +1199,7 @@ def run(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamps: Int
     logged = log_time.shape[1] == stamps.shape[0]
     nu, s, k = np.empty(3), np.empty((3, 3)), np.zeros((4, 3))
     prior_f, prior_i = np.empty(fs.shape[1]), np.empty(is_.shape[1], dtype=np.int64)
+    copy_f, copy_i = np.empty(fs.shape[1]), np.empty(is_.shape[1], dtype=np.int64)
     for f in range(fp.shape[0]):
         v = 0 if shared else f
         fpf, ipf, fsf, isf = fp[f], ip[f], fs[f], is_[f]
@@ -1206,6 +1237,20 @@ def run(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamps: Int
                     _log_step(fpf, ipf, fsf, isf, log_time[f, i:i + 1], log_held[f, i],
                               log_onset[f, i:i + 1])
                 i += 1
+            if extra_to[j] > extra_from[j]:
+                copy_f[:] = fsf
+                copy_i[:] = isf
+                for e in range(extra_from[j], extra_to[j]):
+                    x = extra_index[e]
+                    # (its outcome stands where the state itself never takes it: the last
+                    # sample's)
+                    outcome[f, x] = odometry(fpf, ipf, copy_f, copy_i, stamps[x], stamps[x],
+                                             robots[x], values[v, x], variances[v, x],
+                                             has_variance[x])
+                out_stamp[f, j] = estimate_at(fpf, ipf, copy_f, copy_i, sample_ns[j],
+                                              out_x[f, j], out_p[f, j])
+                out_mode[f, j] = copy_i[SCHEDULED]
+                continue
             out_stamp[f, j] = estimate_at(fpf, ipf, fsf, isf, sample_ns[j], out_x[f, j],
                                           out_p[f, j])
             out_mode[f, j] = isf[SCHEDULED]
@@ -1248,3 +1293,16 @@ def warm_up(offline: bool = True) -> None:
         np.empty((1, m, 4, 4)), np.empty((1, n), dtype=np.int8), np.empty((1, n)),
         np.empty((1, n, 4, 3)), np.empty((1, n), dtype=np.int64), np.empty((1, n, 16)),
         np.empty((1, n), dtype=np.int64), np.empty((1, m), dtype=np.int8), np.empty((1, n, 2)))
+    # and with a sample taken beside an input not yet arrived (eval.replay._late_inputs)
+    bank = Bank.of([EstimatorConfig()])
+    run_with_extras(bank.fp, bank.ip, bank.fs, bank.is_, stamps, kinds,
+                    np.zeros(n, dtype=np.int8), kinds == kernels.RANGE_BEARING, values,
+                    np.zeros((1, n, 4)), np.zeros(n, dtype=bool), np.eye(3)[None],
+                    np.full(n, -1, dtype=np.int64), np.array([1, 1, 3], dtype=np.int64),
+                    np.array([0, 0, 0], dtype=np.int64), np.array([0, 1, 1], dtype=np.int64),
+                    np.array([2], dtype=np.int64), stamps.copy(),
+                    np.empty((1, m), dtype=np.int64), np.empty((1, m, 4)),
+                    np.empty((1, m, 4, 4)), np.empty((1, n), dtype=np.int8), np.empty((1, n)),
+                    np.empty((1, n, 4, 3)), np.empty((1, 0), dtype=np.int64),
+                    np.empty((1, 0, 16)), np.empty((1, 0), dtype=np.int64),
+                    np.empty((1, m), dtype=np.int8), np.empty((1, n, 2)))

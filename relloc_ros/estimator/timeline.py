@@ -14,11 +14,12 @@ Time line
     it, then update. Events are processed in stamp order and the filter's time is the stamp of
     the last one; :meth:`RelativeEstimator.estimate_at` predicts a copy to any later time (the
     node's tick) without moving the filter, so a sighting that arrives after a tick but is
-    stamped before it is still applied in order. An event stamped before the filter's time is
-    late. Within ``history_length`` of the filter's time it is applied where it belongs: the
-    estimator goes back to its state just before the first input stamped after it and
-    processes everything again in stamp order (counted once as ``replayed``; the replayed
-    inputs are neither counted nor reported twice). Older than that, a late twist takes effect
+    stamped before it is still applied in order. An event stamped before the filter's time
+    (before the start: before the latest input taken) is late. Within ``history_length`` of
+    the filter's time it is applied where it belongs: the estimator goes back to its state
+    just before the first input stamped after it and processes everything again in stamp
+    order (counted once as ``replayed``; the replayed inputs are neither counted nor reported
+    twice). Older than that, a late twist takes effect
     from the filter's time, after the inputs already taken at that time (``late_odometry``;
     a later replay keeps it there), and a late sighting is dropped (``stale_sighting``).
 
@@ -171,6 +172,7 @@ class _Checkpoint:
     payload: object
     fs: FloatArray
     is_: npt.NDArray[np.int64]
+    taken: int | None  # the latest stamp taken before it (TimeLine._now_ns before the start)
 
 
 def _history_key(c: _Checkpoint) -> tuple[int, int]:
@@ -223,6 +225,17 @@ class TimeLine:
         self._inversions = 0  # neighbours of the history out of (stamp, seq) order
         self._replay_seqs: set[int] = set()
         self._replaying = False
+        self._taken_ns: int | None = None  # the latest stamp taken (before the start too)
+
+    @property
+    def _now_ns(self) -> int | None:
+        """Give the stamp inputs are late against.
+
+        The filter's time, or before the start the latest input's (so that the inputs are
+        taken in stamp order before the start too).
+        """
+        now = self.time_ns
+        return self._taken_ns if now is None else now
 
     @property
     def config(self) -> EstimatorConfig:
@@ -307,7 +320,7 @@ class TimeLine:
         events = self._events
         while events and events[0][0] <= t_ns:
             stamp, seq, kind, payload = heapq.heappop(events)
-            now = self.time_ns
+            now = self._now_ns
             late = now is not None and stamp < now
             if late and self._rewind(stamp, seq):  # (the state rows restored in place)
                 heapq.heappush(events, (stamp, seq, kind, payload))
@@ -329,7 +342,8 @@ class TimeLine:
             # A late sighting is refused (stale) without changing any state: nothing to keep.
             if self._history_ns and not late:
                 self._remember(_Checkpoint(stamp, seq, kind, payload, self._fs.copy(),
-                                           self._is.copy()))
+                                           self._is.copy(), self._taken_ns))
+            self._taken_ns = stamp if now is None else max(now, stamp)
             if kind == _ODOM:
                 outcome = self._odometry_step(stamp, payload)
                 if outcome != engine.OK:
@@ -369,7 +383,7 @@ class TimeLine:
         reported twice). Returns False when the history does not reach back that far.
         """
         hist = self._history
-        now = self.time_ns
+        now = self._now_ns
         if now is None or stamp < now - self._history_ns:
             return False
         # Pruning keeps every input stamped within the history, so the first one after
@@ -386,6 +400,7 @@ class TimeLine:
         c = hist[i]
         self._fs[:] = c.fs
         self._is[:] = c.is_
+        self._taken_ns = c.taken
         for h in hist[i:]:
             heapq.heappush(self._events, (h.stamp, h.seq, h.kind, h.payload))
             self._replay_seqs.add(h.seq)
@@ -396,7 +411,7 @@ class TimeLine:
 
     def _prune_history(self) -> None:
         hist = self._history
-        now = self.time_ns
+        now = self._now_ns
         if now is None or not hist:
             return
         oldest = now - self._history_ns

@@ -322,7 +322,11 @@ def _preparation_key(config: EstimatorConfig) -> tuple[object, ...]:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class _Prepared:
-    """Inputs ready for engine.run, in processing order, and what was refused on the way."""
+    """Inputs ready for engine.run, in processing order, and what was refused on the way.
+
+    extra_from, extra_to, extra_index: the inputs a sample is taken with beyond its prefix
+    (:func:`_late_inputs`); replayed: how often the estimator goes back into its history.
+    """
 
     stamps: IntArray
     kinds: IntArray
@@ -335,6 +339,10 @@ class _Prepared:
     noise_of: IntArray
     prefix: IntArray
     refused: Counter[str]
+    extra_from: IntArray
+    extra_to: IntArray
+    extra_index: IntArray
+    replayed: int
 
 
 def _prepare(events: InputEvents, config: EstimatorConfig,
@@ -385,16 +393,20 @@ def _prepare(events: InputEvents, config: EstimatorConfig,
     if sighting_delay_ns:
         stamps[~is_odo] -= sighting_delay_ns
     pa = np.searchsorted(arrival, sample_ns, side='right')
+    extra_from = extra_to = np.zeros(sample_ns.size, dtype=np.int64)
+    extra_index = np.zeros(0, dtype=np.int64)
+    replayed = 0
     if np.any(np.diff(stamps) < 0):
-        if np.any(arrival > stamps):
-            return None
-        # Every input arrives by its stamp: the estimator processes them in stamp order (ties
-        # in arrival order), each once the samples reach its stamp.
+        # The estimator processes the inputs in stamp order (ties in arrival order), each once
+        # it has arrived and the samples reach its stamp.
         order = np.argsort(stamps, kind='stable')
         kinds, robots, stamps = kinds[order], robots[order], stamps[order]
         values, variances, has_variance = values[order], variances[order], has_variance[order]
         is_odo = is_odo[order]
-        prefix = np.searchsorted(stamps, sample_ns, side='right')
+        late = _late_inputs(arrival[order], stamps, sample_ns, is_odo, config)
+        if late is None:
+            return None
+        prefix, extra_from, extra_to, extra_index, replayed = late
     else:
         prefix = np.minimum(pa, np.searchsorted(stamps, sample_ns, side='right'))
     pending = pa - np.concatenate([[0], prefix[:-1]])
@@ -418,7 +430,70 @@ def _prepare(events: InputEvents, config: EstimatorConfig,
                      kinds == SIGHTING, np.ascontiguousarray(values[None], dtype=np.float64),
                      np.ascontiguousarray(np.nan_to_num(variances)[None], dtype=np.float64),
                      has_variance, np.ascontiguousarray(noise, dtype=np.float64), noise_of,
-                     np.ascontiguousarray(prefix, dtype=np.int64), refused)
+                     np.ascontiguousarray(prefix, dtype=np.int64), refused,
+                     np.ascontiguousarray(extra_from, dtype=np.int64),
+                     np.ascontiguousarray(extra_to, dtype=np.int64),
+                     np.ascontiguousarray(extra_index, dtype=np.int64), replayed)
+
+
+def _late_inputs(arrival: IntArray, stamps: IntArray, sample_ns: IntArray,
+                 is_odo: npt.NDArray[np.bool_], config: EstimatorConfig
+                 ) -> tuple[IntArray, IntArray, IntArray, IntArray, int] | None:
+    """Which inputs the estimator has processed at each sample, inputs in stamp order.
+
+    At sample t the estimator has processed, in stamp order, every input that has arrived and
+    is stamped at or before t (its history applies a late one at its stamp: timeline, 3.3).
+    That is a prefix of the inputs unless one arrives after its stamp (a sighting applied
+    ``sighting_delay`` before the stamp it arrives at): until it arrives, the inputs stamped
+    after it are processed without it. The engine then takes the sample from a copy of the
+    state after the prefix, with those inputs (the extras) applied to the copy.
+
+    Args:
+        arrival, stamps: (N,) the inputs' arrival and stamps (processing stamps), in stamp
+            order.
+        sample_ns: (S,) the samples.
+        is_odo: (N,) which inputs are odometry.
+        config: gives ``history_length``.
+
+    Returns:
+        (prefix (S,), extra_from (S,), extra_to (S,), extra_index (E,), replays): sample j's
+        extras are extra_index[extra_from[j]:extra_to[j]]; replays, the times the estimator
+        goes back into its history. None where the engine cannot follow the estimator: an
+        input later than its history reaches, or extras that are sightings (the estimator
+        would report their first outcome, not the one replayed).
+    """
+    ready = np.maximum(arrival, stamps)
+    prefix = np.searchsorted(np.maximum.accumulate(ready), sample_ns, side='right')
+    empty = np.zeros(sample_ns.size, dtype=np.int64)
+    late = arrival > stamps
+    if not np.any(late):
+        return prefix, empty, empty, np.zeros(0, dtype=np.int64), 0
+    history_ns = int(config.history_length * 1e9)
+    if history_ns <= 0 or np.any(arrival[late] - stamps[late] >= history_ns):
+        return None
+    total = np.searchsorted(np.sort(ready), sample_ns, side='right')
+    extra_from, extra_to = empty.copy(), empty.copy()
+    index: list[IntArray] = []
+    count = 0
+    for j in np.flatnonzero(total > prefix).tolist():
+        stop = int(np.searchsorted(stamps, sample_ns[j], side='right'))
+        rows = prefix[j] + np.flatnonzero(ready[prefix[j]:stop] <= sample_ns[j])
+        if not np.all(is_odo[rows]):
+            return None
+        extra_from[j], extra_to[j] = count, count + rows.size
+        count += rows.size
+        index.append(rows)
+    # A replay at each sample where an input comes in stamped before the latest one taken.
+    tick = np.searchsorted(sample_ns, ready, side='left')
+    taken = tick < sample_ns.size
+    latest = np.full(sample_ns.size, np.iinfo(np.int64).min)
+    earliest = np.full(sample_ns.size, np.iinfo(np.int64).max)
+    np.maximum.at(latest, tick[taken], stamps[taken])
+    np.minimum.at(earliest, tick[taken], stamps[taken])
+    before = np.concatenate([[np.iinfo(np.int64).min], np.maximum.accumulate(latest)[:-1]])
+    replays = int(np.count_nonzero(earliest < before))
+    return (prefix, extra_from, extra_to,
+            np.concatenate(index) if index else np.zeros(0, dtype=np.int64), replays)
 
 
 def replay_fast(events: InputEvents, config: EstimatorConfig,
@@ -506,12 +581,13 @@ def _run_bank(prep: _Prepared, configs: list[EstimatorConfig], sample_ns: IntArr
     log_held = np.empty((f, nl, 16))
     out_mode = np.empty((f, s), dtype=np.int8)
     out_score = np.empty((f, n, 2))
-    engine.run(bank.fp, bank.ip, bank.fs, bank.is_, prep.stamps, prep.kinds, prep.robots,
-               prep.own, prep.values, prep.variances, prep.has_variance, prep.noise,
-               prep.noise_of, prep.prefix,
-               np.require(sample_ns, np.int64, ['C_CONTIGUOUS', 'WRITEABLE']), out_stamp,
-               out_x, out_p, outcome, out_nis, out_gain, log_time, log_held, log_onset,
-               out_mode, out_score)
+    engine.run_with_extras(bank.fp, bank.ip, bank.fs, bank.is_, prep.stamps, prep.kinds,
+                           prep.robots, prep.own, prep.values, prep.variances,
+                           prep.has_variance, prep.noise, prep.noise_of, prep.prefix,
+                           prep.extra_from, prep.extra_to, prep.extra_index,
+                           np.require(sample_ns, np.int64, ['C_CONTIGUOUS', 'WRITEABLE']),
+                           out_stamp, out_x, out_p, outcome, out_nis, out_gain, log_time,
+                           log_held, log_onset, out_mode, out_score)
     start = np.where(bank.is_[:, engine.STARTED] != 0, bank.is_[:, engine.START], engine.NONE)
     return EngineRun(prep, int(prep.prefix[-1]) if prep.prefix.size else 0, start, out_stamp,
                      out_x, out_p, outcome, out_nis, out_gain, log_time, log_held, log_onset,
@@ -538,7 +614,13 @@ def _trace(prep: _Prepared, m: int, out_stamp: IntArray, out_x: FloatArray, out_
     rows = np.flatnonzero(out_stamp != engine.NONE)
     done = outcome[:m]
     counters: Counter[str] = Counter(prep.refused)
-    for code, count in enumerate(np.bincount(done, minlength=len(engine.OUTCOME_COUNTERS) + 2)
+    if prep.replayed:
+        counters['replayed'] += prep.replayed
+    # the odometry the estimator took at the last sample beyond the processed ones (their
+    # outcome from the copy the sample was taken from)
+    last = prep.extra_index[prep.extra_from[-1]:prep.extra_to[-1]] if m else prep.extra_index[:0]
+    taken = np.concatenate([done, outcome[last]])
+    for code, count in enumerate(np.bincount(taken, minlength=len(engine.OUTCOME_COUNTERS) + 2)
                                  .tolist()):
         for reason in engine.OUTCOME_COUNTERS.get(code, ()):
             if count:

@@ -139,6 +139,9 @@ def timeline(sim: SimResult, config: EstimatorConfig) -> Timeline:
         raise BatchUnsupported('the estimator would need its history or overflow its queue '
                                '(more inputs between two samples than queue_limit)')
     prep, m = ran.prepared, ran.processed
+    if prep.extra_index.size:
+        raise BatchUnsupported('samples taken while a late input waits (the estimator has '
+                               'taken later ones without it) are not batched')
     if prep.refused:
         raise BatchUnsupported('the estimator refuses some inputs ('
                                + ', '.join(sorted(prep.refused)) + ')')

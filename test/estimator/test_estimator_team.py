@@ -178,10 +178,10 @@ def test_a_sighting_delay_applies_each_sighting_when_it_was_taken(delay_ms: int)
     np.testing.assert_array_equal(a.states, b.states)
     np.testing.assert_array_equal(a.covariance, b.covariance)
     assert delayed.counters == stamped.counters
-    # d > 0: the sightings of each stamp in one replay from the history, but the first (no
-    # teammate started yet: the filter has no time to be late for); d < 0: none
+    # d > 0: the sightings of each stamp in one replay from the history, the first too
+    # (before any teammate started, late against the latest input taken); d < 0: none
     looks = len(set(sim.sighting_stamps_ns.tolist()))
-    assert delayed.counters['replayed'] == (looks - 1 if d > 0 else 0)
+    assert delayed.counters['replayed'] == (looks if d > 0 else 0)
     assert delayed.per_target == stamped.per_target
 
 

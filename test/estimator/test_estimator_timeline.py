@@ -303,17 +303,14 @@ def test_any_delays_within_the_history_give_the_in_order_result(
     delayed.advance(T0 + 2_500 * MS)
     a, b = in_order.estimate(), delayed.estimate()
     assert a is not None and b is not None and a.stamp_ns == b.stamp_ns
-    # Inputs taken out of order before the start are not replayed (there is no time to replay
-    # from): odometry among them gives another running period, a sighting another start. The
-    # history's count of them drops as they are pruned, so it is followed during the run: with
-    # delays [0 x 6, 9 ms, 0 x 5] and seed 1467928 the end count was 0, but up to two inputs had
-    # been held out of order before the start, and the heading differed by 4e-8 rad (the same
-    # with the code before the engine).
-    if not first_sighting or not any(inverted) and delayed.counters['initialized'] == 1:
-        # (started from a sighting taken after later odometry, the start differs: checked
-        # only for its bookkeeping)
-        np.testing.assert_allclose(b.state, a.state, atol=1e-9)
-        np.testing.assert_allclose(b.covariance, a.covariance, atol=1e-12)
+    # Inputs late before the start are replayed too (late against the latest input taken):
+    # the history never holds inputs out of order, and a start from a sighting taken after
+    # later odometry is the in-order start. (Before, with delays [0 x 6, 9 ms, 0 x 5] and seed
+    # 1467928, two inputs had been held out of order before the start and the heading differed
+    # by 4e-8 rad.)
+    assert not any(inverted)
+    np.testing.assert_allclose(b.state, a.state, atol=1e-9)
+    np.testing.assert_allclose(b.covariance, a.covariance, atol=1e-12)
     assert delayed.counters['stale_sighting'] == 0 and delayed.counters['late_odometry'] == 0
 
 

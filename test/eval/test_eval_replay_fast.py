@@ -330,9 +330,10 @@ def test_sighting_delay_replays_as_sightings_stamped_earlier(name: str, delay_ms
     """sighting_delay d: offline as live, the sightings stamped s are those stamped s - d.
 
     Local and reciprocal sightings, gated outliers. Inputs arriving at their stamps with d > 0:
-    each sighting is applied before it arrives, which needs the estimator's history, so the
-    fast path declines and replay runs the node's path. With d < 0, or every input arriving
-    ahead_ms before its stamp, the fast path applies and equals the node's path.
+    each sighting is applied before it arrives, which needs the estimator's history (counted
+    replayed); the fast path follows it, samples taken before the sighting arrives without
+    it, and equals the node's path. With d < 0, or every input arriving ahead_ms before its
+    stamp, nothing is late.
     """
     from relloc_ros.eval.replay import replay, replay_many
     events, samples = reciprocal_case(seed=3)
@@ -342,22 +343,61 @@ def test_sighting_delay_replays_as_sightings_stamped_earlier(name: str, delay_ms
     cfg = plain.replace(sighting_delay=delay_ms * 1e-3)
     live = replay_stepwise(events, cfg, samples)
     fast = replay_fast(events, cfg, samples)
-    assert (fast is None) == (delay_ms > 0 and ahead_ms == 0)
-    if fast is not None:
-        assert_same(live, fast)
+    assert fast is not None
+    assert_same(live, fast)
     assert_same(live, replay(events, cfg, samples))
     earlier = stamped_earlier(events, delay_ms * 1_000_000)
     for trace in (live, replay(earlier, plain, samples), replay_stepwise(earlier, plain, samples)):
         assert_same(live, trace)
     assert live.reciprocal_updates > 0 and live.counters.get('gated_sighting', 0) > 0
-    # late on arrival (applied from the history) only where the fast path declined
-    assert (live.counters.get('replayed', 0) > 100) == (fast is None)
+    # late on arrival (applied from the history) only with d > 0 and inputs at their stamps
+    assert (live.counters.get('replayed', 0) > 100) == (delay_ms > 0 and ahead_ms == 0)
     # side by side: the two configurations do not share one preparation of the inputs
     undelayed, delayed = replay_many(events, [plain, cfg], samples)
     assert undelayed is not None and delayed is not None
     assert_same(delayed, live)
     assert_same(undelayed, replay(events, plain, samples))
     assert not np.allclose(undelayed.estimate[-1], delayed.estimate[-1])
+
+
+def _arriving_late(events: InputEvents, own_ms: int, reciprocal_ms: int) -> InputEvents:
+    """Give the same inputs with the own and the reciprocal sightings arriving that late."""
+    from relloc_ros.eval.replay import RECIPROCAL, SIGHTING
+    late = np.zeros(events.count, dtype=np.int64)
+    late[events.kinds == SIGHTING] = own_ms * 1_000_000
+    late[events.kinds == RECIPROCAL] = reciprocal_ms * 1_000_000
+    arrival = events.arrival_ns + late
+    order = np.argsort(arrival, kind='stable')
+    return InputEvents(arrival[order], events.kinds[order], events.robots[order],
+                       events.stamps_ns[order], events.values[order], events.variances[order],
+                       events.model)
+
+
+@pytest.mark.parametrize('name', ['iekf', 'ekf'])
+def test_sightings_arriving_late_within_the_history(name: str) -> None:
+    """Sightings 150 ms late (history 2 s): the fast path follows the node's replays.
+
+    Every sighting as late: while one waits, the estimator takes only odometry after it, and
+    the fast path equals the node's path, replays counted alike. Own sightings late and the
+    reciprocal ones on time: a reciprocal sighting is taken while an own one waits (the node
+    reports its outcome before the replay), so the fast path declines and replay steps.
+    """
+    events, samples = reciprocal_case(seed=5)
+    cfg = reciprocal_config(name, 2)
+    both = _arriving_late(events, 150, 150)
+    live = replay_stepwise(both, cfg, samples)
+    fast = replay_fast(both, cfg, samples)
+    assert fast is not None
+    assert_same(live, fast)
+    assert live.counters['replayed'] > 50 and live.reciprocal_updates > 0
+    # samples were taken without a sighting that had not arrived: the first estimate comes
+    # only once the first sighting has arrived, later than with the sightings in time
+    in_time = replay_stepwise(events, cfg, samples)
+    assert live.stamps_ns[0] > in_time.stamps_ns[0]
+    mixed = _arriving_late(events, 150, 0)
+    assert replay_fast(mixed, cfg, samples) is None
+    from relloc_ros.eval.replay import replay
+    assert_same(replay_stepwise(mixed, cfg, samples), replay(mixed, cfg, samples))
 
 
 @pytest.mark.parametrize('sequence', [[[4, 0, 2], [1, 3]], [[7, 0, 7], [2, 2]]])
