@@ -16,6 +16,14 @@
     # no lag, 0.87 at 0.16-0.22 s) and over-reads distance and heading change by about 6%.
     odometry_delay: 0.2
     odometry_scale: [0.94, 0.94]
+    # The cameras' latency: a sighting shows where the target was about 40 ms before its stamp
+    # (relloc mrclam-calibrate on Dataset 6: the bearing residual against the truth's bearing
+    # rate gives 39 ms over all five cameras, 40-42 ms for four of them; with it the bearing
+    # residual's spread falls from 0.63 to 0.57 degrees). On Dataset 6 the medians right after
+    # a sighting went from 0.080 to 0.077 m, NEES 2.33 to 2.06, inside the 95% bound 97.6% to
+    # 98.6%; heading right after a sighting 10.57 to 10.57 degrees, over all time (mean) 11.42
+    # to 11.44.
+    sighting_delay: 0.04
     # The MRCLAM odometry carries no covariance: derive the process noise from the twist variances
     # below (G Q_u G^T).
     process_noise_mode: odometry

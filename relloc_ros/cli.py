@@ -9,6 +9,8 @@ Subcommands
     record      record live topics into a bag.
     mrclam      convert one ordered robot pair (or --team: all five) of UTIAS MRCLAM into a bag.
     mrclam-report  every ordered pair of an MRCLAM dataset through the filters, tables, plots.
+    mrclam-calibrate  each robot's camera and odometry against the Vicon truth: range and
+                bearing biases, latency; dead-reckoning error growth.
     bench       performance benchmarks against baselines measured in the same run.
     gains       the scheduled observer's table of steady-state gains (JSON and a C header).
     warm-up     compile the numba kernels into their cache, once after an install.
@@ -534,6 +536,7 @@ MRCLAM_VARIANTS: dict[str, dict[str, object]] = {
     'no range calibration': {'range_correction': [0.0, 0.0], 'range_noise_model': [0.0, 0.0],
                              'measurement_noise': [0.02, 2e-4, 2e-4]},
     'no odometry calibration': {'odometry_delay': 0.0, 'odometry_scale': [1.0, 1.0]},
+    'no camera latency': {'sighting_delay': 0.0},
     'one heading hypothesis': {'heading_hypotheses': 1, 'start_from_reciprocal': False},
     'no misidentification check': {'misidentification_check': False},
     'no restart when lost': {'lost_position_sigma': 0.0},
@@ -541,27 +544,72 @@ MRCLAM_VARIANTS: dict[str, dict[str, object]] = {
 }
 
 
+def cmd_mrclam_calibrate(args: argparse.Namespace) -> int:
+    """Run ``relloc mrclam-calibrate``: each camera's residuals against the Vicon truth."""
+    import dataclasses
+    from relloc_ros.dataio.paramsfile import node_parameters, without_ros_parameters
+    from relloc_ros.dataio.paths import share_file
+    from relloc_ros.studies.mrclam import load_dataset
+    from relloc_ros.studies.mrclam_calibration import (calibrate, growth_table,
+                                                       odometry_growth, table)
+    params = without_ros_parameters(
+        node_parameters(args.params_file or share_file('config/mrclam.yaml')))
+    config = EstimatorConfig.from_mapping(params)
+    dataset = load_dataset(args.dataset)
+    fits = calibrate(dataset, config)
+    growth = odometry_growth(dataset, config)
+    if args.json:
+        print(json.dumps({'cameras': [dataclasses.asdict(f) for f in fits],
+                          'odometry': [dataclasses.asdict(g) for g in growth]}, indent=2))
+    else:
+        print('cameras: range and bearing residuals against the truth, latency\n'
+              + table(fits))
+        print('\nodometry: dead-reckoning error over each horizon, as a white-noise density '
+              '(the configured one in brackets)\n' + growth_table(growth))
+    return 0
+
+
+def _mrclam_self_check_only(args: argparse.Namespace, dataset: Any,
+                            configs: dict[str, EstimatorConfig], title: str) -> int:
+    """``relloc mrclam-report`` on a dataset without ground truth: the self-check alone."""
+    import time
+    from relloc_ros.studies.mrclam_report import checks_markdown, run_checks, write_checks
+    start = time.perf_counter()
+    checks = run_checks(dataset, configs,
+                        progress=_Progress('mrclam-report', sys.stderr.isatty()))
+    print(f'# {title}: self-check\n\n{args.dataset}: no ground truth (RobotN_Groundtruth.dat);'
+          " the estimator's self-check from its innovations alone.")
+    print(checks_markdown(checks))
+    print(f'{len(configs)} configuration(s) x 20 pairs in {time.perf_counter() - start:.1f} s')
+    if args.out:
+        files = write_checks(checks, args.out, f'{title}: self-check')
+        print('wrote ' + ', '.join(str(f) for f in files))
+    return 0
+
+
 def cmd_mrclam_report(args: argparse.Namespace) -> int:
     """Run ``relloc mrclam-report``."""
     from relloc_ros.dataio.paramsfile import node_parameters, without_ros_parameters
     from relloc_ros.dataio.paths import share_file
     from relloc_ros.studies.mrclam import load_dataset
-    from relloc_ros.studies.mrclam_report import markdown, run_report, write_report
+    from relloc_ros.studies.mrclam_report import agreement, markdown, run_report, write_report
     params = without_ros_parameters(
         node_parameters(args.params_file or share_file('config/mrclam.yaml')))
     variants = MRCLAM_VARIANTS if args.all else {'default (mrclam.yaml)': {}}
     configs = {label: EstimatorConfig.from_mapping({**params, **change})
                for label, change in variants.items()}
     dataset = load_dataset(args.dataset)
-    if not dataset.has_ground_truth:
-        raise RellocError(f'{args.dataset}: no ground truth (RobotN_Groundtruth.dat) to score '
-                          'against')
     import time
     start = time.perf_counter()
+    title = f'{Path(args.dataset).name}: relloc mrclam-report'
+    if not dataset.has_ground_truth:
+        if args.team:
+            raise RellocError(f'{args.dataset}: no ground truth (RobotN_Groundtruth.dat): '
+                              '--team has nothing to score against')
+        return _mrclam_self_check_only(args, dataset, configs, title)
     report = run_report(dataset, configs,
                         progress=_Progress('mrclam-report', sys.stderr.isatty()))
     seconds = time.perf_counter() - start
-    title = f'{Path(args.dataset).name}: relloc mrclam-report'
     if args.team:
         from relloc_ros.eval.team_eval import TEAM_DEFAULTS
         from relloc_ros.studies.mrclam_report import run_team_report, team_markdown
@@ -598,6 +646,10 @@ def cmd_mrclam_report(args: argparse.Namespace) -> int:
     text = markdown(report, title)
     # Without --full, the title and the medians section (up to the per-pair tables).
     print(text if args.full else '\n## '.join(text.split('\n## ')[:2]))
+    for label, checks in report.checks.items():
+        agree, total = agreement(checks)
+        print(f'self-check beside the NEES, {label}: the same verdict on {agree} of {total} '
+              'pairs')
     print(f'{len(configs)} configuration(s) x 20 pairs in {seconds:.1f} s')
     if args.out:
         files = write_report(report, args.out, title)
@@ -997,7 +1049,8 @@ def build_parser() -> argparse.ArgumentParser:
     mr.set_defaults(func=cmd_mrclam)
 
     mrr = sub.add_parser('mrclam-report', help='all 20 ordered pairs through the filters')
-    mrr.add_argument('dataset', help='an MRCLAM_DatasetN directory with ground truth')
+    mrr.add_argument('dataset', help='an MRCLAM_DatasetN directory (without ground truth: the '
+                     'self-check alone)')
     mrr.add_argument('--out', metavar='DIR', help='write report.md, report.csv and plots')
     mrr.add_argument('--params-file', metavar='YAML', help='default: config/mrclam.yaml')
     mrr.add_argument('--all', action='store_true',
@@ -1007,6 +1060,14 @@ def build_parser() -> argparse.ArgumentParser:
                      help='also each robot as observer of all its teammates in one joint '
                      'filter, every sighting of the team (team mode), beside the pairwise')
     mrr.set_defaults(func=cmd_mrclam_report)
+
+    mrc = sub.add_parser('mrclam-calibrate',
+                         help="each robot's camera and odometry against the Vicon truth")
+    mrc.add_argument('dataset', help='an MRCLAM_DatasetN directory with ground truth')
+    mrc.add_argument('--params-file', metavar='YAML',
+                     help='its range_correction is applied first; default: config/mrclam.yaml')
+    mrc.add_argument('--json', action='store_true', help='the fits as JSON')
+    mrc.set_defaults(func=cmd_mrclam_calibrate)
 
     ga = sub.add_parser('gains', help="the scheduled observer's table of steady-state gains")
     ga.add_argument('--out', metavar='TABLE', required=True,

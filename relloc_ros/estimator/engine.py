@@ -919,9 +919,11 @@ def sighting(fp: FloatArray, ip: IntArray, fs: FloatArray, is_: IntArray, stamp:
     kind = ip[I_KIND]
     if not is_[STARTED]:
         if model == kernels.RECIPROCAL:
-            if not ip[I_FROM_RECIPROCAL] or z[0] <= 0.0:
+            if not ip[I_FROM_RECIPROCAL]:
                 # Without the heading the target's sighting says nothing about p (alone).
                 return BEFORE_START, math.nan
+            if z[0] <= 0.0:  # (as an own range-bearing sighting below)
+                return INVALID, math.nan
             # a ring of heading hypotheses about the local robot
             is_[STARTED] = 1
             is_[TIME] = is_[START] = stamp

@@ -18,6 +18,14 @@ Columns, per pair and as medians over the pairs
         after-sighting samples, and the fraction of them inside the 95% chi-square bound;
     used / rejected: L's sightings of I that were applied / refused (gate, stale, invalid);
         reciprocal ones (I's sightings of L) likewise when use_reciprocal is on.
+
+The self-check beside the NEES (:class:`PairCheck`, per pair and configuration): what the
+estimator's own check from the innovations says of its covariance (estimator.consistency, as
+``relloc eval`` reports it: every sighting of the run, NIS windows and the P-scale Z, combined),
+and, where there is ground truth, what the NEES says: ``overconfident`` above NEES_BAND,
+``underconfident`` below it, else ``consistent`` (the mean NEES after a sighting, dof 3). The
+two agree on a pair when they say the same. A dataset without ground truth (Dataset 1) gets the
+self-check alone (:func:`run_checks`).
 """
 from __future__ import annotations
 
@@ -33,6 +41,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 from relloc_ros.core.config import EstimatorConfig, MeasurementModel
+from relloc_ros.estimator.consistency import Verdict
 from relloc_ros.estimator.timeline import Robot
 from relloc_ros.eval import metrics
 from relloc_ros.eval.replay import (merge_inputs, ODOMETRY, RECIPROCAL, replay, replay_many,
@@ -115,6 +124,84 @@ def score_errors(stamps_ns: IntArray, err: FloatArray, covariance: FloatArray,
     }
 
 
+#: The band of a pair's mean NEES after a sighting (dof 3) that counts as consistent when the
+#: self-check is set beside it (the band the project's MRCLAM targets use).
+NEES_BAND = (1.5, 4.5)
+
+
+def nees_verdict(nees_after: float) -> Verdict:
+    """Judge a pair's covariance by its mean NEES after a sighting (NEES_BAND)."""
+    if not math.isfinite(nees_after):
+        return Verdict.TOO_FEW
+    if nees_after > NEES_BAND[1]:
+        return Verdict.OVERCONFIDENT
+    if nees_after < NEES_BAND[0]:
+        return Verdict.UNDERCONFIDENT
+    return Verdict.CONSISTENT
+
+
+@dataclasses.dataclass(frozen=True)
+class PairCheck:
+    """The self-check of one pair's run, beside its NEES verdict where there is truth.
+
+    Attributes:
+        sightings: sightings whose innovation was computed (own and reciprocal).
+        nis_mean: their mean NIS (None without any).
+        nis_verdict, pscale_verdict, verdict: the NIS windows', the P-scale Z's, and both
+            combined (what the node's /diagnostics would have said at the end).
+        pscale_z: the P-scale Z over every sighting with a score (None without one).
+        nees_after: the mean NEES after a sighting (NaN without truth).
+        nees_verdict: :func:`nees_verdict` of it (None without truth).
+    """
+
+    sightings: int
+    nis_mean: float | None
+    nis_verdict: Verdict
+    pscale_z: float | None
+    pscale_verdict: Verdict
+    verdict: Verdict
+    nees_after: float = math.nan
+    nees_verdict: Verdict | None = None
+
+    @property
+    def agrees(self) -> bool | None:
+        """Whether the self-check says what the NEES says (None: no truth, or too few)."""
+        if self.nees_verdict is None or Verdict.TOO_FEW in (self.verdict, self.nees_verdict):
+            return None
+        return self.verdict is self.nees_verdict
+
+
+def pair_check(trace: Trace, config: EstimatorConfig,
+               nees_after: float | None = None) -> PairCheck:
+    """Check a pair's run from its innovations (eval.bag_eval.run_self_check, whole run)."""
+    from relloc_ros.eval.bag_eval import run_self_check
+    check = run_self_check(trace, config)
+    return PairCheck(sightings=check.sightings, nis_mean=check.mean,
+                     nis_verdict=check.nis_verdict, pscale_z=check.pscale_all,
+                     pscale_verdict=check.pscale_verdict, verdict=check.verdict,
+                     nees_after=math.nan if nees_after is None else nees_after,
+                     nees_verdict=None if nees_after is None else nees_verdict(nees_after))
+
+
+def run_checks(dataset: Dataset, configs: Mapping[str, EstimatorConfig],
+               progress: Callable[[int, int], None] | None = None
+               ) -> dict[str, dict[tuple[int, int], PairCheck]]:
+    """Run the self-check alone on every pair and configuration (no truth needed)."""
+    pairs = [(a, b) for a in ROBOTS for b in ROBOTS if a != b]
+    labels = list(configs)
+    checks: dict[str, dict[tuple[int, int], PairCheck]] = {k: {} for k in labels}
+    for n, (a, b) in enumerate(pairs):
+        data = pair(dataset, a, b)
+        traces = replay_many(pair_inputs(data), [configs[k] for k in labels],
+                             sample_times(data, SAMPLE_HZ))
+        for label, trace in zip(labels, traces):
+            assert trace is not None
+            checks[label][(a, b)] = pair_check(trace, configs[label])
+        if progress is not None:
+            progress((n + 1) * len(labels), len(pairs) * len(labels))
+    return checks
+
+
 def from_first_sighting(tr: RunTrace, sighting_ns: IntArray) -> RunTrace:
     """Keep the samples of a scored trace at or after the first of L's sightings of I."""
     if sighting_ns.size == 0:
@@ -153,6 +240,8 @@ class Report:
     rows: dict[str, dict[tuple[int, int], dict[str, float]]]
     medians: dict[str, dict[str, float]]
     extremes: dict[str, dict[str, tuple[tuple[int, int], RunTrace]]]
+    checks: dict[str, dict[tuple[int, int], PairCheck]] = dataclasses.field(
+        default_factory=dict)
 
 
 def run_report(dataset: Dataset, configs: Mapping[str, EstimatorConfig],
@@ -161,6 +250,7 @@ def run_report(dataset: Dataset, configs: Mapping[str, EstimatorConfig],
     pairs = [(a, b) for a in ROBOTS for b in ROBOTS if a != b]
     rows: dict[str, dict[tuple[int, int], dict[str, float]]] = {k: {} for k in configs}
     traces: dict[str, dict[tuple[int, int], RunTrace]] = {k: {} for k in configs}
+    checks: dict[str, dict[tuple[int, int], PairCheck]] = {k: {} for k in configs}
     total = len(pairs) * len(configs)
     done = 0
     for a, b in pairs:
@@ -175,6 +265,7 @@ def run_report(dataset: Dataset, configs: Mapping[str, EstimatorConfig],
             figures, tr = pair_figures(data, trace)
             rows[label][(a, b)] = figures
             traces[label][(a, b)] = tr
+            checks[label][(a, b)] = pair_check(trace, configs[label], figures['nees_after'])
             done += 1
             if progress is not None:
                 progress(done, total)
@@ -185,7 +276,7 @@ def run_report(dataset: Dataset, configs: Mapping[str, EstimatorConfig],
         ranked = sorted(rows[label], key=lambda k: rows[label][k]['pos_after_m'])
         extremes[label] = {'best': (ranked[0], traces[label][ranked[0]]),
                            'worst': (ranked[-1], traces[label][ranked[-1]])}
-    return Report(rows, medians, extremes)
+    return Report(rows, medians, extremes, checks)
 
 
 _HEAD = ('pair', 'pos after m', 'pos after median m', 'head after deg', 'pos all m',
@@ -223,6 +314,77 @@ def markdown(report: Report, title: str) -> str:
     return '\n'.join(out) + '\n'
 
 
+def _num(value: float | None, digits: int) -> str:
+    return '-' if value is None or not math.isfinite(value) else f'{value:.{digits}f}'
+
+
+def agreement(checks: Mapping[tuple[int, int], PairCheck]) -> tuple[int, int]:
+    """Count the pairs whose self-check says what their NEES says, of those with both."""
+    said = [c.agrees for c in checks.values() if c.agrees is not None]
+    return sum(said), len(said)
+
+
+def checks_markdown(checks: Mapping[str, Mapping[tuple[int, int], PairCheck]]) -> str:
+    """Format the self-check sections: per configuration, each pair's verdicts."""
+    out: list[str] = []
+    for label, rows in checks.items():
+        truth = any(c.nees_verdict is not None for c in rows.values())
+        head = ['pair', 'sightings', 'mean NIS', 'NIS windows', 'P-scale Z (all)', 'P-scale',
+                'self-check']
+        if truth:
+            head += ['NEES after', 'NEES', 'agree']
+        out += ['', f'## Self-check: {label}', '']
+        if truth:
+            agree, total = agreement(rows)
+            out += [f'The self-check says what the NEES after a sighting says (inside '
+                    f'{NEES_BAND[0]}..{NEES_BAND[1]}: consistent) on {agree} of {total} '
+                    'pairs.', '']
+        counts: dict[str, int] = {}
+        for c in rows.values():
+            counts[c.verdict.value] = counts.get(c.verdict.value, 0) + 1
+        out += ['Self-check verdicts: ' + ', '.join(f'{v} {n}' for v, n in sorted(
+            counts.items())) + '.', '']
+        out += ['| ' + ' | '.join(head) + ' |', '|---' * len(head) + '|']
+        for (a, b), c in rows.items():
+            cells = [f'{a}->{b}', str(c.sightings), _num(c.nis_mean, 2), c.nis_verdict.value,
+                     _num(c.pscale_z, 1), c.pscale_verdict.value, c.verdict.value]
+            if truth:
+                cells += [_num(c.nees_after, 2),
+                          '-' if c.nees_verdict is None else c.nees_verdict.value,
+                          {True: 'yes', False: 'no', None: '-'}[c.agrees]]
+            out.append('| ' + ' | '.join(cells) + ' |')
+    return '\n'.join(out) + '\n'
+
+
+def checks_csv(checks: Mapping[str, Mapping[tuple[int, int], PairCheck]]) -> str:
+    """Format the self-check of every pair and configuration as CSV."""
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(['configuration', 'observer', 'target', 'sightings', 'nis_mean', 'nis_verdict',
+                'pscale_z', 'pscale_verdict', 'verdict', 'nees_after', 'nees_verdict',
+                'agrees'])
+    for label, rows in checks.items():
+        for (a, b), c in rows.items():
+            w.writerow([label, a, b, c.sightings, '' if c.nis_mean is None else c.nis_mean,
+                        c.nis_verdict.value, '' if c.pscale_z is None else c.pscale_z,
+                        c.pscale_verdict.value, c.verdict.value,
+                        '' if not math.isfinite(c.nees_after) else c.nees_after,
+                        '' if c.nees_verdict is None else c.nees_verdict.value,
+                        '' if c.agrees is None else c.agrees])
+    return buf.getvalue()
+
+
+def write_checks(checks: Mapping[str, Mapping[tuple[int, int], PairCheck]],
+                 out_dir: str | os.PathLike[str], title: str) -> list[Path]:
+    """Write self_check.md and self_check.csv (a dataset without truth: all there is)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = [out / 'self_check.md', out / 'self_check.csv']
+    files[0].write_text(f'# {title}\n' + checks_markdown(checks))
+    files[1].write_text(checks_csv(checks))
+    return files
+
+
 def to_csv(report: Report) -> str:
     """Format the per-pair figures of every configuration as CSV."""
     buf = io.StringIO()
@@ -242,6 +404,8 @@ def write_report(report: Report, out_dir: str | os.PathLike[str], title: str,
     files = [out / 'report.md', out / 'report.csv']
     files[0].write_text(markdown(report, title))
     files[1].write_text(to_csv(report))
+    if report.checks:
+        files += write_checks(report.checks, out, f'{title}: self-check')
     label = plot_label or next(iter(report.rows))
     from relloc_ros.eval.plots import plot_errors_and_gains
     for which, ((a, b), tr) in report.extremes[label].items():

@@ -86,6 +86,19 @@ def test_a_reciprocal_start_is_a_ring_of_hypotheses(name: str) -> None:
     np.testing.assert_allclose(est.heading_weights, np.sort(w / w.sum())[::-1], rtol=1e-12)
 
 
+@pytest.mark.parametrize('start', [True, False])
+def test_a_reciprocal_sighting_without_range_before_the_start(start: bool) -> None:
+    """The engine refuses it as invalid with the ring, as before the start without it."""
+    cfg = _config() if start else _config(heading_hypotheses=1, start_from_reciprocal=False)
+    bank = engine.Bank.of([cfg])
+    fp, ip, fs, is_ = bank.fp[0], bank.ip[0], bank.fs[0], bank.is_[0]
+    nu, s, k = np.empty(3), np.empty((3, 3)), np.zeros((4, 3))
+    code, nis = engine.sighting(fp, ip, fs, is_, NS, engine.MODEL_CODES[
+        MeasurementModel.RECIPROCAL], False, np.array([0.0, 0.3, 0.0]), np.eye(3), nu, s, k)
+    assert code == (engine.INVALID if start else engine.BEFORE_START) and math.isnan(nis)
+    assert not is_[engine.STARTED]
+
+
 @pytest.mark.parametrize('name', ['iekf', 'ekf'])
 def test_the_same_reciprocal_sighting_again_leaves_the_ring_weights(name: str) -> None:
     """Without motion a reciprocal sighting cannot tell the ring's points apart."""

@@ -31,9 +31,14 @@ from relloc_ros.core.config import EstimatorConfig
 from relloc_ros.dataio import conversions
 from relloc_ros.dataio.bags import BagReader, TOPIC_TYPES
 from relloc_ros.dataio.paramsfile import node_parameters, without_ros_parameters
+from relloc_ros.estimator.consistency import Verdict
+from relloc_ros.eval.bag_eval import run_self_check
+from relloc_ros.eval.replay import replay
 from relloc_ros.studies.mrclam import (load_dataset, misread_count, pair, relative_truth,
                                        RobotData)
-from relloc_ros.studies.mrclam_report import after_sighting_mask, COLUMNS, evaluate_pair
+from relloc_ros.studies.mrclam_report import (after_sighting_mask, agreement, COLUMNS,
+                                              evaluate_pair, nees_verdict, pair_inputs,
+                                              PairCheck, sample_times)
 import yaml
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -581,7 +586,7 @@ def test_d6_report(tmp_path, tolerances):
     code, stdout, stderr = _main('mrclam-report', D6, '--out', out)
     assert code == 0, stderr
     assert sorted(p.name for p in out.iterdir() if p.suffix != '.png') == \
-        ['report.csv', 'report.md']
+        ['report.csv', 'report.md', 'self_check.csv', 'self_check.md']
     for which in ('best', 'worst'):
         (png,) = out.glob(f'{which}_pair_*.png')
         assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n', png
@@ -607,12 +612,69 @@ def test_d6_report(tmp_path, tolerances):
         printed = float(cell.rstrip('%'))
         decimals = len(cell.rstrip('%').partition('.')[2])
         assert abs(printed - scale * medians[c]) <= 0.5 * 10.0 ** -decimals + 1e-9, (c, cell)
+    # The self-check beside the NEES: per pair, the NEES verdict is the report's NEES after a
+    # sighting against the band, and the printed agreement counts the pairs where they match.
+    with open(out / 'self_check.csv', newline='') as f:
+        checks = list(csv.DictReader(f))
+    assert len(checks) == 20
+    by_pair = {(int(r[1]), int(r[2])): float(r[3 + COLUMNS.index('nees_after')]) for r in rows}
+    verdicts = {v.value for v in Verdict}
+    for c in checks:
+        nees = float(c['nees_after'])
+        assert nees == pytest.approx(by_pair[(int(c['observer']), int(c['target']))], rel=1e-12)
+        assert c['nees_verdict'] == ('overconfident' if nees > 4.5 else
+                                     'underconfident' if nees < 1.5 else 'consistent')
+        assert c['verdict'] in verdicts and c['nis_verdict'] in verdicts
+        assert int(c['sightings']) > 0 and math.isfinite(float(c['nis_mean']))
+        assert c['agrees'] == str(c['verdict'] == c['nees_verdict'])
+    agree = sum(c['agrees'] == 'True' for c in checks)
+    assert (f'self-check beside the NEES, default (mrclam.yaml): the same verdict on {agree} of '
+            '20 pairs') in stdout
+    assert f'on {agree} of 20 pairs' in (out / 'self_check.md').read_text()
 
 
-def test_report_without_ground_truth(no_truth, tmp_path):
+def test_report_without_ground_truth_is_the_self_check(no_truth, tmp_path):
     out = tmp_path / 'report'
-    _check_error(['mrclam-report', no_truth, '--out', out], out, 'mrclam-report',
-                 'no ground truth')
+    code, stdout, stderr = _main('mrclam-report', no_truth, '--out', out)
+    assert code == 0, stderr
+    assert 'no ground truth' in stdout and 'self-check from its innovations alone' in stdout
+    assert sorted(p.name for p in out.iterdir()) == ['self_check.csv', 'self_check.md']
+    with open(out / 'self_check.csv', newline='') as f:
+        checks = list(csv.DictReader(f))
+    assert {(int(c['observer']), int(c['target'])) for c in checks} == \
+        {(a, b) for a in ROBOTS for b in ROBOTS if a != b}
+    # no truth, so no NEES and no agreement; the self-check of each pair as relloc eval has it
+    assert all(c['nees_after'] == c['nees_verdict'] == c['agrees'] == '' for c in checks)
+    config = EstimatorConfig.from_mapping(without_ros_parameters(node_parameters(PARAMS)))
+    data = pair(load_dataset(no_truth), OBSERVER, TARGET)
+    check = run_self_check(replay(pair_inputs(data), config, sample_times(data)), config)
+    (row,) = [c for c in checks if (int(c['observer']), int(c['target'])) == (OBSERVER, TARGET)]
+    assert int(row['sightings']) == check.sightings > 0
+    assert float(row['nis_mean']) == pytest.approx(check.mean, rel=1e-12)
+    assert row['verdict'] == check.verdict.value
+    assert f'| {OBSERVER}->{TARGET} | {check.sightings} |' in stdout
+    assert 'NEES' not in (out / 'self_check.md').read_text()
+    # the team mode has nothing to score against
+    out = tmp_path / 'team'
+    _check_error(['mrclam-report', no_truth, '--team', '--out', out], out, 'mrclam-report',
+                 'no ground truth', '--team')
+
+
+def test_nees_verdict_and_agreement():
+    assert nees_verdict(1.5) is nees_verdict(4.5) is Verdict.CONSISTENT
+    assert nees_verdict(1.49) is Verdict.UNDERCONFIDENT
+    assert nees_verdict(4.51) is Verdict.OVERCONFIDENT
+    assert nees_verdict(math.nan) is Verdict.TOO_FEW
+    over, cons, few = Verdict.OVERCONFIDENT, Verdict.CONSISTENT, Verdict.TOO_FEW
+
+    def check(verdict: Verdict, nees: float | None) -> PairCheck:
+        return PairCheck(10, 3.0, verdict, 0.0, verdict, verdict,
+                         math.nan if nees is None else nees,
+                         None if nees is None else nees_verdict(nees))
+    checks = {(1, 2): check(over, 9.0), (1, 3): check(over, 3.0), (1, 4): check(few, 3.0),
+              (1, 5): check(cons, None), (2, 1): check(cons, math.nan)}
+    assert [c.agrees for c in checks.values()] == [True, False, None, None, None]
+    assert agreement(checks) == (1, 2)
 
 
 # --- 4. the after-sighting window, and the figures of one pair ---

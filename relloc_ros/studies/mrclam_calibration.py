@@ -1,0 +1,273 @@
+"""``relloc mrclam-calibrate``: each robot's camera against the Vicon truth of an MRCLAM dataset.
+
+For every sighting that robot L makes of robot I, the truth gives where I was in L's frame at
+the sighting's stamp t: range rho(t) and bearing beta(t). With the range calibrated as the
+estimator does it (``range_correction``: r' = r (1 + k0 + k2 a^2)), the residuals are
+
+    d_r = r' - rho(t),        d_a = wrap(a - beta(t)).
+
+A camera whose image was taken at t - tau reads beta(t - tau) ~ beta(t) - tau beta'(t), so the
+bearing residual is fitted by least squares as
+
+    d_a = b + (-tau) beta'(t),
+
+with beta'(t) the truth's bearing rate, a central difference over +-RATE_STEP_S. tau is the
+camera latency (the estimator's ``sighting_delay``: a sighting stamped t was taken at t - tau),
+b a bearing bias. The range bias is the median of d_r. Rows with |d_r| > MAX_RANGE_ERROR_M or
+|d_a| > MAX_BEARING_ERROR_RAD (misread barcodes, occlusions) are left out of every fit and
+counted. One fit per observer, and one over the sightings of all of them.
+
+The odometry (:func:`odometry_growth`): over windows of W seconds, each robot's pose is dead
+reckoned from the truth at the window's start with its calibrated odometry (as the estimator
+takes it: ``odometry_scale``, ``odometry_delay``, each twist held from its stamp), and its
+error at the end is taken along and across the truth's heading at the start, and in heading.
+Divided by W, each error's mean square is what a white-noise model's density would have to be
+over that horizon; beside it, the density the configuration gives (``local_twist_variance``
+times the mean odometry period, as the engine derives it). Equal at every W, the noise is
+white; growing with W, it is correlated over the horizon.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+import dataclasses
+import math
+
+import numpy as np
+import numpy.typing as npt
+from relloc_ros.core.config import EstimatorConfig
+from relloc_ros.core.errors import ConfigError
+from relloc_ros.core.geometry import wrap_angles
+from relloc_ros.studies.mrclam import Dataset, pair, ROBOTS
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Half-width (s) of the central difference that gives the truth's bearing rate.
+RATE_STEP_S = 0.05
+#: Residuals beyond these are outliers (misreads, occlusions), left out of the fits.
+MAX_RANGE_ERROR_M = 0.5
+MAX_BEARING_ERROR_RAD = 0.1
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraFit:
+    """One camera's (or, observer 0, every camera's) residuals against the truth.
+
+    Attributes:
+        observer: the robot whose camera it is (0: all of them together).
+        sightings: sightings inside the truth and the outlier bounds (the fit's rows).
+        outliers: sightings inside the truth left out by the bounds.
+        range_bias_m: median of r' - rho.
+        range_rms_m: RMS of r' - rho.
+        bearing_bias_rad: b of the fit.
+        latency_s: tau of the fit.
+        bearing_std_rad: standard deviation of d_a.
+        bearing_fit_std_rad: standard deviation of what the fit leaves of d_a.
+    """
+
+    observer: int
+    sightings: int
+    outliers: int
+    range_bias_m: float
+    range_rms_m: float
+    bearing_bias_rad: float
+    latency_s: float
+    bearing_std_rad: float
+    bearing_fit_std_rad: float
+
+
+def _polar_at(truth_ns: npt.NDArray[np.int64], truth: FloatArray,
+              query: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Range and bearing of the truth's relative position, interpolated at query stamps (ns)."""
+    x = np.interp(query, truth_ns.astype(np.float64), truth[:, 0])
+    y = np.interp(query, truth_ns.astype(np.float64), truth[:, 1])
+    return np.hypot(x, y), np.arctan2(y, x)
+
+
+def pair_residuals(truth_ns: npt.NDArray[np.int64], truth: FloatArray,
+                   sighting_ns: npt.NDArray[np.int64], sightings: FloatArray,
+                   config: EstimatorConfig) -> FloatArray:
+    """Residuals of one pair's sightings inside its truth, as rows (d_r, d_a, beta').
+
+    Args:
+        truth_ns: the truth's stamps (K,), ascending.
+        truth: the target's pose in the observer's frame there (K, 4).
+        sighting_ns: the observer's sightings' stamps (M,).
+        sightings: the sightings (M, 3) [range, azimuth, elevation].
+        config: gives ``range_correction``.
+    """
+    if truth_ns.size < 2 or sighting_ns.size == 0:
+        return np.zeros((0, 3))
+    step = RATE_STEP_S * 1e9
+    t = sighting_ns.astype(np.float64)
+    inside = (t - step >= truth_ns[0]) & (t + step <= truth_ns[-1])
+    t = t[inside]
+    z, _ = config.range_bearing_sightings(sightings[inside])
+    rho, beta = _polar_at(truth_ns, truth, t)
+    _, ahead = _polar_at(truth_ns, truth, t + step)
+    _, behind = _polar_at(truth_ns, truth, t - step)
+    rate = wrap_angles(ahead - behind) / (2.0 * RATE_STEP_S)
+    return np.column_stack([z[:, 0] - rho, wrap_angles(z[:, 1] - beta), rate])
+
+
+def fit(observer: int, rows: FloatArray) -> CameraFit:
+    """Fit one camera's residual rows (d_r, d_a, beta'), see the module docstring.
+
+    Raises:
+        ConfigError: fewer than 3 rows inside the outlier bounds (nothing to fit).
+    """
+    keep = (np.abs(rows[:, 0]) <= MAX_RANGE_ERROR_M) & (np.abs(rows[:, 1])
+                                                        <= MAX_BEARING_ERROR_RAD)
+    good = rows[keep]
+    if good.shape[0] < 3:
+        raise ConfigError(f'robot {observer}: {good.shape[0]} sightings inside the truth and '
+                          'the outlier bounds, too few to fit')
+    design = np.column_stack([np.ones(good.shape[0]), good[:, 2]])
+    coef, *_ = np.linalg.lstsq(design, good[:, 1], rcond=None)
+    left = good[:, 1] - design @ coef
+    return CameraFit(observer=observer, sightings=int(good.shape[0]),
+                     outliers=int(rows.shape[0] - good.shape[0]),
+                     range_bias_m=float(np.median(good[:, 0])),
+                     range_rms_m=math.sqrt(float(np.mean(good[:, 0] ** 2))),
+                     bearing_bias_rad=float(coef[0]), latency_s=float(-coef[1]),
+                     bearing_std_rad=float(np.std(good[:, 1])),
+                     bearing_fit_std_rad=float(np.std(left)))
+
+
+def calibrate(dataset: Dataset, config: EstimatorConfig,
+              observers: Sequence[int] = ROBOTS) -> list[CameraFit]:
+    """Fit every observer's camera, then all of them together (observer 0).
+
+    Raises:
+        ConfigError: the dataset has no ground truth, or a camera has too few sightings.
+    """
+    if not dataset.has_ground_truth:
+        raise ConfigError(f'{dataset.path}: no ground truth (RobotN_Groundtruth.dat) to '
+                          'calibrate against')
+    per: list[FloatArray] = []
+    fits = []
+    for observer in observers:
+        parts = [pair_residuals(d.truth_ns, d.truth, d.sighting_ns, d.sightings, config)
+                 for d in (pair(dataset, observer, target) for target in ROBOTS
+                           if target != observer)]
+        rows = np.concatenate(parts) if parts else np.zeros((0, 3))
+        per.append(rows)
+        fits.append(fit(observer, rows))
+    fits.append(fit(0, np.concatenate(per)))
+    return fits
+
+
+def table(fits: Sequence[CameraFit]) -> str:
+    """Format the fits in plain text, one line each (angles in degrees, latency in ms)."""
+    lines = ['camera   sightings  outliers  range bias  range RMS  bearing bias  latency  '
+             'bearing std  after fit']
+    for f in fits:
+        name = 'all' if f.observer == 0 else f'robot{f.observer}'
+        lines.append(f'{name:<8} {f.sightings:>9d} {f.outliers:>9d} {f.range_bias_m:>+9.3f} m '
+                     f'{f.range_rms_m:>7.3f} m {math.degrees(f.bearing_bias_rad):>+10.2f} deg '
+                     f'{f.latency_s * 1e3:>+5.0f} ms {math.degrees(f.bearing_std_rad):>8.2f} deg '
+                     f'{math.degrees(f.bearing_fit_std_rad):>6.2f} deg')
+    return '\n'.join(lines)
+
+
+#: Horizons (s) of :func:`odometry_growth`.
+HORIZONS_S = (0.25, 1.0, 5.0, 10.0, 30.0, 60.0)
+#: At most this many windows per robot and horizon, spread over its run.
+MAX_WINDOWS = 400
+
+
+@dataclasses.dataclass(frozen=True)
+class OdometryGrowth:
+    """Dead-reckoning error per horizon, all robots together (:func:`odometry_growth`).
+
+    Attributes:
+        horizon_s: W.
+        windows: windows measured.
+        along, across: mean square position error along / across the heading, over W (m^2/s).
+        heading: mean square heading error over W (rad^2/s).
+        model_along, model_across, model_heading: the configured densities (vx, vy, wz
+            twist variances times the mean odometry period).
+    """
+
+    horizon_s: float
+    windows: int
+    along: float
+    across: float
+    heading: float
+    model_along: float
+    model_across: float
+    model_heading: float
+
+
+def _dead_reckoned(t: FloatArray, v: FloatArray, w: FloatArray, t0: float, t1: float,
+                   pose0: tuple[float, float, float]) -> tuple[float, float, float]:
+    """Integrate held twists (v, w from t[k]) from t0 to t1 from pose0; return the pose.
+
+    Each held interval is one step along its mid-point heading.
+    """
+    k0 = int(np.searchsorted(t, t0, side='right')) - 1
+    k1 = int(np.searchsorted(t, t1, side='left'))
+    edges = np.concatenate([[t0], t[k0 + 1:k1], [t1]])
+    dt = np.diff(edges)
+    vs, ws = v[k0:k1], w[k0:k1]
+    heading = pose0[2] + np.concatenate([[0.0], np.cumsum(ws * dt)])
+    mid = heading[:-1] + 0.5 * ws * dt
+    return (pose0[0] + float(np.sum(vs * dt * np.cos(mid))),
+            pose0[1] + float(np.sum(vs * dt * np.sin(mid))), float(heading[-1]))
+
+
+def odometry_growth(dataset: Dataset, config: EstimatorConfig,
+                    horizons: Sequence[float] = HORIZONS_S) -> list[OdometryGrowth]:
+    """Measure how every robot's dead-reckoning error grows with the horizon (module doc).
+
+    Raises:
+        ConfigError: the dataset has no ground truth.
+    """
+    if not dataset.has_ground_truth:
+        raise ConfigError(f'{dataset.path}: no ground truth (RobotN_Groundtruth.dat) to '
+                          'measure the odometry against')
+    lin, ang = config.odometry_scale
+    out = []
+    periods = []
+    for robot in dataset.robots.values():
+        periods.append(float(np.mean(np.diff(robot.odom_ns))) * 1e-9)
+    period = float(np.mean(periods))
+    var = config.local_twist_variance
+    for horizon in horizons:
+        errs = []
+        for robot in dataset.robots.values():
+            t = np.asarray(robot.odom_ns * 1e-9 + config.odometry_delay, dtype=np.float64)
+            v, w = lin * robot.odom[:, 0], ang * robot.odom[:, 1]
+            tt = robot.truth_ns * 1e-9
+            yaw = np.unwrap(robot.truth[:, 2])
+            lo, hi = max(t[0], tt[0]) + 1.0, min(t[-1], tt[-1]) - 1.0 - horizon
+            if hi <= lo:
+                continue
+            count = min(MAX_WINDOWS, int((hi - lo) // max(horizon, 1.0)) + 1)
+            for t0 in np.linspace(lo, hi, count):
+                t1 = t0 + horizon
+                start = (float(np.interp(t0, tt, robot.truth[:, 0])),
+                         float(np.interp(t0, tt, robot.truth[:, 1])),
+                         float(np.interp(t0, tt, yaw)))
+                x, y, th = _dead_reckoned(t, v, w, t0, t1, start)
+                ex = x - float(np.interp(t1, tt, robot.truth[:, 0]))
+                ey = y - float(np.interp(t1, tt, robot.truth[:, 1]))
+                c, s = math.cos(start[2]), math.sin(start[2])
+                errs.append((c * ex + s * ey, -s * ex + c * ey,
+                             th - float(np.interp(t1, tt, yaw))))
+        e = np.array(errs).reshape(-1, 3)
+        ms = np.mean(e ** 2, axis=0) / horizon if e.size else np.full(3, math.nan)
+        out.append(OdometryGrowth(float(horizon), int(e.shape[0]), float(ms[0]), float(ms[1]),
+                                  float(ms[2]), var[0] * period, var[1] * period,
+                                  var[3] * period))
+    return out
+
+
+def growth_table(rows: Sequence[OdometryGrowth]) -> str:
+    """Format the odometry's error growth in plain text, one horizon per line."""
+    lines = ['horizon  windows  along m^2/s (model)    across m^2/s (model)   '
+             'heading rad^2/s (model)']
+    for r in rows:
+        lines.append(f'{r.horizon_s:>6.2f} s {r.windows:>7d}  {r.along:.2e} ({r.model_along:.1e})'
+                     f'   {r.across:.2e} ({r.model_across:.1e})'
+                     f'   {r.heading:.2e} ({r.model_heading:.1e})')
+    return '\n'.join(lines)
