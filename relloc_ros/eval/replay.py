@@ -349,8 +349,8 @@ def _prepare(events: InputEvents, config: EstimatorConfig,
              sample_ns: IntArray) -> _Prepared | None:
     """Validate, calibrate and order the inputs as the estimator takes them.
 
-    Returns None where the estimator would need its history (an input stamped before one that
-    arrived earlier, unless each arrives by its stamp) or its queue would overflow.
+    Returns None where the engine cannot follow the estimator's history (:func:`_late_inputs`)
+    or its queue would overflow.
     """
     from relloc_ros.estimator import engine, validation
     keep = events.kinds != RECIPROCAL if not config.use_reciprocal else \
@@ -500,9 +500,9 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
                 sample_ns: IntArray) -> Trace | None:
     """Compute what :func:`replay_stepwise` does, with the loop over the inputs compiled.
 
-    Applies when the inputs' stamps are in arrival order (or each input arrives by its stamp)
-    and no sample interval overflows the estimator's queue; returns None otherwise (then use
-    :func:`replay`). The inputs are validated and calibrated over whole arrays (the
+    Applies when the inputs' stamps are in arrival order, or each input arrives by its stamp or
+    within the history after it (:func:`_late_inputs`), and no sample interval overflows the
+    estimator's queue; returns None otherwise (then use :func:`replay`). The inputs are validated and calibrated over whole arrays (the
     estimator's own rules, estimator.validation and estimator.engine), then the engine runs
     them (estimator.engine.run: the same steps the estimator takes one input at a time).
     """
