@@ -502,9 +502,10 @@ def replay_fast(events: InputEvents, config: EstimatorConfig,
 
     Applies when the inputs' stamps are in arrival order, or each input arrives by its stamp or
     within the history after it (:func:`_late_inputs`), and no sample interval overflows the
-    estimator's queue; returns None otherwise (then use :func:`replay`). The inputs are validated and calibrated over whole arrays (the
-    estimator's own rules, estimator.validation and estimator.engine), then the engine runs
-    them (estimator.engine.run: the same steps the estimator takes one input at a time).
+    estimator's queue; returns None otherwise (then use :func:`replay`). The inputs are
+    validated and calibrated over whole arrays (the estimator's own rules, estimator.validation
+    and estimator.engine), then the engine runs them (estimator.engine.run_with_extras: the
+    same steps the estimator takes one input at a time).
     """
     traces = replay_many(events, [config], sample_ns, fast_only=True)
     return traces[0]
