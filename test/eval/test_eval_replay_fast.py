@@ -373,6 +373,37 @@ def _arriving_late(events: InputEvents, own_ms: int, reciprocal_ms: int) -> Inpu
                        events.model)
 
 
+def test_late_inputs_by_hand() -> None:
+    """Which inputs each sample is taken after, worked out by hand (eval.replay._late_inputs).
+
+    In stamp order: odometry at 10, 20, 30, 40 ms and a sighting stamped 15 ms that arrives at
+    35 ms; samples at 12, 25, 32, 37 and 45 ms. At 25 and 32 ms the sighting has not arrived:
+    the state has taken the odometry up to 10 ms (the prefix, 1 input) and the sample also the
+    odometry at 20 (and 30) ms (the extras). At 37 ms it has arrived: one replay, from 20 ms.
+    """
+    from relloc_ros.eval.replay import _late_inputs
+    ms = 1_000_000
+    stamps = np.array([10, 15, 20, 30, 40]) * ms
+    arrival = np.array([10, 35, 20, 30, 40]) * ms
+    is_odo = np.array([True, False, True, True, True])
+    samples = np.array([12, 25, 32, 37, 45]) * ms
+    late = _late_inputs(arrival, stamps, samples, is_odo, EstimatorConfig())
+    assert late is not None
+    prefix, start, stop, index, replays = late
+    assert prefix.tolist() == [1, 1, 1, 4, 5]
+    assert [index[a:b].tolist() for a, b in zip(start, stop)] == [[], [2], [2, 3], [], []]
+    assert replays == 1
+    # a sighting among the extras: declined; an input later than the history: declined
+    assert _late_inputs(arrival, stamps, samples, np.ones(5, dtype=bool) & (stamps != 20 * ms),
+                        EstimatorConfig()) is None
+    assert _late_inputs(arrival, stamps, samples, is_odo,
+                        EstimatorConfig(history_length=0.01)) is None
+    # nothing late: the prefixes by stamp, no extras, no replay
+    on_time = _late_inputs(stamps, stamps, samples, is_odo, EstimatorConfig())
+    assert on_time is not None
+    assert on_time[0].tolist() == [1, 3, 4, 4, 5] and on_time[3].size == 0 and on_time[4] == 0
+
+
 @pytest.mark.parametrize('name', ['iekf', 'ekf'])
 def test_sightings_arriving_late_within_the_history(name: str) -> None:
     """Sightings 150 ms late (history 2 s): the fast path follows the node's replays.
