@@ -29,7 +29,8 @@ self-check alone (:func:`run_checks`).
 """
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections import Counter
+from collections.abc import Callable, Iterator, Mapping
 import csv
 import dataclasses
 import io
@@ -183,22 +184,39 @@ def pair_check(trace: Trace, config: EstimatorConfig,
                      nees_verdict=None if nees_after is None else nees_verdict(nees_after))
 
 
+def _pair_traces(dataset: Dataset, configs: Mapping[str, EstimatorConfig]
+                 ) -> Iterator[tuple[tuple[int, int], PairData, dict[str, Trace]]]:
+    """Replay every ordered pair through every configuration; yield (pair, data, traces).
+
+    The configurations of a pair run side by side (replay_many: one bank where they prepare
+    the inputs alike).
+    """
+    labels = list(configs)
+    for a, b in ((a, b) for a in ROBOTS for b in ROBOTS if a != b):
+        data = pair(dataset, a, b)
+        traces = replay_many(pair_inputs(data), [configs[k] for k in labels],
+                             sample_times(data, SAMPLE_HZ))
+        out: dict[str, Trace] = {}
+        for label, trace in zip(labels, traces):
+            assert trace is not None  # (replay_many steps where the fast path declines)
+            out[label] = trace
+        yield (a, b), data, out
+
+
+#: The ordered pairs of the five robots.
+PAIRS = len(ROBOTS) * (len(ROBOTS) - 1)
+
+
 def run_checks(dataset: Dataset, configs: Mapping[str, EstimatorConfig],
                progress: Callable[[int, int], None] | None = None
                ) -> dict[str, dict[tuple[int, int], PairCheck]]:
     """Run the self-check alone on every pair and configuration (no truth needed)."""
-    pairs = [(a, b) for a in ROBOTS for b in ROBOTS if a != b]
-    labels = list(configs)
-    checks: dict[str, dict[tuple[int, int], PairCheck]] = {k: {} for k in labels}
-    for n, (a, b) in enumerate(pairs):
-        data = pair(dataset, a, b)
-        traces = replay_many(pair_inputs(data), [configs[k] for k in labels],
-                             sample_times(data, SAMPLE_HZ))
-        for label, trace in zip(labels, traces):
-            assert trace is not None
-            checks[label][(a, b)] = pair_check(trace, configs[label])
+    checks: dict[str, dict[tuple[int, int], PairCheck]] = {k: {} for k in configs}
+    for n, (ab, _, traces) in enumerate(_pair_traces(dataset, configs)):
+        for label, trace in traces.items():
+            checks[label][ab] = pair_check(trace, configs[label])
         if progress is not None:
-            progress((n + 1) * len(labels), len(pairs) * len(labels))
+            progress((n + 1) * len(configs), PAIRS * len(configs))
     return checks
 
 
@@ -247,25 +265,17 @@ class Report:
 def run_report(dataset: Dataset, configs: Mapping[str, EstimatorConfig],
                progress: Callable[[int, int], None] | None = None) -> Report:
     """Every ordered pair through every configuration."""
-    pairs = [(a, b) for a in ROBOTS for b in ROBOTS if a != b]
     rows: dict[str, dict[tuple[int, int], dict[str, float]]] = {k: {} for k in configs}
     traces: dict[str, dict[tuple[int, int], RunTrace]] = {k: {} for k in configs}
     checks: dict[str, dict[tuple[int, int], PairCheck]] = {k: {} for k in configs}
-    total = len(pairs) * len(configs)
+    total = PAIRS * len(configs)
     done = 0
-    for a, b in pairs:
-        data = pair(dataset, a, b)
-        labels = list(configs)
-        # every configuration of the pair side by side (replay_many: one bank where they
-        # prepare the inputs alike)
-        pair_traces = replay_many(pair_inputs(data), [configs[k] for k in labels],
-                                  sample_times(data, SAMPLE_HZ))
-        for label, trace in zip(labels, pair_traces):
-            assert trace is not None
+    for ab, data, pair_traces in _pair_traces(dataset, configs):
+        for label, trace in pair_traces.items():
             figures, tr = pair_figures(data, trace)
-            rows[label][(a, b)] = figures
-            traces[label][(a, b)] = tr
-            checks[label][(a, b)] = pair_check(trace, configs[label], figures['nees_after'])
+            rows[label][ab] = figures
+            traces[label][ab] = tr
+            checks[label][ab] = pair_check(trace, configs[label], figures['nees_after'])
             done += 1
             if progress is not None:
                 progress(done, total)
@@ -339,9 +349,7 @@ def checks_markdown(checks: Mapping[str, Mapping[tuple[int, int], PairCheck]]) -
             out += [f'The self-check says what the NEES after a sighting says (inside '
                     f'{NEES_BAND[0]}..{NEES_BAND[1]}: consistent) on {agree} of {total} '
                     'pairs.', '']
-        counts: dict[str, int] = {}
-        for c in rows.values():
-            counts[c.verdict.value] = counts.get(c.verdict.value, 0) + 1
+        counts = Counter(c.verdict.value for c in rows.values())
         out += ['Self-check verdicts: ' + ', '.join(f'{v} {n}' for v, n in sorted(
             counts.items())) + '.', '']
         out += ['| ' + ' | '.join(head) + ' |', '|---' * len(head) + '|']
