@@ -169,7 +169,8 @@ class PairData:
     misreads: int
 
 
-def _twists(odom: FloatArray) -> FloatArray:
+def robot_twists(odom: FloatArray) -> FloatArray:
+    """Turn a robot's (v, w) odometry rows into the contract's twists (v, 0, 0, w)."""
     out = np.zeros((odom.shape[0], 4))
     out[:, 0] = odom[:, 0]
     out[:, 3] = odom[:, 1]
@@ -219,8 +220,8 @@ def pair(dataset: Dataset, observer: int, target: int) -> PairData:
     s_ns, s = _sightings_of(lo, dataset.barcodes[target])
     r_ns, r = _sightings_of(ta, dataset.barcodes[observer])
     t_ns, truth = relative_truth(lo, ta)
-    return PairData(observer, target, lo.odom_ns, _twists(lo.odom), ta.odom_ns,
-                    _twists(ta.odom), s_ns, s, r_ns, r, t_ns, truth, misreads)
+    return PairData(observer, target, lo.odom_ns, robot_twists(lo.odom), ta.odom_ns,
+                    robot_twists(ta.odom), s_ns, s, r_ns, r, t_ns, truth, misreads)
 
 
 def write_pair_bag(path: str | os.PathLike[str], data: PairData) -> int:
@@ -330,7 +331,7 @@ def team(dataset: Dataset) -> TeamData:
     counts = {}
     for n in numbers:
         robot = dataset.robots[n]
-        odometry[robot_name(n)] = teambag.OdomSeries(robot.odom_ns, _twists(robot.odom),
+        odometry[robot_name(n)] = teambag.OdomSeries(robot.odom_ns, robot_twists(robot.odom),
                                                      np.zeros((robot.odom_ns.size, 4)))
         barcode = robot.meas_barcode
         is_known = np.isin(barcode, known)

@@ -19,7 +19,8 @@ counted. One fit per observer, and one over the sightings of all of them.
 
 The odometry (:func:`odometry_growth`): over windows of W seconds, each robot's pose is dead
 reckoned from the truth at the window's start with its calibrated odometry (as the estimator
-takes it: ``odometry_scale``, ``odometry_delay``, each twist held from its stamp), and its
+takes it, engine.calibrate_rows: ``odometry_scale``, ``odometry_delay``, each twist held from
+its stamp), and its
 error at the end is taken along and across the truth's heading at the start, and in heading.
 Divided by W, each error's mean square is what a white-noise model's density would have to be
 over that horizon; beside it, the density the configuration gives (``local_twist_variance``
@@ -37,7 +38,7 @@ import numpy.typing as npt
 from relloc_ros.core.config import EstimatorConfig
 from relloc_ros.core.errors import ConfigError
 from relloc_ros.core.geometry import wrap_angles
-from relloc_ros.studies.mrclam import Dataset, pair, ROBOTS
+from relloc_ros.studies.mrclam import Dataset, pair, robot_twists, ROBOTS
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -225,32 +226,38 @@ def odometry_growth(dataset: Dataset, config: EstimatorConfig,
     if not dataset.has_ground_truth:
         raise ConfigError(f'{dataset.path}: no ground truth (RobotN_Groundtruth.dat) to '
                           'measure the odometry against')
+    from relloc_ros.estimator import engine
     lin, ang = config.odometry_scale
-    out = []
-    periods = []
+    delay_ns = int(round(config.odometry_delay * 1e9))
+    tracks = []
     for robot in dataset.robots.values():
-        periods.append(float(np.mean(np.diff(robot.odom_ns))) * 1e-9)
-    period = float(np.mean(periods))
+        # the twists as the estimator takes them (engine.calibrate_rows), each held from its
+        # stamp there
+        stamps = robot.odom_ns.copy()
+        twists = robot_twists(robot.odom)
+        engine.calibrate_rows(stamps, twists, np.zeros_like(twists),
+                              np.arange(stamps.size, dtype=np.int64), lin, ang, delay_ns)
+        tracks.append((stamps.astype(np.float64) * 1e-9, twists[:, 0], twists[:, 3],
+                       robot.truth_ns * 1e-9, robot.truth[:, 0], robot.truth[:, 1],
+                       np.unwrap(robot.truth[:, 2]),
+                       float(np.mean(np.diff(robot.odom_ns))) * 1e-9))
+    period = float(np.mean([track[-1] for track in tracks]))
     var = config.local_twist_variance
+    out = []
     for horizon in horizons:
         errs = []
-        for robot in dataset.robots.values():
-            t = np.asarray(robot.odom_ns * 1e-9 + config.odometry_delay, dtype=np.float64)
-            v, w = lin * robot.odom[:, 0], ang * robot.odom[:, 1]
-            tt = robot.truth_ns * 1e-9
-            yaw = np.unwrap(robot.truth[:, 2])
+        for t, v, w, tt, xs, ys, yaw, _ in tracks:
             lo, hi = max(t[0], tt[0]) + 1.0, min(t[-1], tt[-1]) - 1.0 - horizon
             if hi <= lo:
                 continue
             count = min(MAX_WINDOWS, int((hi - lo) // max(horizon, 1.0)) + 1)
             for t0 in np.linspace(lo, hi, count):
                 t1 = t0 + horizon
-                start = (float(np.interp(t0, tt, robot.truth[:, 0])),
-                         float(np.interp(t0, tt, robot.truth[:, 1])),
+                start = (float(np.interp(t0, tt, xs)), float(np.interp(t0, tt, ys)),
                          float(np.interp(t0, tt, yaw)))
                 x, y, th = _dead_reckoned(t, v, w, t0, t1, start)
-                ex = x - float(np.interp(t1, tt, robot.truth[:, 0]))
-                ey = y - float(np.interp(t1, tt, robot.truth[:, 1]))
+                ex = x - float(np.interp(t1, tt, xs))
+                ey = y - float(np.interp(t1, tt, ys))
                 c, s = math.cos(start[2]), math.sin(start[2])
                 errs.append((c * ex + s * ey, -s * ex + c * ey,
                              th - float(np.interp(t1, tt, yaw))))
