@@ -544,17 +544,21 @@ MRCLAM_VARIANTS: dict[str, dict[str, object]] = {
 }
 
 
+def _mrclam_params(args: argparse.Namespace) -> dict[str, Any]:
+    """Return the estimator parameters of --params-file, by default config/mrclam.yaml."""
+    from relloc_ros.dataio.paramsfile import node_parameters, without_ros_parameters
+    from relloc_ros.dataio.paths import share_file
+    return without_ros_parameters(
+        node_parameters(args.params_file or share_file('config/mrclam.yaml')))
+
+
 def cmd_mrclam_calibrate(args: argparse.Namespace) -> int:
     """Run ``relloc mrclam-calibrate``: each camera's residuals against the Vicon truth."""
     import dataclasses
-    from relloc_ros.dataio.paramsfile import node_parameters, without_ros_parameters
-    from relloc_ros.dataio.paths import share_file
     from relloc_ros.studies.mrclam import load_dataset
     from relloc_ros.studies.mrclam_calibration import (calibrate, growth_table,
                                                        odometry_growth, table)
-    params = without_ros_parameters(
-        node_parameters(args.params_file or share_file('config/mrclam.yaml')))
-    config = EstimatorConfig.from_mapping(params)
+    config = EstimatorConfig.from_mapping(_mrclam_params(args))
     dataset = load_dataset(args.dataset)
     fits = calibrate(dataset, config)
     growth = odometry_growth(dataset, config)
@@ -589,12 +593,9 @@ def _mrclam_self_check_only(args: argparse.Namespace, dataset: Any,
 
 def cmd_mrclam_report(args: argparse.Namespace) -> int:
     """Run ``relloc mrclam-report``."""
-    from relloc_ros.dataio.paramsfile import node_parameters, without_ros_parameters
-    from relloc_ros.dataio.paths import share_file
     from relloc_ros.studies.mrclam import load_dataset
     from relloc_ros.studies.mrclam_report import agreement, markdown, run_report, write_report
-    params = without_ros_parameters(
-        node_parameters(args.params_file or share_file('config/mrclam.yaml')))
+    params = _mrclam_params(args)
     variants = MRCLAM_VARIANTS if args.all else {'default (mrclam.yaml)': {}}
     configs = {label: EstimatorConfig.from_mapping({**params, **change})
                for label, change in variants.items()}
