@@ -619,7 +619,8 @@ def _trace(prep: _Prepared, m: int, out_stamp: IntArray, out_x: FloatArray, out_
         counters['replayed'] += prep.replayed
     # the odometry the estimator took at the last sample beyond the processed ones (their
     # outcome from the copy the sample was taken from)
-    last = prep.extra_index[prep.extra_from[-1]:prep.extra_to[-1]] if m else prep.extra_index[:0]
+    last = (prep.extra_index[prep.extra_from[-1]:prep.extra_to[-1]] if prep.extra_from.size
+            else prep.extra_index[:0])
     taken = np.concatenate([done, outcome[last]])
     for code, count in enumerate(np.bincount(taken, minlength=len(engine.OUTCOME_COUNTERS) + 2)
                                  .tolist()):
