@@ -19,9 +19,9 @@ Time line
     the filter's time it is applied where it belongs: the estimator goes back to its state
     just before the first input stamped after it and processes everything again in stamp
     order (counted once as ``replayed``; the replayed inputs are neither counted nor reported
-    twice). Older than that, a late twist takes effect
-    from the filter's time, after the inputs already taken at that time (``late_odometry``;
-    a later replay keeps it there), and a late sighting is dropped (``stale_sighting``).
+    twice). Older than that, a late twist takes effect from the filter's time, after the
+    inputs already taken at that time (``late_odometry``; a later replay keeps it there), and
+    a late sighting is dropped (``stale_sighting``).
 
 Odometry noise
     A twist sample's variance (from the message, else the config's ``*_twist_variance``) is
