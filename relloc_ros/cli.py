@@ -556,20 +556,23 @@ def cmd_mrclam_calibrate(args: argparse.Namespace) -> int:
     """Run ``relloc mrclam-calibrate``: each camera's residuals against the Vicon truth."""
     import dataclasses
     from relloc_ros.studies.mrclam import load_dataset
-    from relloc_ros.studies.mrclam_calibration import (calibrate, growth_table,
-                                                       odometry_growth, table)
+    from relloc_ros.studies.mrclam_calibration import (calibrate, drift_table, growth_table,
+                                                       heading_drift, odometry_growth, table)
     config = EstimatorConfig.from_mapping(_mrclam_params(args))
     dataset = load_dataset(args.dataset)
     fits = calibrate(dataset, config)
     growth = odometry_growth(dataset, config)
+    drift = heading_drift(dataset, config)
     if args.json:
         print(json.dumps({'cameras': [dataclasses.asdict(f) for f in fits],
-                          'odometry': [dataclasses.asdict(g) for g in growth]}, indent=2))
+                          'odometry': [dataclasses.asdict(g) for g in growth],
+                          'heading_drift': dataclasses.asdict(drift)}, indent=2))
     else:
         print('cameras: range and bearing residuals against the truth, latency\n'
               + table(fits))
         print('\nodometry: dead-reckoning error over each horizon, as a white-noise density '
               '(the configured one in brackets)\n' + growth_table(growth))
+        print('\nodometry heading drift against the angle turned\n' + drift_table(drift))
     return 0
 
 

@@ -26,6 +26,15 @@ Divided by W, each error's mean square is what a white-noise model's density wou
 over that horizon; beside it, the density the configuration gives (``local_twist_variance``
 times the mean odometry period, as the engine derives it). Equal at every W, the noise is
 white; growing with W, it is correlated over the horizon.
+
+The heading drift (:func:`heading_drift`): the heading error of the same dead reckoning over
+windows of W seconds laid end to end, against the angle the robot turned in each (the
+integral of its odometry's |yaw rate|): per band of TURN_BANDS_RAD, the mean square over W,
+and a least-squares fit ``e^2 = q W + g |turn|`` (q the density while driving straight, g the
+variance per radian turned: ``*_twist_variance`` and ``*_twist_noise_gain`` of wz). Over
+windows of BIAS_WINDOW_S each robot's mean drift rate is the constant yaw-rate bias it
+would take out, and ``bias_share`` the part of the mean square heading error it explains
+(``1 - mean((e - b W)^2) / mean(e^2)``): what a bias state in the filter could at best remove.
 """
 from __future__ import annotations
 
@@ -216,9 +225,15 @@ def _dead_reckoned(t: FloatArray, v: FloatArray, w: FloatArray, t0: float, t1: f
             pose0[1] + float(np.sum(vs * dt * np.sin(mid))), float(heading[-1]))
 
 
-def odometry_growth(dataset: Dataset, config: EstimatorConfig,
-                    horizons: Sequence[float] = HORIZONS_S) -> list[OdometryGrowth]:
-    """Measure how every robot's dead-reckoning error grows with the horizon (module doc).
+Track = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray,
+              FloatArray, float]
+
+
+def _tracks(dataset: Dataset, config: EstimatorConfig) -> list[Track]:
+    """Each robot's calibrated odometry and truth.
+
+    (odometry stamps s, v, w, truth stamps s, x, y, unwrapped yaw, mean odometry period s):
+    the twists as the estimator takes them (engine.calibrate_rows), each held from its stamp.
 
     Raises:
         ConfigError: the dataset has no ground truth.
@@ -231,16 +246,130 @@ def odometry_growth(dataset: Dataset, config: EstimatorConfig,
     delay_ns = int(round(config.odometry_delay * 1e9))
     tracks = []
     for robot in dataset.robots.values():
-        # the twists as the estimator takes them (engine.calibrate_rows), each held from its
-        # stamp there
         stamps = robot.odom_ns.copy()
         twists = robot_twists(robot.odom)
         engine.calibrate_rows(stamps, twists, np.zeros_like(twists),
                               np.arange(stamps.size, dtype=np.int64), lin, ang, delay_ns)
         tracks.append((stamps.astype(np.float64) * 1e-9, twists[:, 0], twists[:, 3],
-                       robot.truth_ns * 1e-9, robot.truth[:, 0], robot.truth[:, 1],
-                       np.unwrap(robot.truth[:, 2]),
+                       robot.truth_ns.astype(np.float64) * 1e-9, robot.truth[:, 0],
+                       robot.truth[:, 1], np.unwrap(robot.truth[:, 2]),
                        float(np.mean(np.diff(robot.odom_ns))) * 1e-9))
+    return tracks
+
+
+def _held_integral(t: FloatArray, values: FloatArray, at: FloatArray) -> FloatArray:
+    """Integrate values held from their stamps t (ascending) from t[0] to each of at.
+
+    Exact for a zero-order hold: the integral is linear between stamps.
+    """
+    knots = np.concatenate([[0.0], np.cumsum(values[:-1] * np.diff(t))])
+    return np.asarray(np.interp(at, t, knots), dtype=np.float64)
+
+
+#: Bands of the angle turned in a window (rad) that :func:`heading_drift` reports.
+TURN_BANDS_RAD = (0.0, 0.1, 0.5, 1.0, math.inf)
+#: Window (s) of :func:`heading_drift`'s bands and fit, and of its bias estimate.
+DRIFT_WINDOW_S = 5.0
+BIAS_WINDOW_S = 60.0
+
+
+@dataclasses.dataclass(frozen=True)
+class HeadingDrift:
+    """How the odometry's heading error grows with turning (:func:`heading_drift`).
+
+    Attributes:
+        window_s: W of the bands and the fit.
+        bands: per band of TURN_BANDS_RAD (lo, hi, windows, mean square heading error over W,
+            rad^2/s; NaN without windows); hi None for the last, unbounded band.
+        straight_density: q of the fit ``e^2 = q W + g |turn|`` (rad^2/s).
+        turn_gain: g (rad^2 per radian turned).
+        bias_window_s: the window of the bias estimate.
+        bias_rad_s: per robot, its mean heading drift rate (truth minus odometry, rad/s).
+        bias_share: the part of the mean square heading error over bias_window_s that each
+            robot's constant bias explains, all robots together.
+    """
+
+    window_s: float
+    bands: list[tuple[float, float | None, int, float]]
+    straight_density: float
+    turn_gain: float
+    bias_window_s: float
+    bias_rad_s: dict[int, float]
+    bias_share: float
+
+
+def _drift_windows(track: Track, window_s: float) -> tuple[FloatArray, FloatArray]:
+    """Return the heading errors (truth minus dead reckoning) and turned angles per window."""
+    t, _, w, tt, _, _, yaw, _ = track
+    lo, hi = max(t[0], tt[0]) + 1.0, min(t[-1], tt[-1]) - 1.0
+    starts = lo + window_s * np.arange(max(0, int((hi - lo) // window_s)))
+    ends = starts + window_s
+    odo = _held_integral(t, w, ends) - _held_integral(t, w, starts)
+    turned = _held_integral(t, np.abs(w), ends) - _held_integral(t, np.abs(w), starts)
+    truth = np.interp(ends, tt, yaw) - np.interp(starts, tt, yaw)
+    return np.asarray(truth - odo, dtype=np.float64), turned
+
+
+def heading_drift(dataset: Dataset, config: EstimatorConfig,
+                  window_s: float = DRIFT_WINDOW_S,
+                  bias_window_s: float = BIAS_WINDOW_S) -> HeadingDrift:
+    """Measure the odometry's heading drift against turning, and its constant part.
+
+    Raises:
+        ConfigError: the dataset has no ground truth, or too few windows to fit.
+    """
+    tracks = _tracks(dataset, config)
+    errs, turns = [], []
+    for track in tracks:
+        e, turned = _drift_windows(track, window_s)
+        errs.append(e)
+        turns.append(turned)
+    e2, turned = np.concatenate(errs) ** 2, np.concatenate(turns)
+    if e2.size < 2:
+        raise ConfigError(f'{dataset.path}: too few {window_s:g} s windows of odometry and '
+                          'truth to measure the heading drift')
+    bands = []
+    for lo, hi in zip(TURN_BANDS_RAD[:-1], TURN_BANDS_RAD[1:]):
+        m = (turned >= lo) & (turned < hi)
+        bands.append((lo, hi if math.isfinite(hi) else None, int(m.sum()),
+                      float(np.mean(e2[m]) / window_s) if m.any() else math.nan))
+    design = np.column_stack([np.full(e2.size, window_s), turned])
+    (q, g), *_ = np.linalg.lstsq(design, e2, rcond=None)
+    bias, before, after = {}, 0.0, 0.0
+    for robot, track in zip(dataset.robots, tracks):
+        e, _ = _drift_windows(track, bias_window_s)
+        if e.size == 0:
+            continue
+        b = float(np.mean(e)) / bias_window_s
+        bias[robot] = b
+        before += float(np.sum(e ** 2))
+        after += float(np.sum((e - b * bias_window_s) ** 2))
+    share = 1.0 - after / before if before > 0 else math.nan
+    return HeadingDrift(window_s, bands, float(q), float(g), bias_window_s, bias, share)
+
+
+def drift_table(drift: HeadingDrift) -> str:
+    """Format the heading drift in plain text: the bands, the fit, the per-robot biases."""
+    lines = [f'turned in {drift.window_s:g} s   windows  heading rad^2/s']
+    for lo, hi, n, density in drift.bands:
+        span = f'{lo:.1f}+ rad' if hi is None else f'{lo:.1f}-{hi:.1f} rad'
+        lines.append(f'{span:>15}  {n:>7d}  {density:.2e}')
+    lines.append(f'fit: {drift.straight_density:.2e} rad^2/s + {drift.turn_gain:.2e} rad^2 per '
+                 'radian turned')
+    biases = ', '.join(f'robot{r} {math.degrees(b):+.3f}' for r, b in drift.bias_rad_s.items())
+    lines.append(f'constant bias over {drift.bias_window_s:g} s windows (deg/s): {biases}; '
+                 f'it explains {100 * drift.bias_share:.0f}% of the mean square heading error')
+    return '\n'.join(lines)
+
+
+def odometry_growth(dataset: Dataset, config: EstimatorConfig,
+                    horizons: Sequence[float] = HORIZONS_S) -> list[OdometryGrowth]:
+    """Measure how every robot's dead-reckoning error grows with the horizon (module doc).
+
+    Raises:
+        ConfigError: the dataset has no ground truth.
+    """
+    tracks = _tracks(dataset, config)
     period = float(np.mean([track[-1] for track in tracks]))
     var = config.local_twist_variance
     out = []

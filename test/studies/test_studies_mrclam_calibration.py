@@ -19,7 +19,8 @@ from relloc_ros import cli
 from relloc_ros.core.config import EstimatorConfig
 from relloc_ros.core.errors import ConfigError
 from relloc_ros.studies.mrclam import Dataset, RobotData
-from relloc_ros.studies.mrclam_calibration import (_dead_reckoned, calibrate, CameraFit, fit,
+from relloc_ros.studies.mrclam_calibration import (_dead_reckoned, calibrate, CameraFit,
+                                                   drift_table, fit, heading_drift,
                                                    pair_residuals, table)
 
 D6 = Path(__file__).resolve().parents[3] / 'shared' / 'data' / 'mrclam' / 'MRCLAM_Dataset6'
@@ -110,6 +111,8 @@ def test_calibrate_refuses_a_dataset_without_truth(tmp_path):
     dataset = Dataset(tmp_path, {n: n for n in range(1, 6)}, {n: robot for n in range(1, 6)})
     with pytest.raises(ConfigError, match='no ground truth'):
         calibrate(dataset, EstimatorConfig())
+    with pytest.raises(ConfigError, match='no ground truth'):
+        heading_drift(dataset, EstimatorConfig())
 
 
 def test_table_names_every_camera():
@@ -145,6 +148,14 @@ def test_cli_on_dataset6():
     assert along == sorted(along) and along[0] < 0.1 * growth[0]['model_along']
     assert 0.5 < along[-1] / growth[-1]['model_along'] < 3.0
     assert all(g['windows'] > 20 for g in growth)
+    # The heading drift grows with the angle turned (measured 1.9e-4, 5.3e-4, 1.3e-3 and
+    # 1.9e-3 rad^2/s from straight to more than a radian in 5 s), and a constant bias per
+    # robot explains little of it over a minute (26%).
+    drift = result['heading_drift']
+    density = [band[3] for band in drift['bands']]
+    assert density == sorted(density) and density[-1] > 5 * density[0]
+    assert drift['bands'][-1][1] is None and all(band[2] > 50 for band in drift['bands'])
+    assert drift['turn_gain'] > 0 and 0.0 < drift['bias_share'] < 0.5
 
 
 def test_dead_reckoning_of_held_twists():
@@ -159,3 +170,45 @@ def test_dead_reckoning_of_held_twists():
     assert th == pytest.approx(math.pi / 2)
     assert (x, y) == pytest.approx((math.pi / 2 * math.cos(math.pi / 4),
                                     math.pi / 2 * math.sin(math.pi / 4)), rel=1e-12)
+
+
+def _robot(w_odometry, w_truth, step_s=0.01):
+    """Make a robot turning in place: odometry yaw rates w_odometry, truth w_truth per step."""
+    stamps = np.arange(w_odometry.size, dtype=np.int64) * int(step_s * NS)
+    yaw = np.concatenate([[0.0], np.cumsum(w_truth[:-1] * step_s)])
+    empty = np.zeros(0, dtype=np.int64)
+    return RobotData(stamps, np.column_stack([np.zeros(w_odometry.size), w_odometry]), empty,
+                     empty, np.zeros((0, 2)), stamps,
+                     np.column_stack([np.zeros((yaw.size, 2)), np.angle(np.exp(1j * yaw))]))
+
+
+def test_heading_drift_of_a_constant_bias(tmp_path):
+    """A yaw-rate bias b alone: every window's error b W, the bias given back, all of it."""
+    t = np.arange(0.0, 600.0, 0.01)
+    w = np.where((t // 7) % 2 == 1, 0.4, 0.0)  # turning 7 s in 14: every band of turn filled
+    robots = {1: _robot(w, w + 0.002), 2: _robot(w, w - 0.003)}
+    drift = heading_drift(Dataset(tmp_path, {}, robots), EstimatorConfig())
+    assert drift.bias_rad_s == {1: pytest.approx(0.002, rel=1e-6),
+                                2: pytest.approx(-0.003, rel=1e-6)}
+    assert drift.bias_share == pytest.approx(1.0, abs=1e-9)
+    assert drift.turn_gain == pytest.approx(0.0, abs=1e-12)
+    # b^2 W^2 / W, the robots' windows pooled
+    assert drift.straight_density == pytest.approx(5.0 * (0.002 ** 2 + 0.003 ** 2) / 2, rel=1e-6)
+    assert [band[2] > 0 for band in drift.bands] == [True] * 4
+
+
+def test_heading_drift_of_a_turn_scale_error(tmp_path):
+    """Turning at 0.3 rad/s read 10% short: no error going straight, (0.1 turned)^2 turning."""
+    t = np.arange(0.0, 300.0, 0.01)
+    # 5 s straight, 5 s turning, the windows' edges (1 s after the start) on the segments'
+    turning = ((t - 1.0) // 5.0) % 2 == 1
+    w = np.where(turning, 0.3, 0.0)
+    drift = heading_drift(Dataset(tmp_path, {}, {1: _robot(w, 1.1 * w)}), EstimatorConfig())
+    straight, _, _, sharp = drift.bands
+    assert straight[3] == pytest.approx(0.0, abs=1e-8)
+    assert sharp[0] == 1.0 and sharp[3] == pytest.approx((0.1 * 1.5) ** 2 / 5.0, rel=1e-3)
+    # e^2 = g |turn| with 1.5 rad turned per turning window
+    assert drift.turn_gain == pytest.approx(0.15 ** 2 / 1.5, rel=1e-3)
+    assert drift.straight_density == pytest.approx(0.0, abs=1e-7)
+    text = drift_table(drift)
+    assert '1.0+ rad' in text and 'per radian turned' in text and 'robot1' in text
