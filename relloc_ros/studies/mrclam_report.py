@@ -19,6 +19,20 @@ Columns, per pair and as medians over the pairs
     used / rejected: L's sightings of I that were applied / refused (gate, stale, invalid);
         reciprocal ones (I's sightings of L) likewise when use_reciprocal is on.
 
+Where the heading error right after a sighting comes from (:func:`heading_budget`): each
+after-sighting sample is put in one of three phases by what the estimate knew there, and each
+phase's share of the pair's mean square heading error is given, with its RMS:
+    ``unknown``: the estimate's heading sigma is HEADING_UNKNOWN_DEG or more (it says it does
+        not know the heading: a start or restart before the data picked one, or minutes
+        dead-reckoned);
+    ``reciprocal``: otherwise, one of I's sightings of L came within RECIPROCAL_RECENT_S
+        before (the two bearings give the heading directly);
+    ``own``: the rest, the heading carried by L's own sightings of a moving I and by the
+        odometry since the last reciprocal sighting.
+Over the pairs (:func:`budget_summary`) each pair weighs the same, as in the medians: a phase's
+share is the mean over the pairs of its part of the pair's mean square, over the mean of the
+pairs' mean squares.
+
 The self-check beside the NEES (:class:`PairCheck`, per pair and configuration): what the
 estimator's own check from the innovations says of its covariance (estimator.consistency, as
 ``relloc eval`` reports it: every sighting of the run, NIS windows and the P-scale Z, combined),
@@ -30,7 +44,7 @@ self-check alone (:func:`run_checks`).
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 import csv
 import dataclasses
 import io
@@ -92,6 +106,69 @@ def after_sighting_mask(stamps_ns: IntArray, sighting_ns: IntArray,
     ok = idx >= 0
     out = np.zeros(stamps_ns.size, dtype=bool)
     out[ok] = stamps_ns[ok] - sighting_ns[idx[ok]] <= int(window_s * 1e9)
+    return out
+
+
+#: Heading sigma (degrees) from which an estimate counts as not knowing the heading.
+HEADING_UNKNOWN_DEG = 30.0
+#: A reciprocal sighting this recent (s) puts a sample in the ``reciprocal`` phase.
+RECIPROCAL_RECENT_S = 5.0
+#: The phases of :func:`heading_budget`, in the order they are tested.
+PHASES = ('unknown', 'reciprocal', 'own')
+
+
+def heading_phases(stamps_ns: IntArray, covariance: FloatArray,
+                   reciprocal_ns: IntArray) -> npt.NDArray[np.int64]:
+    """Return each sample's phase (an index into PHASES; module docstring)."""
+    sigma = np.degrees(np.sqrt(np.maximum(covariance[:, 3, 3], 0.0)))
+    phase = np.full(stamps_ns.size, PHASES.index('own'), dtype=np.int64)
+    if reciprocal_ns.size:
+        rec = np.sort(reciprocal_ns)
+        idx = np.searchsorted(rec, stamps_ns, side='right') - 1
+        ok = idx >= 0
+        recent = np.zeros(stamps_ns.size, dtype=bool)
+        recent[ok] = stamps_ns[ok] - rec[idx[ok]] <= int(RECIPROCAL_RECENT_S * 1e9)
+        phase[recent] = PHASES.index('reciprocal')
+    phase[sigma >= HEADING_UNKNOWN_DEG] = PHASES.index('unknown')
+    return phase
+
+
+def heading_budget(stamps_ns: IntArray, err: FloatArray, covariance: FloatArray,
+                   sighting_ns: IntArray, reciprocal_ns: IntArray) -> dict[str, float]:
+    """Split a pair's mean square heading error right after a sighting by phase.
+
+    Returns, for each phase p of PHASES: ``p_fraction``, the fraction of the after-sighting
+    samples in it, and ``p_ms_deg2``, its part of their mean square heading error (deg^2: the
+    sum of its squared errors over the count of every after-sighting sample, so that the parts
+    add up to the square of the pair's ``head_after_deg``). NaN without such samples.
+    """
+    after = after_sighting_mask(stamps_ns, sighting_ns)
+    head2 = np.degrees(err[after, 3]) ** 2
+    phase = heading_phases(stamps_ns[after], covariance[after], reciprocal_ns)
+    out: dict[str, float] = {}
+    for k, name in enumerate(PHASES):
+        mask = phase == k
+        n = head2.size
+        out[f'{name}_fraction'] = float(np.mean(mask)) if n else math.nan
+        out[f'{name}_ms_deg2'] = float(np.sum(head2[mask]) / n) if n else math.nan
+    return out
+
+
+def budget_summary(budgets: Sequence[Mapping[str, float]]) -> dict[str, dict[str, float]]:
+    """Pool pairs' :func:`heading_budget` (each pair weighs the same; module docstring).
+
+    Returns, per phase: ``fraction`` (mean over the pairs), ``share`` (of the mean square) and
+    ``rms_deg`` (the RMS heading error of its samples, pooled with the pairs' weights).
+    """
+    rows = [b for b in budgets if math.isfinite(b[f'{PHASES[0]}_fraction'])]
+    total = sum(b[f'{p}_ms_deg2'] for b in rows for p in PHASES)
+    out = {}
+    for p in PHASES:
+        ms = sum(b[f'{p}_ms_deg2'] for b in rows)
+        frac = sum(b[f'{p}_fraction'] for b in rows)
+        out[p] = {'fraction': frac / len(rows) if rows else math.nan,
+                  'share': ms / total if total > 0 else math.nan,
+                  'rms_deg': math.sqrt(ms / frac) if frac > 0 else math.nan}
     return out
 
 
@@ -239,7 +316,10 @@ def evaluate_pair(data: PairData, config: EstimatorConfig,
 def pair_figures(data: PairData, trace: Trace) -> tuple[dict[str, float], RunTrace]:
     """Score one configuration's trace on one pair: its figures and the scored trace."""
     scored = scored_trace(trace, data.truth_ns, data.truth)
-    figures = score_pair(from_first_sighting(scored, data.sighting_ns), data.sighting_ns)
+    kept = from_first_sighting(scored, data.sighting_ns)
+    figures = score_pair(kept, data.sighting_ns)
+    figures.update(heading_budget(kept.stamps_ns, kept.errors, kept.covariance,
+                                  data.sighting_ns, data.reciprocal_ns))
     figures.update(used=trace.updates, rejected=trace.rejected,
                    reciprocal_used=trace.reciprocal_updates,
                    reciprocal_rejected=trace.reciprocal_rejected)
@@ -317,6 +397,20 @@ def markdown(report: Report, title: str) -> str:
            '|---' * len(_HEAD) + '|']
     for label, med in report.medians.items():
         out.append(f'| {label} | ' + ' | '.join(_cells(med)) + ' |')
+    out += ['', '## Heading right after a sighting, by what the estimate knew', '',
+            'Each sample within 1 s after a sighting, by phase: heading sigma of '
+            f'{HEADING_UNKNOWN_DEG:g} degrees or more (unknown), else a reciprocal sighting '
+            f'in the last {RECIPROCAL_RECENT_S:g} s (reciprocal), else the own sightings and '
+            "the odometry (own); each phase's fraction of the samples, its share of the mean "
+            'square heading error and its RMS, the pairs weighing the same.', '',
+            '| configuration | ' + ' | '.join(
+                f'{p}: samples | {p}: share | {p}: RMS deg' for p in PHASES) + ' |',
+            '|---' * (1 + 3 * len(PHASES)) + '|']
+    for label, rows in report.rows.items():
+        summary = budget_summary(list(rows.values()))
+        out.append(f'| {label} | ' + ' | '.join(
+            f'{100 * summary[p]["fraction"]:.0f}% | {100 * summary[p]["share"]:.0f}% | '
+            f'{_num(summary[p]["rms_deg"], 1)}' for p in PHASES) + ' |')
     for label, rows in report.rows.items():
         out += ['', f'## {label}', '', '| ' + ' | '.join(_HEAD) + ' |', '|---' * len(_HEAD) + '|']
         for (a, b), r in rows.items():

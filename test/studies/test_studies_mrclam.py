@@ -590,7 +590,19 @@ def test_d6_report(tmp_path, tolerances):
     for which in ('best', 'worst'):
         (png,) = out.glob(f'{which}_pair_*.png')
         assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n', png
-    assert 'Medians' in (out / 'report.md').read_text()
+    text = (out / 'report.md').read_text()
+    assert 'Medians' in text
+    # Where the heading error right after a sighting comes from: within 5 s of a reciprocal
+    # sighting the heading is known to a few degrees (measured 2.8 degrees, 1% of the mean
+    # square, on 22% of the samples); the 5% of samples whose heading sigma is 30 degrees or
+    # more carry 45% of it.
+    (budget,) = [line for line in text.splitlines()
+                 if line.startswith('| default (mrclam.yaml) |') and line.count('%') == 6]
+    cells = [c.strip() for c in budget.strip('|').split('|')][1:]
+    assert len(cells) == 9
+    assert float(cells[5]) < 5.0 and float(cells[4].rstrip('%')) <= 5
+    assert float(cells[1].rstrip('%')) >= 30 and float(cells[0].rstrip('%')) <= 10
+    assert sum(float(cells[k].rstrip('%')) for k in (1, 4, 7)) == pytest.approx(100, abs=2)
     with open(out / 'report.csv', newline='') as f:
         table = list(csv.reader(f))
     assert table[0] == ['configuration', 'observer', 'target', *COLUMNS]
@@ -702,6 +714,47 @@ def test_score_errors_by_hand():
     nees = pos ** 2 + head ** 2
     assert f['nees_after'] == pytest.approx(np.mean(nees[after]))
     assert f['in95_after'] == pytest.approx(2 / 3)  # 25.01 is outside chi2(3) 95% = 7.81
+
+
+def test_heading_budget_by_hand():
+    """The phases by the heading sigma and the last reciprocal sighting; parts add to the RMS."""
+    from relloc_ros.studies.mrclam_report import (budget_summary, heading_budget,
+                                                  heading_phases, PHASES, score_errors)
+    s = 1_000_000_000
+    stamps = np.array([0, 1, 2, 3, 4, 10, 11], dtype=np.int64) * s
+    sigma = np.radians([40.0, 30.5, 29.5, 5.0, 5.0, 5.0, 5.0])
+    cov = np.tile(np.eye(4), (7, 1, 1))
+    cov[:, 3, 3] = sigma ** 2
+    reciprocal = np.array([2 * s + 1, 4 * s], dtype=np.int64)
+    # 30 degrees or more: unknown, whatever else; within 5 s after a reciprocal sighting (the
+    # one 1 ns after sample 2 is not before it): reciprocal; else own
+    assert [PHASES[k] for k in heading_phases(stamps, cov, reciprocal)] == [
+        'unknown', 'unknown', 'own', 'reciprocal', 'reciprocal', 'own', 'own']
+    assert heading_phases(stamps, cov, np.zeros(0, dtype=np.int64)).tolist() == [0, 0, 2, 2, 2,
+                                                                                 2, 2]
+    err = np.zeros((7, 4))
+    err[:, 3] = np.radians([10.0, 20.0, 3.0, 1.0, 2.0, 50.0, 4.0])
+    sightings = np.array([0, 2 * s, 3 * s, 11 * s], dtype=np.int64)  # samples 5 is not after
+    b = heading_budget(stamps, err, cov, sightings, reciprocal)
+    # after: samples 0, 1, 2, 3, 4 (1 s after the one at 3 s) and 6
+    assert b['unknown_fraction'] == pytest.approx(2 / 6)
+    assert b['reciprocal_fraction'] == pytest.approx(2 / 6)
+    assert b['own_fraction'] == pytest.approx(2 / 6)
+    assert b['unknown_ms_deg2'] == pytest.approx((100 + 400) / 6)
+    assert b['reciprocal_ms_deg2'] == pytest.approx((1 + 4) / 6)
+    assert b['own_ms_deg2'] == pytest.approx((9 + 16) / 6)
+    head_after = score_errors(stamps, err, cov, sightings)['head_after_deg']
+    assert sum(b[f'{p}_ms_deg2'] for p in PHASES) == pytest.approx(head_after ** 2)
+    # pooled with a pair that is all own, error 10: each pair weighs the same
+    other = {'unknown_fraction': 0.0, 'unknown_ms_deg2': 0.0, 'reciprocal_fraction': 0.0,
+             'reciprocal_ms_deg2': 0.0, 'own_fraction': 1.0, 'own_ms_deg2': 100.0}
+    out = budget_summary([b, other, {k: math.nan for k in other}])
+    total = (500 + 5 + 25) / 6 + 100
+    assert out['unknown']['share'] == pytest.approx(500 / 6 / total)
+    assert out['own']['fraction'] == pytest.approx((1 / 3 + 1) / 2)
+    assert out['own']['rms_deg'] == pytest.approx(math.sqrt((25 / 6 + 100) / (1 / 3 + 1)))
+    assert out['reciprocal']['rms_deg'] == pytest.approx(math.sqrt(2.5))
+    assert sum(out[p]['share'] for p in PHASES) == pytest.approx(1.0)
 
 
 def test_pairs_are_scored_from_the_first_own_sighting():
