@@ -285,6 +285,22 @@ class RateStats:
         return dataclasses.asdict(self)
 
 
+def arrival_ns(info: Mapping[str, Any] | None, now_ns: int) -> int:
+    """Return when a message arrived (ns, system clock): the middleware's receive time.
+
+    ``info`` is the rmw message info a subscription callback gets beside the message; its
+    ``received_timestamp`` is when the middleware took the sample off the wire (or shared
+    memory), before it waited for the Python callback: a process that stalls after subscribing
+    (loading, a busy interpreter) then takes a queue of samples at once, and timing them by
+    the callback would count those waits as a burst. ``now_ns`` (the callback's own clock
+    reading) when the middleware gives no receive time (absent or 0).
+    """
+    received = info.get('received_timestamp') if info is not None else None
+    if isinstance(received, int) and received > 0:
+        return received
+    return now_ns
+
+
 class RateWindow:
     """Receive times of a topic's messages and their rate, on ros2 topic hz's cadence.
 

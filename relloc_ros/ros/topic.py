@@ -11,7 +11,9 @@ topic appears, for at most ``timeout`` seconds. The type is read from the graph 
 imported (``pkg.msg.Type``), so any installed message type works. ``echo`` subscribes with the
 QoS that :func:`relloc_ros.dataio.topictext.choose_qos` picks from the publishers' offers;
 ``hz`` with the sensor-data profile (best effort: every publisher connects), raw (receive times
-only, no deserialization), timed by the system clock. Ctrl-C (SIGINT) or SIGTERM ends
+only, no deserialization), each message timed when the middleware received it (the rmw
+message info's receive time, system clock: :func:`relloc_ros.dataio.topictext.arrival_ns`),
+not when the Python callback got to it. Ctrl-C (SIGINT) or SIGTERM ends
 ``echo``/``hz`` with exit code 0, ``list`` with 130.
 """
 from __future__ import annotations
@@ -25,8 +27,9 @@ import time
 from typing import Any
 
 from relloc_ros.core.errors import BagError
-from relloc_ros.dataio.topictext import (choose_qos, DEFAULT_SPIN_TIME_S, DEFAULT_TIMEOUT_S,
-                                         EchoFormat, list_lines, RateWindow, TopicError)
+from relloc_ros.dataio.topictext import (arrival_ns, choose_qos, DEFAULT_SPIN_TIME_S,
+                                         DEFAULT_TIMEOUT_S, EchoFormat, list_lines, RateWindow,
+                                         TopicError)
 from relloc_ros.ros.bagtools import interrupt_flag, message_class, publisher_offers, qos_profile
 
 #: Exit code of ``list`` interrupted before it printed (``echo`` and ``hz`` exit 0).
@@ -216,7 +219,6 @@ def topic_hz(topic: str, window: int, count: int | None = None, duration: float 
         msgtype = _wait_for_type(node, name, timeout, stopped, 'hz')
         if msgtype is None:
             return 0
-        clock = node.get_clock()
 
         def show(stats: Any) -> None:
             print(json.dumps({'topic': name, **stats.as_dict()}) if as_json else stats.text(),
@@ -224,10 +226,10 @@ def topic_hz(topic: str, window: int, count: int | None = None, duration: float 
 
         first_at: list[float] = []
 
-        def on_message(data: bytes) -> None:
+        def on_message(data: bytes, info: dict[str, Any]) -> None:
             if not first_at:
                 first_at.append(time.monotonic())
-            rates.add(clock.now().nanoseconds)
+            rates.add(arrival_ns(info, time.time_ns()))
             stats = rates.report()
             if stats is not None:
                 show(stats)

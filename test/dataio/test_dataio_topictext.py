@@ -12,8 +12,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 import pytest
-from relloc_ros.dataio.topictext import (choose_qos, EchoFormat, list_lines, parse_field,
-                                         QosChoice, RateWindow, TopicError)
+from relloc_ros.dataio.topictext import (arrival_ns, choose_qos, EchoFormat, list_lines,
+                                         parse_field, QosChoice, RateWindow, TopicError)
 from rosidl_parser.definition import BasicType, BoundedSequence, UnboundedString
 from sensor_msgs.msg import JointState
 import yaml
@@ -243,6 +243,14 @@ def test_rate_window_keeps_the_latest_intervals_and_restarts_when_time_goes_back
     assert rates.stats() is None and not rates.unreported()
     with pytest.raises(TopicError):
         RateWindow(window=0)
+
+
+def test_arrival_is_the_middlewares_receive_time() -> None:
+    info = {'source_timestamp': 90, 'received_timestamp': 100, 'publication_sequence_number': 1}
+    assert arrival_ns(info, 500) == 100
+    # no receive time from the middleware: the callback's clock
+    assert arrival_ns({'source_timestamp': 90, 'received_timestamp': 0}, 500) == 500
+    assert arrival_ns({}, 500) == 500 and arrival_ns(None, 500) == 500
 
 
 def test_hz_text_layout() -> None:

@@ -52,6 +52,14 @@ class Graph:
         self.processes.append(proc)
         return proc
 
+    def start_script(self, script: str) -> RosProcess:
+        """Start ``python -c SCRIPT`` on the module's domain."""
+        proc = RosProcess('relloc', self.domain_id, self.log_dir,
+                          name=f'relloc-topic-{len(self.processes)}',
+                          command=[sys.executable, '-c', script], cwd=ROOT)
+        self.processes.append(proc)
+        return proc
+
     def run(self, *commands: list[str]) -> list[RosProcess]:
         """Run commands at once, spinning the client, until all have exited."""
         procs = [self.start(*c) for c in commands]
@@ -207,6 +215,44 @@ def test_hz_measures_the_odometry_rate(graph):
                             r'window: \d+', stats), stats
     assert float(lines[-2].split()[-1]) == pytest.approx(ODOM_RATE_HZ, rel=RATE_TOLERANCE)
     assert lines[-1].endswith('window: 49')
+
+
+#: How long the stalled hz below sleeps after subscribing (s): long enough for the sensor-data
+#: queue (depth 5) to fill at ODOM_RATE_HZ.
+STALL_S = 2.0
+STALLED_HZ = f"""
+import time
+from rclpy.node import Node
+from relloc_ros import cli
+subscribe = Node.create_subscription
+
+
+def stalled(self, *args, **kwargs):
+    subscription = subscribe(self, *args, **kwargs)
+    time.sleep({STALL_S})
+    return subscription
+
+
+Node.create_subscription = stalled
+raise SystemExit(cli.main(['topic', 'hz', '/target/odom', '--count', '50']))
+"""
+
+
+@pytest.mark.ros
+def test_hz_times_arrivals_not_when_the_callback_runs(graph):
+    """A process that stalls after subscribing takes a full queue at once: still 20 Hz.
+
+    Timed by the callback, the queued samples (the sensor-data depth, 5) came as a burst, and
+    50 messages measured 49 / (45 x 0.05 s) = 21.8 Hz; timed by the middleware's receive time
+    they keep their 50 ms.
+    """
+    proc = graph.start_script(STALLED_HZ)
+    graph.client.spin_until(lambda: proc.returncode is not None, COMMAND_TIMEOUT_S,
+                            'the stalled hz to exit')
+    assert proc.returncode == 0, proc.report()
+    lines = stdout(proc).splitlines()
+    assert lines[-1].endswith('window: 49'), lines
+    assert float(lines[-2].split()[-1]) == pytest.approx(ODOM_RATE_HZ, rel=RATE_TOLERANCE)
 
 
 @pytest.mark.ros
