@@ -257,6 +257,12 @@ def _tracks(dataset: Dataset, config: EstimatorConfig) -> list[Track]:
     return tracks
 
 
+def _overlap(track: Track) -> tuple[float, float]:
+    """Return the span (s) where a track has odometry and truth, a second in from each end."""
+    t, tt = track[0], track[3]
+    return float(max(t[0], tt[0])) + 1.0, float(min(t[-1], tt[-1])) - 1.0
+
+
 def _held_integral(t: FloatArray, values: FloatArray, at: FloatArray) -> FloatArray:
     """Integrate values held from their stamps t (ascending) from t[0] to each of at.
 
@@ -301,8 +307,8 @@ class HeadingDrift:
 def _drift_windows(track: Track, window_s: float) -> tuple[FloatArray, FloatArray]:
     """Return the heading errors (truth minus dead reckoning) and turned angles per window."""
     t, _, w, tt, _, _, yaw, _ = track
-    lo, hi = max(t[0], tt[0]) + 1.0, min(t[-1], tt[-1]) - 1.0
-    starts = lo + window_s * np.arange(max(0, int((hi - lo) // window_s)))
+    lo, hi = _overlap(track)
+    starts = lo + window_s * np.arange(max(0, int((hi - lo) // window_s)), dtype=np.float64)
     ends = starts + window_s
     odo = _held_integral(t, w, ends) - _held_integral(t, w, starts)
     turned = _held_integral(t, np.abs(w), ends) - _held_integral(t, np.abs(w), starts)
@@ -375,8 +381,10 @@ def odometry_growth(dataset: Dataset, config: EstimatorConfig,
     out = []
     for horizon in horizons:
         errs = []
-        for t, v, w, tt, xs, ys, yaw, _ in tracks:
-            lo, hi = max(t[0], tt[0]) + 1.0, min(t[-1], tt[-1]) - 1.0 - horizon
+        for track in tracks:
+            t, v, w, tt, xs, ys, yaw, _ = track
+            lo, end = _overlap(track)
+            hi = end - horizon
             if hi <= lo:
                 continue
             count = min(MAX_WINDOWS, int((hi - lo) // max(horizon, 1.0)) + 1)

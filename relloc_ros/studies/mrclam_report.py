@@ -122,13 +122,8 @@ def heading_phases(stamps_ns: IntArray, covariance: FloatArray,
     """Return each sample's phase (an index into PHASES; module docstring)."""
     sigma = np.degrees(np.sqrt(np.maximum(covariance[:, 3, 3], 0.0)))
     phase = np.full(stamps_ns.size, PHASES.index('own'), dtype=np.int64)
-    if reciprocal_ns.size:
-        rec = np.sort(reciprocal_ns)
-        idx = np.searchsorted(rec, stamps_ns, side='right') - 1
-        ok = idx >= 0
-        recent = np.zeros(stamps_ns.size, dtype=bool)
-        recent[ok] = stamps_ns[ok] - rec[idx[ok]] <= int(RECIPROCAL_RECENT_S * 1e9)
-        phase[recent] = PHASES.index('reciprocal')
+    recent = after_sighting_mask(stamps_ns, np.sort(reciprocal_ns), RECIPROCAL_RECENT_S)
+    phase[recent] = PHASES.index('reciprocal')
     phase[sigma >= HEADING_UNKNOWN_DEG] = PHASES.index('unknown')
     return phase
 
@@ -146,9 +141,9 @@ def heading_budget(stamps_ns: IntArray, err: FloatArray, covariance: FloatArray,
     head2 = np.degrees(err[after, 3]) ** 2
     phase = heading_phases(stamps_ns[after], covariance[after], reciprocal_ns)
     out: dict[str, float] = {}
+    n = head2.size
     for k, name in enumerate(PHASES):
         mask = phase == k
-        n = head2.size
         out[f'{name}_fraction'] = float(np.mean(mask)) if n else math.nan
         out[f'{name}_ms_deg2'] = float(np.sum(head2[mask]) / n) if n else math.nan
     return out
