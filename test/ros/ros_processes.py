@@ -33,10 +33,14 @@ _SHM_LOCK = re.compile(r'^fastrtps_(port\d{1,5}|[0-9a-z]{16})_(el|sl)$')
 
 
 def ros_env(domain_id: int) -> dict[str, str]:
-    """Environment of a node process: its domain, localhost discovery, unbuffered output."""
+    """Environment of a node process: its domain, localhost discovery, unbuffered output.
+
+    PYTHONFAULTHANDLER: a process that dies of a fatal signal (SIGSEGV, SIGABRT) writes every
+    thread's Python stack to its stderr first, which the failed test's report shows.
+    """
     env = dict(os.environ)
     env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
+               PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0', PYTHONFAULTHANDLER='1')
     env.pop('ROS_STATIC_PEERS', None)
     env.pop('ROS_LOCALHOST_ONLY', None)
     return env
